@@ -1,0 +1,282 @@
+"""Configuration: one frozen dataclass per component, file loading, presets and ``--set a.b=c`` overrides.
+
+Every field has a default that works offline on a laptop and a comment saying what it is for.
+A configuration file (TOML or JSON) holds the same nested keys as the dataclasses; unknown keys
+are errors that list the valid ones.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import types
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Literal
+
+from plugnav.core import Action, AgentSpec
+from plugnav.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    backend: Literal["house", "habitat", "habitat-lab"] = "house"  # embedded MiniWorld houses need no GPU
+    depth: bool = False  # also render depth (metres) into each observation
+    workers: int = 0  # >0: run each simulator in its own spawned process (CPU-bound renderers)
+    scenes_dir: str = "data/scene_datasets"  # Habitat: folder that scene_id paths are relative to
+    gpu_device_id: int = 0  # Habitat: CUDA/EGL device used for rendering
+    habitat_lab_config: str = "benchmark/nav/vln_r2r.yaml"  # habitat-lab cross-check: task config path
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    kind: Literal["vlm", "zero", "random", "forward", "oracle"] = "vlm"  # which agent acts
+    history_window: int = 5  # W: last W (step, action, reflection) entries in the prompt; 0 = none
+    frames: int = 2  # frames per step: the last k frames (2 = before the last action + now)
+    visual_input: Literal["auto", "video", "images"] = "auto"  # auto: video for transformers, images for servers
+    prompt: str = "default"  # name of a shipped prompt variant (agent/prompts/<name>/)
+    prompt_dir: str = ""  # folder with your own system.j2 / user.j2; overrides `prompt`
+    parse_retries: int = 1  # re-ask this many times, with the parse error stated, before falling back
+    fallback_action: Action = Action.TURN_LEFT  # used when no reply parses; turning changes the view
+    structured_output: bool = True  # constrain decoding to the reply schema where the backend can
+    max_new_tokens: int = 128  # completion budget per call
+    reflection_max_chars: int = 300  # schema cap on the reflection, so constrained replies finish
+    temperature: float = 0.0  # 0 = greedy
+    random_seed: int = 0  # the random baseline's seed
+    random_stop_prob: float = 0.02  # the random baseline's chance to stop at each step
+    oracle_stop_m: float = 0.5  # the oracle stops this close to the goal (geodesic)
+
+
+@dataclass(frozen=True)
+class VLMConfig:
+    backend: Literal["hf", "openai"] = "hf"  # in-process transformers, or an OpenAI-compatible server
+    model: str = "Qwen/Qwen2.5-VL-7B-Instruct"  # hub id, local folder, or the server's model name
+    device: str = "auto"  # transformers device_map
+    dtype: str = "auto"  # transformers dtype: auto, bfloat16, float16, float32
+    min_pixels: int = 256 * 28 * 28  # Qwen2.5-VL processor: lower bound on pixels per image/frame
+    max_pixels: int = 640 * 28 * 28  # Qwen2.5-VL processor: upper bound on pixels per image/frame
+    base_url: str = "http://127.0.0.1:8000/v1"  # OpenAI-compatible endpoint(s); comma-separated = round-robin
+    api_key_env: str = "OPENAI_API_KEY"  # name of the environment variable holding the key (never stored)
+    timeout_s: float = 120.0  # per request
+    max_retries: int = 3  # on connection errors, 429 and 5xx, with exponential backoff and jitter
+    concurrency: int = 8  # OpenAI backend: concurrent requests per batch
+    jpeg_quality: int = 90  # OpenAI backend: frames are sent as JPEG data URLs
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    episodes: str = "embedded:val_unseen"  # an R2R VLN-CE file (.json/.json.gz) or embedded:SPLIT[:COUNT]
+    gt_path: str = ""  # the split's *_gt.json.gz for nDTW on dense paths; "" = look beside the file
+    limit: int = 0  # evaluate the first N episodes in file order; 0 = all
+    max_steps: int = 500  # VLN-CE's step limit; the seed paper used 50
+    stop_on_success: bool = False  # end an episode once within success distance (privileged!)
+    save_frames: Literal["auto", "on", "off"] = "auto"  # JPEG per step; auto = on for runs up to 200 episodes
+    batch: int = 1  # K episodes stepped in lockstep, one batched model call per step
+    seed: int = 0  # seeds the agent's randomness where it has any
+
+
+@dataclass(frozen=True)
+class Config:
+    spec: AgentSpec = field(default_factory=AgentSpec)
+    sim: SimConfig = field(default_factory=SimConfig)
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    vlm: VLMConfig = field(default_factory=VLMConfig)
+    run: RunConfig = field(default_factory=RunConfig)
+
+
+PRESETS: dict[str, dict[str, Any]] = {
+    # The seed paper's protocol: first 20 episodes, 50 steps, 256x256 RGB at HFOV 120.
+    "paper": {
+        "spec.width": 256,
+        "spec.height": 256,
+        "spec.hfov_deg": 120.0,
+        "spec.forward_step_m": 0.25,
+        "spec.turn_deg": 15.0,
+        "run.max_steps": 50,
+        "run.limit": 20,
+    },
+    # VLN-CE's standard evaluation: every episode, 500 steps, HFOV 90.
+    "vlnce": {
+        "spec.hfov_deg": 90.0,
+        "spec.forward_step_m": 0.25,
+        "spec.turn_deg": 15.0,
+        "run.max_steps": 500,
+        "run.limit": 0,
+    },
+}
+
+
+def valid_keys(cfg: Any = None) -> list[str]:
+    """Every dotted key that ``--set`` accepts, in declaration order."""
+    return [key for key, _ in _leaves(cfg if cfg is not None else Config(), "")]
+
+
+def _leaves(obj: Any, prefix: str) -> list[tuple[str, Any]]:
+    out: list[tuple[str, Any]] = []
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        key = f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(value):
+            out.extend(_leaves(value, key + "."))
+        else:
+            out.append((key, value))
+    return out
+
+
+def to_dict(cfg: Any) -> dict[str, Any]:
+    """Nested plain-JSON dict of a config (enums as their values)."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(cfg):
+        value = getattr(cfg, f.name)
+        if dataclasses.is_dataclass(value):
+            out[f.name] = to_dict(value)
+        elif isinstance(value, Action):
+            out[f.name] = value.value
+        else:
+            out[f.name] = value
+    return out
+
+
+def flatten(nested: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    """``{"a": {"b": 1}}`` -> ``{"a.b": 1}``."""
+    out: dict[str, Any] = {}
+    for key, value in nested.items():
+        if isinstance(value, Mapping):
+            out.update(flatten(value, f"{prefix}{key}."))
+        else:
+            out[f"{prefix}{key}"] = value
+    return out
+
+
+def from_dict(nested: Mapping[str, Any], *, source: str = "config") -> Config:
+    """Build a ``Config`` from nested values (as in a config file or a run's config.json)."""
+    return apply_overrides(Config(), flatten(nested), source=source)
+
+
+def apply_overrides(cfg: Config, overrides: Mapping[str, Any], *, source: str = "--set") -> Config:
+    """A copy of ``cfg`` with dotted keys replaced; string values are parsed by the field's type."""
+    keys = valid_keys(cfg)
+    for key, raw in overrides.items():
+        if key not in keys:
+            raise ConfigError(f"{source}: unknown key '{key}'. Valid keys: {', '.join(keys)}")
+        cfg = _replace_path(cfg, key.split("."), raw, key, source)
+    return cfg
+
+
+def _replace_path(obj: Any, parts: list[str], raw: Any, key: str, source: str) -> Any:
+    name = parts[0]
+    if len(parts) > 1:
+        return dataclasses.replace(obj, **{name: _replace_path(getattr(obj, name), parts[1:], raw, key, source)})
+    hint = typing.get_type_hints(type(obj))[name]
+    return dataclasses.replace(obj, **{name: _coerce(raw, hint, key, source)})
+
+
+def _coerce(raw: Any, hint: Any, key: str, source: str) -> Any:
+    origin = typing.get_origin(hint)
+    if origin is Literal:
+        choices = typing.get_args(hint)
+        if raw in choices:
+            return raw
+        raise ConfigError(f"{source}: '{key}' must be one of {', '.join(map(str, choices))}; got {raw!r}")
+    if origin in (typing.Union, types.UnionType):
+        args = [a for a in typing.get_args(hint) if a is not type(None)]
+        if raw is None or (isinstance(raw, str) and raw.lower() in ("none", "null", "")):
+            return None
+        return _coerce(raw, args[0], key, source)
+    if isinstance(hint, type) and issubclass(hint, Action):
+        try:
+            return Action(str(raw).lower())
+        except ValueError:
+            names = ", ".join(a.value for a in Action)
+            raise ConfigError(f"{source}: '{key}' must be one of {names}; got {raw!r}") from None
+    if hint is bool:
+        if isinstance(raw, bool):
+            return raw
+        if isinstance(raw, str) and raw.lower() in ("1", "true", "yes", "on"):
+            return True
+        if isinstance(raw, str) and raw.lower() in ("0", "false", "no", "off"):
+            return False
+        raise ConfigError(f"{source}: '{key}' must be true or false; got {raw!r}")
+    if hint is int:
+        if isinstance(raw, bool):
+            raise ConfigError(f"{source}: '{key}' must be an integer; got {raw!r}")
+        try:
+            value = int(raw) if not isinstance(raw, float) or raw.is_integer() else None
+        except (TypeError, ValueError):
+            value = None
+        if value is None:
+            raise ConfigError(f"{source}: '{key}' must be an integer; got {raw!r}")
+        return value
+    if hint is float:
+        try:
+            value = float(raw)
+        except (TypeError, ValueError):
+            raise ConfigError(f"{source}: '{key}' must be a number; got {raw!r}") from None
+        if isinstance(raw, bool) or not math.isfinite(value):
+            raise ConfigError(f"{source}: '{key}' must be a finite number; got {raw!r}")
+        return value
+    if hint is str:
+        if not isinstance(raw, str):
+            raise ConfigError(f"{source}: '{key}' must be a string; got {raw!r}")
+        return raw
+    raise ConfigError(f"{source}: '{key}' has a type plugnav cannot parse ({hint!r})")
+
+
+def load_config_file(path: str | Path) -> dict[str, Any]:
+    """Flat dotted overrides from a TOML or JSON file."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read config file ({exc.strerror})") from None
+    try:
+        if path.suffix == ".json":
+            data = json.loads(text)
+        else:
+            import tomllib
+
+            data = tomllib.loads(text)
+    except ValueError as exc:
+        raise ConfigError(f"{path}: not valid {'JSON' if path.suffix == '.json' else 'TOML'}: {exc}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a table of sections (spec, sim, agent, vlm, run)")
+    return flatten(data)
+
+
+def parse_set_args(items: list[str]) -> dict[str, str]:
+    """``["a.b=c", ...]`` -> ``{"a.b": "c"}``."""
+    out: dict[str, str] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--set expects key=value (for example run.max_steps=50); got {item!r}")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def build_config(
+    *,
+    preset: str | None = None,
+    config_file: str | Path | None = None,
+    overrides: Mapping[str, Any] | None = None,
+) -> Config:
+    """Defaults, then the preset, then the file, then explicit overrides (later wins)."""
+    cfg = Config()
+    if preset:
+        if preset not in PRESETS:
+            raise ConfigError(f"--preset: unknown preset '{preset}'. Known: {', '.join(PRESETS)}")
+        cfg = apply_overrides(cfg, PRESETS[preset], source=f"preset {preset}")
+    if config_file:
+        cfg = apply_overrides(cfg, load_config_file(config_file), source=str(config_file))
+    if overrides:
+        cfg = apply_overrides(cfg, overrides)
+    return cfg
+
+
+def diff_configs(a: Mapping[str, Any], b: Mapping[str, Any]) -> list[str]:
+    """Dotted keys whose values differ between two nested config dicts."""
+    fa, fb = flatten(a), flatten(b)
+    return sorted(k for k in set(fa) | set(fb) if fa.get(k) != fb.get(k))

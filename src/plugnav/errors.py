@@ -1,0 +1,19 @@
+"""plugnav's exceptions. The CLI turns any ``PlugnavError`` into a one-line message and exit status 2."""
+
+from __future__ import annotations
+
+
+class PlugnavError(Exception):
+    """Base of every error plugnav raises on purpose; its message is meant for the user."""
+
+
+class ConfigError(PlugnavError):
+    """A configuration file, preset or ``--set`` override is invalid."""
+
+
+class EpisodeFormatError(PlugnavError):
+    """An episode file does not follow the R2R VLN-CE format."""
+
+
+class MissingDependency(PlugnavError):
+    """An optional dependency (an extra, a system package) is not installed."""
