@@ -1,0 +1,145 @@
+"""Baseline agents: zero movement, random, always-forward, and the shortest-path oracle.
+
+They need no model. ``zero`` is the seed paper's "Zero movement" row; ``oracle`` is an upper
+bound and a check of the simulator and the metrics (it must reach SR >= 95 % on the embedded
+houses).
+"""
+
+from __future__ import annotations
+
+import math
+import random
+
+from plugnav.core import MOVING_ACTIONS, Action, AgentSpec, Decision, Episode, Observation, Point, Simulator, wrap_angle
+
+WALK_TOLERANCE = 0.75
+"""While walking, the oracle turns once its bearing error exceeds this many turn angles."""
+
+
+class ZeroAgent:
+    """Stops at once."""
+
+    def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
+        del episode, spec, max_steps  # nothing to remember
+
+    def act(self, observation: Observation) -> Decision:
+        return Decision(Action.STOP)
+
+
+class ForwardAgent:
+    """Always walks forward (the runner ends the episode at the step limit)."""
+
+    def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
+        del episode, spec, max_steps
+
+    def act(self, observation: Observation) -> Decision:
+        return Decision(Action.MOVE_FORWARD)
+
+
+class RandomAgent:
+    """Stops with probability ``stop_prob`` at each step, else moves uniformly at random.
+
+    The generator is reseeded from ``(seed, episode_id)`` at every reset, so an episode's actions
+    do not depend on which episodes ran before it, nor on batching or resuming.
+    """
+
+    def __init__(self, seed: int = 0, stop_prob: float = 0.02) -> None:
+        if not 0.0 <= stop_prob <= 1.0:
+            raise ValueError(f"stop_prob must be within [0, 1]; got {stop_prob}")
+        self.seed = seed
+        self.stop_prob = stop_prob
+        self._rng = random.Random(seed)
+
+    def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
+        # A str seed is hashed with SHA-512 by `random`, so this is stable across processes and runs.
+        self._rng = random.Random(f"{self.seed}:{episode.episode_id}")
+
+    def act(self, observation: Observation) -> Decision:
+        if self._rng.random() < self.stop_prob:
+            return Decision(Action.STOP)
+        return Decision(self._rng.choice(MOVING_ACTIONS))
+
+
+class OracleAgent:
+    """Follows the simulator's shortest path with the four actions; stops within ``stop_m`` of the goal.
+
+    Re-plans from the current position at every step (so drift and blocked moves are corrected)
+    and aims at the first waypoint farther than half a forward step. Turning on the spot goes on
+    while the bearing error exceeds half a turn; once walking, it turns again only when the error
+    exceeds ``WALK_TOLERANCE`` turns. That band keeps it from zig-zagging when the bearing lies
+    between two reachable headings. It never undoes its previous turn unless the error exceeds a
+    whole turn, and after a blocked forward step it turns and aims further along the path.
+
+    Args:
+        simulator: the episode's simulator; only ``geodesic_distance`` and ``shortest_path`` are used.
+        stop_m: stop once the geodesic distance to the goal is at most this (metres).
+    """
+
+    def __init__(self, simulator: Simulator, stop_m: float = 0.5) -> None:
+        self.simulator = simulator
+        self.stop_m = stop_m
+        self._goal: Point = (0.0, 0.0, 0.0)
+        self._spec = AgentSpec()
+        self._last_action: Action | None = None
+        self._last_position: Point | None = None
+        self._blocked = 0  # consecutive forward steps that did not move the agent
+
+    def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
+        self._goal = episode.goal_position
+        self._spec = spec
+        self._last_action = None
+        self._last_position = None
+        self._blocked = 0
+
+    def act(self, observation: Observation) -> Decision:
+        decision = self._decide(observation)
+        self._last_action = decision.action
+        self._last_position = observation.position
+        return decision
+
+    def _decide(self, observation: Observation) -> Decision:
+        position = observation.position
+        distance = self.simulator.geodesic_distance(position, self._goal)
+        if not math.isfinite(distance):
+            return Decision(Action.STOP, reflection="the goal is unreachable from here")
+        if distance <= self.stop_m:
+            return Decision(Action.STOP, reflection=f"{distance:.2f} m from the goal")
+        self._update_blocked(observation)
+        target = self._target(self.simulator.shortest_path(position, self._goal), position)
+        if target is None:
+            return Decision(Action.STOP, reflection="no path to the goal")
+        bearing = math.atan2(-(target[0] - position[0]), -(target[2] - position[2]))  # yaw that faces the target
+        error = wrap_angle(bearing - observation.heading_rad)
+        turn = math.radians(self._spec.turn_deg)
+        wanted = Action.TURN_LEFT if error >= 0 else Action.TURN_RIGHT  # a left turn adds to the yaw
+        tolerance = turn * (WALK_TOLERANCE if self._last_action == Action.MOVE_FORWARD else 0.5)
+        if abs(error) > tolerance and not (_undoes(wanted, self._last_action) and abs(error) <= turn):
+            return Decision(wanted, reflection=f"bearing error {math.degrees(error):.1f} deg")
+        if self._blocked and self._last_action == Action.MOVE_FORWARD:
+            return Decision(wanted, reflection="blocked; turning")
+        return Decision(Action.MOVE_FORWARD, reflection=f"{distance:.2f} m to go")
+
+    def _update_blocked(self, observation: Observation) -> None:
+        if self._last_action != Action.MOVE_FORWARD or self._last_position is None:
+            return
+        moved = _flat_distance(observation.position, self._last_position) > 1e-6
+        self._blocked = 0 if moved and not observation.collided else self._blocked + 1
+
+    def _target(self, path: list[Point], position: Point) -> Point | None:
+        """The first waypoint farther than half a forward step; further ahead after blocked steps."""
+        if not path:
+            return None
+        near = self._spec.forward_step_m / 2
+        for index, waypoint in enumerate(path):
+            if _flat_distance(waypoint, position) > near:
+                return path[min(index + self._blocked, len(path) - 1)]
+        return path[-1]
+
+
+def _undoes(action: Action, previous: Action | None) -> bool:
+    return {action, previous} == {Action.TURN_LEFT, Action.TURN_RIGHT}
+
+
+def _flat_distance(a: Point, b: Point) -> float:
+    """Distance in the floor plane (x, z), metres."""
+    return math.hypot(a[0] - b[0], a[2] - b[2])

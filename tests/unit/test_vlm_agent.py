@@ -1,0 +1,235 @@
+"""VLMAgent with a scripted fake model: prompts, retries, fallback, sums, frames, batching."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import pytest
+
+from plugnav.agent import make_agent
+from plugnav.agent.parsing import reply_schema
+from plugnav.agent.vlm_agent import ModelRequest, VLMAgent, decide_batch
+from plugnav.config import AgentConfig
+from plugnav.core import Action, AgentSpec, Completion, Episode, ImagePart, Message, Observation, VideoPart
+from plugnav.errors import ConfigError
+
+EPISODE = Episode("ep1", "house/1", "Walk to the kitchen.", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), (3.0, 0.0, 0.0))
+SPEC = AgentSpec()
+
+
+@dataclass
+class Call:
+    batch: list[list[Message]]
+    max_new_tokens: int
+    temperature: float
+    json_schema: dict | None
+
+
+@dataclass
+class ScriptedModel:
+    """Answers each conversation with the next scripted reply; records every call."""
+
+    replies: list[str]
+    latency_s: float = 0.5
+    prompt_tokens: int | None = 100
+    completion_tokens: int | None = 10
+    calls: list[Call] = field(default_factory=list)
+
+    def generate(
+        self,
+        batch: Sequence[Sequence[Message]],
+        *,
+        max_new_tokens: int,
+        temperature: float,
+        json_schema: dict | None = None,
+    ) -> list[Completion]:
+        self.calls.append(Call([list(c) for c in batch], max_new_tokens, temperature, json_schema))
+        return [
+            Completion(self.replies.pop(0), self.latency_s, self.prompt_tokens, self.completion_tokens) for _ in batch
+        ]
+
+
+class FailingModel:
+    def generate(
+        self,
+        batch: Sequence[Sequence[Message]],
+        *,
+        max_new_tokens: int,
+        temperature: float,
+        json_schema: dict | None = None,
+    ) -> list[Completion]:
+        raise ConnectionError("server down")
+
+
+def _obs(value: int) -> Observation:
+    return Observation(rgb=np.full((4, 4, 3), value, np.uint8), position=(0.0, 0.0, 0.0), heading_rad=0.0)
+
+
+def _reply(action: str, reflection: str = "ok") -> str:
+    return f'{{"action": "{action}", "reflection": "{reflection}"}}'
+
+
+def _agent(model: ScriptedModel, visual_input: str = "video", **overrides: object) -> VLMAgent:
+    agent = VLMAgent(model, AgentConfig(**overrides), visual_input=visual_input)  # type: ignore[arg-type]
+    agent.reset(EPISODE, SPEC, max_steps=20)
+    return agent
+
+
+def _text(messages: Sequence[Message]) -> str:
+    return "\n".join(p for m in messages for p in m.content if isinstance(p, str))
+
+
+def test_a_good_reply_becomes_the_decision_with_its_records() -> None:
+    model = ScriptedModel([_reply("move_forward", "I see a door")])
+    decision = _agent(model).act(_obs(0))
+    assert decision.action is Action.MOVE_FORWARD
+    assert decision.reflection == "I see a door"
+    assert decision.raw_text == _reply("move_forward", "I see a door")
+    assert decision.parse_error is None and decision.retries == 0
+    assert (decision.prompt_tokens, decision.completion_tokens, decision.latency_s) == (100, 10, 0.5)
+    assert len(model.calls) == 1 and len(model.calls[0].batch) == 1
+
+
+def test_history_window_is_honoured_in_the_prompt() -> None:
+    model = ScriptedModel([_reply("turn_left", f"reflection number {i}") for i in range(6)])
+    agent = _agent(model, history_window=2)
+    for i in range(6):
+        agent.act(_obs(i))
+    last_prompt = _text(model.calls[-1].batch[0])
+    assert "step 4: turn_left" in last_prompt and "step 5: turn_left" in last_prompt
+    assert "step 3:" not in last_prompt
+    assert 'Last time you concluded: "reflection number 4"' in last_prompt
+    assert "This is step 6 of at most 20 (15 steps left" in last_prompt
+
+
+def test_reset_clears_history_and_frames() -> None:
+    model = ScriptedModel([_reply("turn_left", "first episode")] * 3)
+    agent = _agent(model)
+    agent.act(_obs(1))
+    agent.act(_obs(2))
+    agent.reset(EPISODE, SPEC, max_steps=20)
+    agent.act(_obs(3))
+    prompt = model.calls[-1].batch[0]
+    assert "first episode" not in _text(prompt)
+    assert "start of the episode" in _text(prompt)
+    video = next(p for p in prompt[1].content if isinstance(p, VideoPart))
+    assert [int(f[0, 0, 0]) for f in video.frames] == [3]
+
+
+def test_retry_states_the_error_then_succeeds() -> None:
+    model = ScriptedModel(["I think I should go left", _reply("turn_right", "fixed")])
+    decision = _agent(model).act(_obs(0))
+    assert decision.action is Action.TURN_RIGHT and decision.parse_error is None and decision.retries == 1
+    retry = model.calls[1].batch[0]
+    assert [m.role for m in retry] == ["system", "user", "assistant", "user"]
+    assert retry[2].content == ("I think I should go left",)
+    assert "not a JSON object" in retry[3].content[0]
+    assert (decision.prompt_tokens, decision.completion_tokens, decision.latency_s) == (200, 20, 1.0)
+
+
+def test_retries_exhausted_falls_back_and_records_the_error() -> None:
+    model = ScriptedModel(["garbage 1", "garbage 2", "garbage 3"])
+    agent = _agent(model, parse_retries=2, fallback_action=Action.TURN_RIGHT)
+    decision = agent.act(_obs(0))
+    assert decision.action is Action.TURN_RIGHT
+    assert decision.retries == 2 and decision.parse_error is not None and decision.raw_text == "garbage 3"
+    assert len(model.calls) == 3 and len(model.calls[2].batch[0]) == 6  # two bad replies and two re-asks
+    assert decision.latency_s == pytest.approx(1.5) and decision.prompt_tokens == 300
+    last = agent.history.last()
+    assert last is not None and last.action is Action.TURN_RIGHT and last.reflection == ""
+
+
+def test_no_retry_when_parse_retries_is_zero() -> None:
+    model = ScriptedModel(["garbage"])
+    decision = _agent(model, parse_retries=0).act(_obs(0))
+    assert decision.action is Action.TURN_LEFT and decision.retries == 0 and len(model.calls) == 1
+
+
+def test_token_counts_missing_stay_none() -> None:
+    model = ScriptedModel([_reply("stop")], prompt_tokens=None, completion_tokens=None)
+    decision = _agent(model).act(_obs(0))
+    assert decision.prompt_tokens is None and decision.completion_tokens is None
+
+
+@pytest.mark.parametrize(
+    ("k", "expected"), [(1, [[0], [1], [2]]), (2, [[0], [0, 1], [1, 2]]), (3, [[0], [0, 1], [0, 1, 2]])]
+)
+def test_last_k_frames_oldest_first(k: int, expected: list[list[int]]) -> None:
+    model = ScriptedModel([_reply("move_forward")] * 3)
+    agent = _agent(model, frames=k)
+    for i in range(3):
+        agent.act(_obs(i))
+    for call, want in zip(model.calls, expected, strict=True):
+        video = next(p for p in call.batch[0][1].content if isinstance(p, VideoPart))
+        assert [int(f[0, 0, 0]) for f in video.frames] == want
+
+
+def test_images_mode_sends_one_image_part_per_frame() -> None:
+    model = ScriptedModel([_reply("move_forward")] * 2)
+    agent = _agent(model, visual_input="images")
+    agent.act(_obs(5))
+    agent.act(_obs(6))
+    images = [p for p in model.calls[1].batch[0][1].content if isinstance(p, ImagePart)]
+    assert [int(p.image[0, 0, 0]) for p in images] == [5, 6]
+
+
+def test_json_schema_only_with_structured_output() -> None:
+    on = ScriptedModel([_reply("stop")])
+    _agent(on, structured_output=True, reflection_max_chars=77, max_new_tokens=64, temperature=0.3).act(_obs(0))
+    assert on.calls[0].json_schema == reply_schema(77)
+    assert (on.calls[0].max_new_tokens, on.calls[0].temperature) == (64, 0.3)
+    off = ScriptedModel([_reply("stop")])
+    _agent(off, structured_output=False).act(_obs(0))
+    assert off.calls[0].json_schema is None
+
+
+def test_model_errors_propagate() -> None:
+    agent = VLMAgent(FailingModel(), AgentConfig(), visual_input="video")
+    agent.reset(EPISODE, SPEC, max_steps=5)
+    with pytest.raises(ConnectionError):
+        agent.act(_obs(0))
+
+
+def test_decide_batch_makes_one_call_per_round() -> None:
+    # Agent 0 answers well; agent 1 needs one re-ask: round 1 has both prompts, round 2 only agent 1's.
+    model = ScriptedModel([_reply("move_forward", "a"), "nonsense", _reply("stop", "b")])
+    agents = [_agent(model), _agent(model)]
+    decisions = decide_batch(model, agents, [_obs(0), _obs(1)])
+    assert [d.action for d in decisions] == [Action.MOVE_FORWARD, Action.STOP]
+    assert [len(c.batch) for c in model.calls] == [2, 1]
+    assert [d.retries for d in decisions] == [0, 1]
+
+
+def test_prepare_and_consume_compose_to_act() -> None:
+    model = ScriptedModel([])
+    agent = _agent(model)
+    request = agent.prepare(_obs(0))
+    assert isinstance(request, ModelRequest) and [m.role for m in request.messages] == ["system", "user"]
+    again = agent.consume(Completion("???", 0.1))
+    assert isinstance(again, ModelRequest) and len(again.messages) == 4
+    decision = agent.consume(Completion(_reply("turn_left"), 0.1))
+    assert not isinstance(decision, ModelRequest) and decision.action is Action.TURN_LEFT
+
+
+def test_act_before_reset_is_an_error() -> None:
+    agent = VLMAgent(ScriptedModel([]), AgentConfig(), visual_input="video")
+    with pytest.raises(RuntimeError, match="reset"):
+        agent.act(_obs(0))
+
+
+@pytest.mark.parametrize(
+    ("overrides", "visual_input", "message"),
+    [({}, "auto", "resolve 'auto'"), ({"frames": 0}, "video", "frames"), ({"prompt": "nope"}, "video", "variant")],
+)
+def test_bad_settings_fail_at_construction(overrides: dict, visual_input: str, message: str) -> None:
+    with pytest.raises(ConfigError, match=message):
+        VLMAgent(ScriptedModel([]), AgentConfig(**overrides), visual_input=visual_input)
+
+
+def test_make_agent_builds_the_vlm_agent_and_needs_a_model() -> None:
+    agent = make_agent(AgentConfig(kind="vlm"), model=ScriptedModel([]), simulator=None, visual_input="images")
+    assert isinstance(agent, VLMAgent) and agent.visual_input == "images"
+    with pytest.raises(ConfigError, match="needs a vision-language model"):
+        make_agent(AgentConfig(kind="vlm"), model=None, simulator=None, visual_input="video")
