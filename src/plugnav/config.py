@@ -29,6 +29,10 @@ class SimConfig:
     scenes_dir: str = "data/scene_datasets"  # Habitat: folder that scene_id paths are relative to
     gpu_device_id: int = 0  # Habitat: CUDA/EGL device used for rendering
     habitat_lab_config: str = "benchmark/nav/vln_r2r.yaml"  # habitat-lab cross-check: task config path
+    # Habitat: habitat-sim's scene_dataset_config_file; "default" suits MP3D .glb scenes as VLN-CE uses them.
+    scene_dataset: str = "default"
+    # habitat-lab cross-check: its Success measure's radius; VLN-CE and the paper use 3.0, habitat-lab's default is 0.2.
+    habitat_lab_success_distance: float = 3.0
 
 
 @dataclass(frozen=True)
@@ -64,6 +68,12 @@ class VLMConfig:
     max_retries: int = 3  # on connection errors, 429 and 5xx, with exponential backoff and jitter
     concurrency: int = 8  # OpenAI backend: concurrent requests per batch
     jpeg_quality: int = 90  # OpenAI backend: frames are sent as JPEG data URLs
+    top_p: float = 1.0  # nucleus sampling, used only when temperature > 0 (1.0 = off)
+    repetition_penalty: float = 1.0  # transformers backend; set explicitly (the 7B's generation_config has 1.05)
+    retry_backoff_s: float = 1.0  # OpenAI backend: first retry wait; doubles each try, plus up to as much jitter
+    # OpenAI backend: how a JSON schema is sent: OpenAI's response_format, vLLM's extra_body structured_outputs,
+    # or not at all. A server that rejects it (400/422) is asked again without it, with one warning.
+    structured_output_style: Literal["response_format", "vllm", "none"] = "response_format"
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import Enum
-from typing import Literal, Protocol
+from typing import Literal, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -117,6 +117,15 @@ class Simulator(Protocol):
         ...
 
     def close(self) -> None: ...
+
+
+@runtime_checkable
+class ReportsBackendMetrics(Protocol):
+    """A simulator that also scores episodes itself (habitat-lab), so runs can show both side by side."""
+
+    def backend_metrics(self, *, stopped: bool) -> dict[str, float]:
+        """The backend's own measures of the episode just run (e.g. distance_to_goal, success, spl)."""
+        ...
 
 
 @dataclass(frozen=True, eq=False)
