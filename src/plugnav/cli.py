@@ -9,9 +9,13 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from plugnav import __version__
 from plugnav.errors import PlugnavError
+
+if TYPE_CHECKING:
+    from plugnav.core import Episode
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -38,6 +42,10 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"plugnav {__version__}")
     sub = parser.add_subparsers(title="commands", metavar="COMMAND")
     _add_episodes(sub)
+    _add_vlm(sub)
+    _add_scenes(sub)
+    _add_evaluation(sub)
+    _add_merge(sub)
     return parser
 
 
@@ -51,6 +59,24 @@ def _add_episodes(sub: argparse._SubParsersAction) -> None:
     info.add_argument("file", help="an R2R VLN-CE episode file (.json or .json.gz)")
     info.add_argument("--gt", default=None, help="the split's *_gt.json.gz (default: none)")
     info.set_defaults(handler=_cmd_episodes_info)
+    build = cmds.add_parser("build", help="write an embedded split (procedural houses) as an R2R VLN-CE file")
+    build.add_argument("--split", choices=("train", "val_seen", "val_unseen"), default="val_unseen", help="which split")
+    build.add_argument("--count", type=int, default=None, help="episodes to write (default: the split's default)")
+    build.add_argument("--seed", type=int, default=0, help="episode sampling seed (default: 0)")
+    build.add_argument("--out", required=True, help="episode file to write (.json or .json.gz)")
+    build.add_argument("--no-gt", action="store_true", help="do not write the *_gt file with the dense paths")
+    build.set_defaults(handler=_cmd_episodes_build)
+
+
+def _cmd_episodes_build(args: argparse.Namespace) -> int:
+    from plugnav.data.r2r import default_gt_path, save_episodes
+    from plugnav.sim.house.episodes import DEFAULT_COUNTS, make_episodes
+
+    count = DEFAULT_COUNTS[args.split] if args.count is None else args.count
+    gt_path = None if args.no_gt else default_gt_path(args.out)
+    save_episodes(make_episodes(args.split, count, seed=args.seed), args.out, gt_path=gt_path)
+    print(f"wrote {count} {args.split} episodes to {args.out}" + (f" (dense paths: {gt_path})" if gt_path else ""))
+    return 0
 
 
 def _cmd_episodes_info(args: argparse.Namespace) -> int:
@@ -58,6 +84,245 @@ def _cmd_episodes_info(args: argparse.Namespace) -> int:
 
     episodes = load_episodes(args.file, gt_path=args.gt)
     print(format_summary(args.file, summarize_episodes(episodes)))
+    return 0
+
+
+# --- scenes ---------------------------------------------------------------------------------------
+
+
+def _add_scenes(sub: argparse._SubParsersAction) -> None:
+    group = sub.add_parser("scenes", help="pictures of the embedded houses: maps and first frames")
+    cmds = group.add_subparsers(title="scenes commands", metavar="COMMAND")
+    ref_help = "a scene id (house/12) or an episode: SOURCE#EPISODE_ID, e.g. embedded:val_unseen#3 or FILE.json.gz#3"
+    show = cmds.add_parser("show", help="draw a house top-down, with an episode's start, goal and reference path")
+    show.add_argument("target", metavar="SCENE_OR_EPISODE", help=ref_help)
+    show.add_argument("--out", required=True, help="PNG file to write")
+    show.add_argument("--size", type=int, default=768, help="length of the map's longer side in pixels")
+    show.set_defaults(handler=_cmd_scenes_show)
+    view = cmds.add_parser("view", help="save the RGB frame an episode's agent sees at its start")
+    view.add_argument("target", metavar="EPISODE", help="SOURCE#EPISODE_ID, e.g. embedded:val_unseen#3")
+    view.add_argument("--out", required=True, help="PNG file to write")
+    view.add_argument("--width", type=int, default=256, help="frame width in pixels")
+    view.add_argument("--height", type=int, default=256, help="frame height in pixels")
+    view.add_argument("--hfov", type=float, default=90.0, help="horizontal field of view in degrees")
+    view.set_defaults(handler=_cmd_scenes_view)
+
+
+def _scene_or_episode(target: str) -> str | Episode:
+    """``SOURCE#ID`` -> that episode of the source; anything else is a scene id."""
+    from plugnav.errors import ConfigError
+    from plugnav.eval.sources import load_episode_source
+
+    source, sep, episode_id = target.rpartition("#")
+    if not sep:
+        return target
+    for episode in load_episode_source(source):
+        if episode.episode_id == episode_id:
+            return episode
+    raise ConfigError(f"{source}: no episode with episode_id '{episode_id}'")
+
+
+def _cmd_scenes_show(args: argparse.Namespace) -> int:
+    from plugnav.sim.house.pictures import scene_map
+
+    scene_map(_scene_or_episode(args.target), size=args.size).save(args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _cmd_scenes_view(args: argparse.Namespace) -> int:
+    from plugnav.core import AgentSpec, Episode
+    from plugnav.errors import ConfigError
+    from plugnav.sim.house.pictures import first_frame
+
+    episode = _scene_or_episode(args.target)
+    if not isinstance(episode, Episode):
+        raise ConfigError(f"scenes view needs an episode (SOURCE#EPISODE_ID), got the scene id '{args.target}'")
+    first_frame(episode, AgentSpec(width=args.width, height=args.height, hfov_deg=args.hfov)).save(args.out)
+    print(f"wrote {args.out}")
+    return 0
+
+
+# --- vlm ------------------------------------------------------------------------------------------
+
+
+def _add_vlm(sub: argparse._SubParsersAction) -> None:
+    group = sub.add_parser("vlm", help="check a vision-language model backend; build the tiny offline checkpoint")
+    cmds = group.add_subparsers(title="vlm commands", metavar="COMMAND")
+    tiny = cmds.add_parser("make-tiny", help="write a tiny random Qwen2.5-VL checkpoint (a pipeline check, no skill)")
+    tiny.add_argument("--out", required=True, help="folder to write the checkpoint to")
+    tiny.add_argument("--seed", type=int, default=0, help="weight initialisation seed (default: 0)")
+    tiny.set_defaults(handler=_cmd_vlm_make_tiny)
+    check = cmds.add_parser("check", help="send one two-frame navigation request; print reply, tokens, latency")
+    check.add_argument("--vlm", choices=("hf", "openai"), default=None, help="backend (default: vlm.backend)")
+    check.add_argument("--model", default=None, help="hub id, local folder, or the server's model name")
+    check.add_argument("--base-url", default=None, help="OpenAI-compatible endpoint(s), comma-separated")
+    check.add_argument("--image", action="append", default=[], help="a frame file; give it twice (default: synthetic)")
+    check.add_argument("--visual-input", choices=("auto", "video", "images"), default="auto", help="how frames go")
+    check.add_argument("--no-structured", action="store_true", help="do not send the reply JSON schema")
+    check.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (vlm.*)")
+    check.set_defaults(handler=_cmd_vlm_check)
+
+
+def _cmd_vlm_make_tiny(args: argparse.Namespace) -> int:
+    from plugnav.vlm.tiny import make_tiny_checkpoint
+
+    print(make_tiny_checkpoint(args.out, seed=args.seed))
+    return 0
+
+
+def _cmd_vlm_check(args: argparse.Namespace) -> int:
+    from plugnav.agent.parsing import parse_reply
+    from plugnav.config import build_config, parse_set_args
+    from plugnav.errors import ConfigError
+    from plugnav.vlm.check import check_vlm, format_check, load_frame
+
+    flags = {"vlm.backend": args.vlm, "vlm.model": args.model, "vlm.base_url": args.base_url}
+    cfg = build_config(overrides={**parse_set_args(args.set), **{k: v for k, v in flags.items() if v is not None}})
+    if args.image and len(args.image) != 2:
+        raise ConfigError(f"--image: give exactly two frames (before the last action, now); got {len(args.image)}")
+    frames = (load_frame(args.image[0]), load_frame(args.image[1])) if args.image else None
+    result = check_vlm(cfg.vlm, frames=frames, visual_input=args.visual_input, structured=not args.no_structured)
+    print(format_check(result))
+    decision = parse_reply(result.text, fallback=cfg.agent.fallback_action)
+    print(
+        f"parsed:      {decision.action.value}"
+        + (f" (fallback: {decision.parse_error})" if decision.parse_error else "")
+    )
+    return 0
+
+
+# --- eval, report, compare, demo ------------------------------------------------------------------
+
+
+def _add_evaluation(sub: argparse._SubParsersAction) -> None:
+    from plugnav.config import AgentConfig, RunConfig, VLMConfig
+
+    run, agent, vlm = RunConfig(), AgentConfig(), VLMConfig()
+    ev = sub.add_parser(
+        "eval",
+        help="evaluate an agent on R2R VLN-CE episodes into a run folder (resumable)",
+        description="Flags override the configuration: defaults < --preset < --config < --set < flags.",
+    )
+    ev.add_argument("--episodes", help=f"an R2R VLN-CE file or embedded:SPLIT[:COUNT] (default: {run.episodes})")
+    ev.add_argument(
+        "--agent", choices=("vlm", "zero", "random", "forward", "oracle"), help=f"who acts (default: {agent.kind})"
+    )
+    ev.add_argument("--vlm", choices=("hf", "openai"), help=f"VLM backend (default: {vlm.backend})")
+    ev.add_argument("--model", help=f"hub id, local folder or the server's model name (default: {vlm.model})")
+    ev.add_argument("--base-url", help=f"OpenAI-compatible endpoint(s), comma-separated (default: {vlm.base_url})")
+    ev.add_argument("--limit", type=int, help="evaluate the first N episodes; 0 = all (default: 0; paper: 20)")
+    ev.add_argument("--max-steps", type=int, help=f"step limit per episode (default: {run.max_steps}; paper: 50)")
+    ev.add_argument("--preset", choices=("paper", "vlnce"), help="the paper's or VLN-CE's protocol (default: none)")
+    ev.add_argument("--config", dest="config_file", help="a TOML or JSON file of config sections (default: none)")
+    ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="any config key, repeatable")
+    ev.add_argument("--batch", type=int, help=f"K episodes in lockstep, one batched model call (default: {run.batch})")
+    ev.add_argument(
+        "--save-frames", choices=("auto", "on", "off"), help="JPEG per step; auto = up to 200 episodes (default: auto)"
+    )
+    ev.add_argument("--shard", metavar="I/N", help="run only shard I of N (contiguous blocks); join with `merge`")
+    ev.add_argument("--executor", choices=("local", "ray"), help=f"where episodes run (default: {run.executor})")
+    ev.add_argument("--ray-address", help="Ray: auto = the `ray start` cluster, or HOST:PORT (default: a private Ray)")
+    ev.add_argument("--workers", type=int, help="Ray: number of actors; 0 = as many as fit (default: 0)")
+    ev.add_argument("--resume", action="store_true", help="continue the run in --out with its saved configuration")
+    ev.add_argument("--label", default="", help="the run's name in tables and reports (default: the folder name)")
+    ev.add_argument("--out", required=True, help="the run folder, e.g. runs/NAME")
+    ev.set_defaults(handler=_cmd_eval)
+
+    rep = sub.add_parser("report", help="(re)write summary.json and report.html of a run from episodes.jsonl")
+    rep.add_argument("run", help="a run folder")
+    rep.set_defaults(handler=_cmd_report)
+
+    cmp = sub.add_parser("compare", help="print one Markdown results table, a row per run")
+    cmp.add_argument("runs", nargs="+", metavar="RUN", help="run folders")
+    cmp.add_argument("--published", action="store_true", help="add peers' published R2R-CE rows (not measured)")
+    cmp.set_defaults(handler=_cmd_compare)
+
+    demo = sub.add_parser("demo", help="the paper's protocol offline: zero, oracle and the tiny VLM on 20 episodes")
+    demo.add_argument("--out", default="runs/demo", help="folder for the runs and reports (default: runs/demo)")
+    demo.set_defaults(handler=_cmd_demo)
+
+
+def _cmd_eval(args: argparse.Namespace) -> int:
+    from plugnav.config import parse_set_args
+    from plugnav.eval.evaluation import resolve_run_config, resume_hint
+    from plugnav.eval.executors import evaluate_with_executor
+    from plugnav.eval.table import compare
+    from plugnav.report.html import write_report
+
+    flags = {
+        "run.episodes": args.episodes,
+        "agent.kind": args.agent,
+        "vlm.backend": args.vlm,
+        "vlm.model": args.model,
+        "vlm.base_url": args.base_url,
+        "run.limit": args.limit,
+        "run.max_steps": args.max_steps,
+        "run.batch": args.batch,
+        "run.save_frames": args.save_frames,
+        "run.shard": args.shard,
+        "run.executor": args.executor,
+        "run.ray_address": args.ray_address,
+        "run.ray_workers": args.workers,
+    }
+    overrides = {**parse_set_args(args.set), **{k: v for k, v in flags.items() if v is not None}}
+    cfg = resolve_run_config(
+        args.out, preset=args.preset, config_file=args.config_file, overrides=overrides, resume=args.resume
+    )
+    try:
+        evaluate_with_executor(cfg, args.out, command=sys.argv, label=args.label)
+    except KeyboardInterrupt:
+        print(f"\nplugnav: interrupted. {resume_hint(args.out)}", file=sys.stderr)
+        return 130
+    print(compare([args.out]))
+    print(f"report: {write_report(args.out)}")
+    return 0
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from plugnav.report.html import write_report
+
+    print(write_report(args.run))
+    return 0
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from plugnav.eval.table import compare
+
+    print(compare(args.runs, published=args.published))
+    return 0
+
+
+def _cmd_demo(args: argparse.Namespace) -> int:
+    from plugnav.report.demo import run_demo
+
+    print(run_demo(args.out))
+    return 0
+
+
+# --- merge ----------------------------------------------------------------------------------------
+
+
+def _add_merge(sub: argparse._SubParsersAction) -> None:
+    merge = sub.add_parser(
+        "merge",
+        help="join the run folders of `eval --shard 1/N ... N/N` into one run folder, summary and report",
+        description="Checks that the shards share one configuration and hold every episode exactly once.",
+    )
+    merge.add_argument("shards", nargs="+", metavar="RUN_SHARD", help="the shards' run folders")
+    merge.add_argument("--out", required=True, help="the merged run folder (must hold no episodes yet)")
+    merge.add_argument("--label", default="", help="the run's name in tables and reports (default: the folder name)")
+    merge.set_defaults(handler=_cmd_merge)
+
+
+def _cmd_merge(args: argparse.Namespace) -> int:
+    from plugnav.eval.merge import merge_runs
+    from plugnav.eval.table import compare
+    from plugnav.report.html import write_report
+
+    merge_runs(args.shards, args.out, command=sys.argv, label=args.label)
+    print(compare([args.out]))
+    print(f"report: {write_report(args.out)}")
     return 0
 
 
