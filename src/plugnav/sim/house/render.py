@@ -1,0 +1,554 @@
+"""MiniWorld rendering of house plans: the only module that imports miniworld or pyglet.
+
+One MiniWorld environment lives per process (``HouseRenderer.shared()``): creating and closing
+environments leaks ~5 MB each, so a new plan is loaded by regenerating the world in ``_gen_world``
+(``env.reset()``), which leaks nothing. The renderer only draws a given pose; motion and collisions
+are plugnav's own (``motion.py`` on the nav grid).
+
+Conventions converted here and nowhere else: MiniWorld's heading ``dir = 0`` faces +x and
+``dir = pi/2`` faces -z, so ``dir = habitat_yaw + pi/2``; positions ``(x, y, z)`` are shared.
+MiniWorld's ``cam_fov_y`` is the vertical field of view; the spec gives the horizontal one.
+
+Importing this module is cheap: pyglet and miniworld are imported on first use, after
+``pyglet.options["headless"] = True``, because rendering through EGL needs that option set before
+pyglet's GL module loads. Processes forked after that cannot render: use ``spawn``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import ctypes.util
+import io
+import math
+import os
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from plugnav.core import AgentSpec, Point
+from plugnav.errors import MissingDependency, PlugnavError
+from plugnav.sim.house.objfile import read_obj
+from plugnav.sim.house.plan import HousePlan, Landmark
+from plugnav.sim.house.visibility import visible_rooms
+
+EGL_PACKAGES = "libegl1 libegl-mesa0 libgl1-mesa-dri libgles2"
+"""Debian packages that provide headless OpenGL (EGL + Mesa's llvmpipe)."""
+
+FRAMEBUFFER_SAMPLES = 4  # MSAA samples per observation frame buffer; Mesa's llvmpipe offers at most 4
+WINDOW_PX = 16  # MiniWorld's human-view frame buffer; unused here, and its default 800x600 costs 34 MB
+Z_NEAR_M = 0.04  # MiniWorld's clipping planes (render_obs' gluPerspective), needed to decode depth
+Z_FAR_M = 100.0
+BALL_KIND = "ball"  # Landmark.kind values that are MiniWorld primitives rather than mesh names
+BOX_KIND = "box"
+
+_miniworld: dict[str, Any] = {}  # the lazily imported modules and the environment class
+_decoder: ThreadPoolExecutor | None = None  # decodes PNGs ahead of their upload (created on first load)
+_decoding: dict[str, Future[np.ndarray]] = {}  # PNG path -> texels being decoded, taken by _load_texture
+
+
+@dataclass(frozen=True)
+class _GLTexture:
+    """What MiniWorld keeps of a texture (``Texture.tex`` and ``ObjMesh.textures`` entries)."""
+
+    id: int
+    target: int
+    width: int
+    height: int
+
+
+def _check_egl() -> None:
+    if ctypes.util.find_library("EGL") is None:
+        raise MissingDependency(
+            "the embedded simulator renders headless through EGL, but libEGL was not found. "
+            f"Install the Debian packages: apt-get install {EGL_PACKAGES}"
+        )
+
+
+def _modules() -> dict[str, Any]:
+    """Import pyglet (headless) and miniworld once, patch texture loading, build the env class."""
+    if _miniworld:
+        return _miniworld
+    _check_egl()
+    try:
+        import pyglet
+
+        pyglet.options["headless"] = True
+        import pyglet.gl as gl
+        from miniworld import entity, miniworld, objmesh, opengl, params
+    except ImportError as exc:
+        raise MissingDependency(
+            f"the embedded simulator could not load MiniWorld/pyglet with EGL ({exc}). "
+            f"Install the Debian packages {EGL_PACKAGES} and reinstall plugnav (miniworld, pyglet<2)."
+        ) from exc
+    # MiniWorld's own loaders are kept for the tests that compare them with ours.
+    original_load = opengl.Texture.__dict__["load"].__func__
+    opengl.Texture.load = classmethod(lambda cls, path: _load_texture(gl, path))
+    original_mesh_init = objmesh.ObjMesh.__init__
+    objmesh.ObjMesh.__init__ = lambda mesh, path: _init_mesh(pyglet, opengl, mesh, path)
+    _miniworld.update(
+        gl=gl,
+        pyglet=pyglet,
+        entity=entity,
+        miniworld=miniworld,
+        objmesh=objmesh,
+        opengl=opengl,
+        params=params,
+        original_texture_load=original_load,
+        original_mesh_init=original_mesh_init,
+    )
+    _miniworld["env_class"] = _make_env_class(miniworld.MiniWorldEnv)
+    _miniworld["static_box"] = _make_static_box_class(entity.Box)
+    return _miniworld
+
+
+def texture_rgb(path: str) -> np.ndarray:
+    """The texels uploaded for a PNG: ``(H, W, 3)`` uint8, bottom row first (OpenGL's order)."""
+    from PIL import Image
+
+    with Image.open(path) as image:
+        flipped = image.convert("RGB").transpose(Image.Transpose.FLIP_TOP_BOTTOM)
+        return np.asarray(flipped, dtype=np.uint8)
+
+
+def _texture_files(plan: HousePlan) -> list[str]:
+    """PNG files that loading ``plan`` will decode, as far as names tell (room textures, mesh skins)."""
+    mods = _modules()
+    opengl, meshes = mods["opengl"], mods["objmesh"].ObjMesh.cache
+    from miniworld.utils import get_file_path
+
+    paths = []
+    for name in sorted({t for r in plan.rooms for t in (r.wall_texture, r.floor_texture, r.ceil_texture)}):
+        registered = opengl.Texture.tex_paths.get(name)
+        paths.append(registered[0] if registered else get_file_path("textures", f"{name}_1", "png"))
+    for kind in sorted({m.kind for m in plan.landmarks}):
+        if get_file_path("meshes", kind, "obj") not in meshes:  # loaded meshes keep their textures
+            paths.append(get_file_path("meshes", kind, "png"))
+    return [p for p in paths if os.path.exists(p) and p not in opengl.Texture.tex_cache]
+
+
+def _start_decoding(plan: HousePlan) -> None:
+    """Decode the plan's textures on worker threads (PIL releases the GIL) while the GL side sets up."""
+    global _decoder
+    if _decoder is None:
+        _decoder = ThreadPoolExecutor(max_workers=os.cpu_count() or 1, thread_name_prefix="plugnav-texture")
+    for path in _texture_files(plan):
+        if path not in _decoding:
+            _decoding[path] = _decoder.submit(texture_rgb, path)
+
+
+def _load_texture(gl: ModuleType, path: str) -> _GLTexture:
+    """MiniWorld's ``Texture.load`` with PIL decoding (pyglet's pure-Python conversion took ~1 s a texture).
+
+    Same GL state as MiniWorld's loader: RGB internal format, mipmaps, trilinear filtering.
+    """
+    pending = _decoding.pop(path, None)
+    texels = np.ascontiguousarray(pending.result() if pending is not None else texture_rgb(path))
+    height, width = texels.shape[:2]
+    tex_id = gl.GLuint(0)
+    gl.glGenTextures(1, ctypes.byref(tex_id))
+    gl.glEnable(gl.GL_TEXTURE_2D)
+    gl.glBindTexture(gl.GL_TEXTURE_2D, tex_id)
+    gl.glPixelStorei(gl.GL_UNPACK_ALIGNMENT, 1)  # rows of width*3 bytes need not be 4-aligned
+    gl.glTexImage2D(
+        gl.GL_TEXTURE_2D,
+        0,
+        gl.GL_RGB,
+        width,
+        height,
+        0,
+        gl.GL_RGB,
+        gl.GL_UNSIGNED_BYTE,
+        texels.ctypes.data_as(ctypes.POINTER(gl.GLubyte)),
+    )
+    gl.glHint(gl.GL_GENERATE_MIPMAP_HINT, gl.GL_NICEST)
+    gl.glGenerateMipmap(gl.GL_TEXTURE_2D)
+    gl.glTexParameteri(gl.GL_TEXTURE_2D, gl.GL_TEXTURE_MAG_FILTER, gl.GL_LINEAR)
+    gl.glTexParameteri(gl.GL_TEXTURE_2D, gl.GL_TEXTURE_MIN_FILTER, gl.GL_LINEAR_MIPMAP_LINEAR)
+    gl.glBindTexture(gl.GL_TEXTURE_2D, 0)
+    return _GLTexture(id=tex_id.value, target=gl.GL_TEXTURE_2D, width=width, height=height)
+
+
+def _init_mesh(pyglet: ModuleType, opengl: ModuleType, mesh: Any, path: str) -> None:
+    """``ObjMesh.__init__`` with the file read by ``objfile.read_obj`` (same arrays, vectorised)."""
+    materials = mesh._load_mtl(path)
+    arrays = read_obj(path, materials)
+    mesh.min_coords, mesh.max_coords = arrays.min_coords, arrays.max_coords
+    mesh.vlists, mesh.textures = [], []
+    for name, start, end in arrays.chunks:
+        mesh.vlists.append(
+            pyglet.graphics.vertex_list(
+                3 * (end - start),
+                ("v3f", arrays.verts[start:end].reshape(-1)),
+                ("t2f", arrays.texcs[start:end].reshape(-1)),
+                ("n3f", arrays.norms[start:end].reshape(-1)),
+                ("c3f", arrays.colors[start:end].reshape(-1)),
+            )
+        )
+        material = materials[name]
+        mesh.textures.append(opengl.Texture.load(material["map_Kd"]) if "map_Kd" in material else None)
+
+
+def miniworld_asset(folder: str, name: str, ext: str) -> str:
+    """Path of a file shipped with MiniWorld (``textures``/``meshes``), imported headless first."""
+    _modules()
+    from miniworld.utils import get_file_path
+
+    return get_file_path(folder, name, ext)
+
+
+def load_mesh_with_miniworld(path: str) -> Any:
+    """A mesh read by MiniWorld's own (slow, per-face Python) ``ObjMesh.__init__``, for comparisons."""
+    HouseRenderer.shared()
+    mods = _modules()
+    mesh = mods["objmesh"].ObjMesh.__new__(mods["objmesh"].ObjMesh)
+    mods["original_mesh_init"](mesh, path)
+    return mesh
+
+
+def load_mesh(path: str) -> Any:
+    """A mesh read the way this module makes MiniWorld read it."""
+    HouseRenderer.shared()
+    return _modules()["objmesh"].ObjMesh(path)
+
+
+def read_texture_rgb(texture: Any) -> np.ndarray:
+    """Level 0 of a loaded GL texture (ours or pyglet's) as ``(H, W, 3)`` uint8, bottom row first."""
+    gl = _modules()["gl"]
+    out = np.zeros((texture.height, texture.width, 3), dtype=np.uint8)
+    gl.glBindTexture(gl.GL_TEXTURE_2D, texture.id)
+    gl.glPixelStorei(gl.GL_PACK_ALIGNMENT, 1)
+    gl.glGetTexImage(
+        gl.GL_TEXTURE_2D, 0, gl.GL_RGB, gl.GL_UNSIGNED_BYTE, out.ctypes.data_as(ctypes.POINTER(gl.GLubyte))
+    )
+    gl.glBindTexture(gl.GL_TEXTURE_2D, 0)
+    return out
+
+
+def load_texture_with_miniworld(path: str) -> Any:
+    """MiniWorld's own (slow, pyglet-decoded) texture loader, kept for comparisons."""
+    HouseRenderer.shared()  # a GL context must exist
+    mods = _modules()
+    return mods["original_texture_load"](mods["opengl"].Texture, path)
+
+
+def load_texture_with_pil(path: str) -> _GLTexture:
+    """The loader this module installs into MiniWorld."""
+    HouseRenderer.shared()
+    return _load_texture(_modules()["gl"], path)
+
+
+def vertical_fov_deg(hfov_deg: float, width: int, height: int) -> float:
+    """Vertical FOV giving ``hfov_deg`` horizontally on a ``width`` x ``height`` image."""
+    half = math.radians(hfov_deg) / 2.0
+    return math.degrees(2.0 * math.atan(math.tan(half) * height / width))
+
+
+def miniworld_dir(habitat_yaw_rad: float) -> float:
+    """MiniWorld's heading for a Habitat yaw (MiniWorld dir 0 faces +x; Habitat yaw 0 faces -z)."""
+    return habitat_yaw_rad + math.pi / 2.0
+
+
+def _register_texture(opengl: ModuleType, name: str) -> None:
+    # Names without the _1.._9 variants (e.g. floor_tiles_white) load only from Texture.tex_paths.
+    from miniworld.utils import get_file_path
+
+    if name in opengl.Texture.tex_paths or os.path.exists(get_file_path("textures", f"{name}_1", "png")):
+        return
+    plain = get_file_path("textures", name, "png")
+    if not os.path.exists(plain):
+        raise PlugnavError(f"house plan: unknown MiniWorld texture {name!r} (no textures/{name}_1.png or {name}.png)")
+    opengl.Texture.tex_paths[name] = [plain]
+
+
+def _landmark_entity(mods: dict[str, Any], landmark: Landmark) -> Any:
+    # Every landmark is static, so it is drawn from the display list compiled at load: MiniWorld
+    # redraws boxes and balls (which agents may carry there) through Python at every frame.
+    if landmark.kind == BOX_KIND:
+        side = 2.0 * landmark.half_extent
+        return mods["static_box"](color=landmark.color, size=[side, landmark.height, side])
+    mesh = f"ball_{landmark.color}" if landmark.kind == BALL_KIND else landmark.kind
+    return mods["entity"].MeshEnt(mesh_name=mesh, height=landmark.height, static=True)
+
+
+def _make_static_box_class(base: type) -> type:
+    class StaticBox(base):  # type: ignore[misc, valid-type]
+        @property
+        def is_static(self) -> bool:
+            return True
+
+    return StaticBox
+
+
+def _make_env_class(base: type) -> type:
+    class HouseEnv(base):  # type: ignore[misc, valid-type]
+        """A MiniWorld environment whose world is the current ``HousePlan``."""
+
+        def __init__(self, plan: HousePlan, params: Any, width: int, height: int) -> None:
+            self.plan = plan
+            super().__init__(
+                obs_width=width,
+                obs_height=height,
+                window_width=WINDOW_PX,
+                window_height=WINDOW_PX,
+                params=params,
+                domain_rand=False,
+            )
+
+        def _gen_world(self) -> None:
+            mods = _modules()
+            for room in self.plan.rooms:
+                for name in (room.wall_texture, room.floor_texture, room.ceil_texture):
+                    _register_texture(mods["opengl"], name)
+                self.add_rect_room(
+                    room.min_x,
+                    room.max_x,
+                    room.min_z,
+                    room.max_z,
+                    wall_tex=room.wall_texture,
+                    floor_tex=room.floor_texture,
+                    ceil_tex=room.ceil_texture,
+                    wall_height=self.plan.wall_height,
+                )
+            for door in self.plan.doorways:
+                a, b = self.rooms[door.room_a], self.rooms[door.room_b]
+                if door.axis == "x":  # wall at constant x: the opening runs along z
+                    self.connect_rooms(a, b, min_z=door.lo, max_z=door.hi, max_y=door.height)
+                else:
+                    self.connect_rooms(a, b, min_x=door.lo, max_x=door.hi, max_y=door.height)
+            for landmark in self.plan.landmarks:
+                ent = _landmark_entity(mods, landmark)
+                self.place_entity(ent, pos=np.array([landmark.x, 0.0, landmark.z]), dir=miniworld_dir(landmark.yaw_rad))
+            first = self.plan.rooms[0]
+            centre = np.array([(first.min_x + first.max_x) / 2, 0.0, (first.min_z + first.max_z) / 2])
+            self.place_agent(pos=centre, dir=0.0)
+
+        def _render_static(self) -> None:
+            """Compile MiniWorld's light state into list 1 and each room (with its objects) into its own list.
+
+            Drawing only the rooms the camera can see (``visibility.py``) instead of MiniWorld's one
+            list of the whole house keeps the frame rate of a 9-room house near that of one room.
+            """
+            gl = _modules()["gl"]
+            rooms, entities = self.rooms, self.entities
+            self.rooms, self.entities = [], []
+            try:
+                super()._render_static()  # list 1 now holds the light and material state only
+            finally:
+                self.rooms, self.entities = rooms, entities
+            old = getattr(self, "_room_lists", None)
+            if old is not None:
+                gl.glDeleteLists(old[0], old[1])
+            base = gl.glGenLists(len(self.rooms))
+            self._room_lists = (base, len(self.rooms))
+            # Entities were placed in plan.landmarks order; the agent (not static) comes last.
+            room_of = {id(ent): mark.room for ent, mark in zip(self.entities, self.plan.landmarks, strict=False)}
+            for index, room in enumerate(self.rooms):
+                gl.glNewList(base + index, gl.GL_COMPILE)
+                gl.glEnable(gl.GL_TEXTURE_2D)  # a previous list's meshes or boxes may have disabled it
+                room._render()
+                for ent in self.entities:
+                    if ent.is_static and room_of.get(id(ent)) == index:
+                        ent.render()
+                gl.glEndList()
+
+        def _rooms_to_draw(self, frame_buffer: Any) -> list[int]:
+            if not self.cull_rooms:
+                return list(range(len(self.rooms)))
+            aspect = frame_buffer.width / frame_buffer.height
+            half_fov = math.atan(math.tan(math.radians(self.agent.cam_fov_y) / 2) * aspect)
+            x, _, z = self.agent.cam_pos
+            seen = visible_rooms(self.plan, float(x), float(z), self.agent.dir - math.pi / 2, half_fov)
+            # Rooms MiniWorld added itself (corridors between walls that do not touch) are always drawn.
+            return seen + list(range(len(self.plan.rooms), len(self.rooms)))
+
+        def _render_world(self, frame_buffer: Any, render_agent: bool) -> np.ndarray:
+            gl = _modules()["gl"]
+            gl.glCallList(1)
+            base = self._room_lists[0]
+            for index in self._rooms_to_draw(frame_buffer):
+                gl.glCallList(base + index)
+            for ent in self.entities:
+                if not ent.is_static and ent is not self.agent:
+                    ent.render()
+            if render_agent:
+                self.agent.render()
+            return frame_buffer.resolve()
+
+        def render_top_view(self, *args: Any, **kwargs: Any) -> Any:
+            self.cull_rooms = False  # seen from above, every room is visible
+            try:
+                return super().render_top_view(*args, **kwargs)
+            finally:
+                self.cull_rooms = True
+
+    HouseEnv.cull_rooms = True  # draw only the rooms the camera can see (False: the whole house)
+    return HouseEnv
+
+
+class _FrameBuffer:
+    """An off-screen target with 8-bit colour: what ``render_obs`` needs (``bind``, ``resolve``, size).
+
+    MiniWorld's own ``FrameBuffer`` renders into RGBA32F textures and converts floats on every read,
+    ~2 ms of llvmpipe CPU per frame at 256 x 256 before anything is drawn. This one keeps RGBA8 colour
+    and a 24-bit depth buffer (MiniWorld's is 16-bit), both multisampled, resolved into plain
+    renderbuffers; depth is resolved only when asked for.
+    """
+
+    def __init__(self, gl: ModuleType, width: int, height: int, samples: int) -> None:
+        self.width, self.height = width, height
+        self._gl = gl
+        most = gl.GLint(0)
+        gl.glGetIntegerv(gl.GL_MAX_SAMPLES, ctypes.byref(most))
+        samples = max(1, min(samples, most.value))
+        self.multi_fbo = self._target(samples)
+        self.final_fbo = self._target(0)
+        self._rgb = np.empty((height, width, 3), dtype=np.uint8)
+        self._depth = np.empty((height, width), dtype=np.float32)
+
+    def _target(self, samples: int) -> Any:
+        gl = self._gl
+        fbo = gl.GLuint(0)
+        gl.glGenFramebuffers(1, ctypes.byref(fbo))
+        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, fbo)
+        for attachment, fmt in (
+            (gl.GL_COLOR_ATTACHMENT0, gl.GL_RGBA8),
+            (gl.GL_DEPTH_ATTACHMENT, gl.GL_DEPTH_COMPONENT24),
+        ):
+            buffer = gl.GLuint(0)
+            gl.glGenRenderbuffers(1, ctypes.byref(buffer))
+            gl.glBindRenderbuffer(gl.GL_RENDERBUFFER, buffer)
+            if samples:
+                gl.glRenderbufferStorageMultisample(gl.GL_RENDERBUFFER, samples, fmt, self.width, self.height)
+            else:
+                gl.glRenderbufferStorage(gl.GL_RENDERBUFFER, fmt, self.width, self.height)
+            gl.glFramebufferRenderbuffer(gl.GL_FRAMEBUFFER, attachment, gl.GL_RENDERBUFFER, buffer)
+        status = gl.glCheckFramebufferStatus(gl.GL_FRAMEBUFFER)
+        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, 0)
+        if status != gl.GL_FRAMEBUFFER_COMPLETE:
+            raise PlugnavError(f"OpenGL frame buffer {self.width}x{self.height} incomplete (status {status:#x})")
+        return fbo
+
+    def bind(self) -> None:
+        gl = self._gl
+        gl.glEnable(gl.GL_MULTISAMPLE)
+        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, self.multi_fbo)
+        gl.glViewport(0, 0, self.width, self.height)
+
+    def _blit(self, mask: int) -> None:
+        gl = self._gl
+        gl.glBindFramebuffer(gl.GL_READ_FRAMEBUFFER, self.multi_fbo)
+        gl.glBindFramebuffer(gl.GL_DRAW_FRAMEBUFFER, self.final_fbo)
+        w, h = self.width, self.height
+        gl.glBlitFramebuffer(0, 0, w, h, 0, 0, w, h, mask, gl.GL_NEAREST)
+        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, self.final_fbo)
+        gl.glPixelStorei(gl.GL_PACK_ALIGNMENT, 1)
+
+    def resolve(self) -> np.ndarray:
+        """The rendered RGB image, ``(H, W, 3)`` uint8, top row first (a fresh array)."""
+        gl = self._gl
+        self._blit(gl.GL_COLOR_BUFFER_BIT)
+        data = self._rgb.ctypes.data_as(ctypes.POINTER(gl.GLubyte))
+        gl.glReadPixels(0, 0, self.width, self.height, gl.GL_RGB, gl.GL_UNSIGNED_BYTE, data)
+        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, 0)
+        return self._rgb[::-1].copy()  # OpenGL's rows run bottom-up
+
+    def depth_metres(self, z_near: float, z_far: float) -> np.ndarray:
+        """Planar z-distance in metres of the last frame, ``(H, W)`` float32, top row first."""
+        gl = self._gl
+        self._blit(gl.GL_DEPTH_BUFFER_BIT)
+        data = self._depth.ctypes.data_as(ctypes.POINTER(gl.GLfloat))
+        gl.glReadPixels(0, 0, self.width, self.height, gl.GL_DEPTH_COMPONENT, gl.GL_FLOAT, data)
+        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, 0)
+        clip = self._depth[::-1].astype(np.float64) * 2.0 - 1.0  # window depth [0, 1] -> NDC [-1, 1]
+        metres = 2.0 * z_far * z_near / ((z_far + z_near) - clip * (z_far - z_near))
+        return metres.astype(np.float32)
+
+
+def _render_params(modules: dict[str, Any]) -> Any:
+    # A copy without randomness; DEFAULT_PARAMS itself is shared by every MiniWorld user.
+    params = modules["params"].DEFAULT_PARAMS.no_random()
+    params.set("cam_pitch", 0.0)
+    params.set("cam_fwd_disp", 0.0)
+    return params
+
+
+class HouseRenderer:
+    """Draws RGB (and depth) frames of a house plan from given poses, with one MiniWorld env."""
+
+    _shared: HouseRenderer | None = None
+
+    def __init__(self) -> None:
+        self._modules = _modules()
+        self._env: Any = None
+        self._plan: HousePlan | None = None
+        self._framebuffers: dict[tuple[int, int], Any] = {}
+        self.cull_rooms = True  # draw only the rooms the camera can see (visibility.py); False: the whole house
+
+    @classmethod
+    def shared(cls) -> HouseRenderer:
+        """The process's renderer (created on first use; GL contexts and envs are not freed cleanly)."""
+        if cls._shared is None:
+            cls._shared = cls()
+        return cls._shared
+
+    @property
+    def plan(self) -> HousePlan | None:
+        return self._plan
+
+    def load(self, plan: HousePlan) -> None:
+        """Make ``plan`` the rendered world (a no-op when it already is)."""
+        if plan is self._plan or (self._plan is not None and plan == self._plan):
+            return
+        _start_decoding(plan)
+        with contextlib.redirect_stdout(io.StringIO()):  # MiniWorld prints MSAA fallbacks
+            if self._env is None:
+                self._env = self._create_env(plan)
+            else:
+                self._env.plan = plan
+                self._env.reset()
+        _decoding.clear()  # files named like a texture but not used by MiniWorld (rare): drop them
+        self._plan = plan
+
+    def _create_env(self, plan: HousePlan) -> Any:
+        try:
+            return self._modules["env_class"](plan, _render_params(self._modules), WINDOW_PX, WINDOW_PX)
+        except self._modules["pyglet"].window.NoSuchDisplayException as exc:
+            raise MissingDependency(
+                f"the embedded simulator could not open a headless EGL display ({exc}). "
+                f"Install the Debian packages: apt-get install {EGL_PACKAGES}"
+            ) from exc
+
+    def _framebuffer(self, width: int, height: int) -> Any:
+        key = (width, height)
+        if key not in self._framebuffers:
+            self._framebuffers[key] = _FrameBuffer(self._modules["gl"], width, height, FRAMEBUFFER_SAMPLES)
+        return self._framebuffers[key]
+
+    def render(
+        self, position: Point, yaw_rad: float, spec: AgentSpec, *, depth: bool = False
+    ) -> tuple[np.ndarray, np.ndarray | None]:
+        """RGB ``(H, W, 3)`` uint8 and, if asked, depth ``(H, W)`` float32 metres seen from a pose.
+
+        Args:
+            position: the agent's floor position, Habitat convention (metres).
+            yaw_rad: Habitat yaw (0 looks along -Z, left turns add).
+            spec: resolution, horizontal FOV and camera height.
+            depth: also read the depth buffer (planar z-distance, as Habitat's depth sensor).
+        """
+        if self._env is None:
+            raise PlugnavError("HouseRenderer.render called before load(plan)")
+        self._env.cull_rooms = self.cull_rooms
+        agent = self._env.agent
+        agent.pos = np.array([position[0], 0.0, position[2]], dtype=float)
+        agent.dir = miniworld_dir(yaw_rad)
+        agent.cam_height = spec.camera_height_m
+        agent.cam_fov_y = vertical_fov_deg(spec.hfov_deg, spec.width, spec.height)
+        framebuffer = self._framebuffer(spec.width, spec.height)
+        rgb = self._env.render_obs(framebuffer)
+        if not depth:
+            return rgb, None
+        return rgb, framebuffer.depth_metres(Z_NEAR_M, Z_FAR_M)

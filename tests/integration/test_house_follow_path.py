@@ -1,0 +1,44 @@
+"""Following ``shortest_path`` with the four actions reaches every generated goal (motion only, no rendering)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from plugnav.core import Action, Observation, Point, wrap_angle
+from plugnav.sim.house.episodes import make_episodes
+from plugnav.sim.house.simulator import HouseSimulator
+
+REACHED_M = 0.5  # the issue's bar: within 0.5 m of the goal
+WAYPOINT_REACHED_M = 0.1  # a waypoint this close is passed; steer to the next one
+MAX_STEPS = 500  # VLN-CE's step limit
+
+
+def next_action(obs: Observation, path: list[Point], turn_rad: float) -> Action:
+    """Turn toward the first waypoint that is not underfoot while it is more than half a turn off, else step."""
+    x, _, z = obs.position
+    target = next((p for p in path[1:] if math.hypot(p[0] - x, p[2] - z) > WAYPOINT_REACHED_M), path[-1])
+    desired = math.atan2(-(target[0] - x), -(target[2] - z))  # Habitat yaw facing the target
+    off = wrap_angle(desired - obs.heading_rad)
+    if abs(off) > turn_rad / 2:
+        return Action.TURN_LEFT if off > 0 else Action.TURN_RIGHT
+    return Action.MOVE_FORWARD
+
+
+@pytest.mark.slow
+def test_following_the_shortest_path_reaches_every_goal() -> None:
+    sim = HouseSimulator(render=False)
+    turn = math.radians(sim.spec.turn_deg)
+    failures = []
+    for episode in make_episodes("val_unseen", 25) + make_episodes("train", 25):
+        obs = sim.reset(episode)
+        for _ in range(MAX_STEPS):
+            remaining = sim.geodesic_distance(obs.position, episode.goal_position)
+            if remaining < REACHED_M:
+                break
+            obs = sim.step(next_action(obs, sim.shortest_path(obs.position, episode.goal_position), turn))
+            assert sim.navgrid.is_free(obs.position[0], obs.position[2])
+        else:
+            failures.append((episode.scene_id, episode.episode_id, round(remaining, 2)))
+    assert not failures, f"goal not reached within {MAX_STEPS} steps: {failures}"
