@@ -86,6 +86,17 @@ class RunConfig:
     save_frames: Literal["auto", "on", "off"] = "auto"  # JPEG per step; auto = on for runs up to 200 episodes
     batch: int = 1  # K episodes stepped in lockstep, one batched model call per step
     seed: int = 0  # seeds the agent's randomness where it has any
+    # This folder holds shard I of N ("I/N", 1-based; contiguous blocks of the episode list); "" = all episodes.
+    shard: str = ""
+    executor: Literal["local", "ray"] = "local"  # where episodes run: this process, or Ray actors
+    # Ray executor: "" = start a private Ray on this machine; "auto" = the cluster of `ray start`; or HOST:PORT.
+    ray_address: str = ""
+    # Ray executor: actors, each owning one simulator, agent and (transformers) model; 0 = as many as fit.
+    # Not sim.workers, which puts each simulator of *this* process in its own spawned subprocess.
+    ray_workers: int = 0
+    ray_actor_cpus: float = 1.0  # Ray executor: CPUs reserved per actor (fractions let more actors share a core)
+    ray_actor_gpus: float = 0.0  # Ray executor: GPUs per actor; 1 for an in-process transformers model
+    ray_episode_retries: int = 1  # Ray executor: re-runs of an episode whose actor died before it is an error
 
 
 @dataclass(frozen=True)

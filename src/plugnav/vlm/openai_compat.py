@@ -1,0 +1,270 @@
+"""Any OpenAI-compatible chat server: vLLM, SGLang, ``transformers serve``, hosted APIs.
+
+Frames travel as base64 JPEG data URLs: one ``image_url`` part per ``ImagePart``, or, for a ``VideoPart``, one
+``video_url`` part ``data:video/jpeg;base64,<f1>,<f2>,...`` (vLLM's form for a list of frames). A batch is sent as
+concurrent requests (at most ``VLMConfig.concurrency`` in flight), which servers with continuous batching run as one
+batch. Connection errors, timeouts, 429 and 5xx are retried with exponential backoff and jitter; other 4xx are not.
+
+The API key is read from the environment variable named by ``VLMConfig.api_key_env`` each time a request is signed
+(``"EMPTY"`` when unset, which local servers accept); it is never logged and never kept on this object.
+"""
+
+from __future__ import annotations
+
+import base64
+import io
+import itertools
+import logging
+import os
+import random
+import threading
+import time
+import weakref
+from collections import OrderedDict
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from typing import Any
+
+import numpy as np
+from PIL import Image
+
+from plugnav._optional import require
+from plugnav.config import VLMConfig
+from plugnav.core import Completion, ImagePart, Message, VideoPart
+from plugnav.errors import ConfigError, PlugnavError
+
+FEATURE = "the OpenAI-compatible VLM backend (vlm.backend = openai)"
+SCHEMA_NAME = "nav_decision"  # the json_schema name sent with response_format
+DUMMY_API_KEY = "EMPTY"  # what local servers (vLLM, transformers serve) accept when no key is set
+STRUCTURED_REJECTED = (400, 422)  # statuses meaning "this server does not take the structured-output field"
+RETRYABLE_STATUS = 429  # plus every 5xx
+# Encoded frames remembered across calls: a step's current frame is the next step's previous one, so each frame
+# is encoded once. Enough for the frames of a batch of 8 slots with a few frames each; ~20 kB of text per frame.
+FRAME_CACHE_SIZE = 64
+
+logger = logging.getLogger(__name__)
+
+
+class OpenAIVisionLanguageModel:
+    """``core.VisionLanguageModel`` that talks to one or more OpenAI-compatible ``/v1`` endpoints.
+
+    Args:
+        config: ``base_url`` (comma-separated for round-robin per request), ``model``, ``api_key_env``,
+            ``timeout_s``, ``max_retries``, ``retry_backoff_s``, ``concurrency``, ``jpeg_quality``, ``top_p`` and
+            ``structured_output_style`` are used.
+
+    Attributes:
+        structured_output_degraded: True once a server rejected the structured-output field and requests went on
+            without it (warned once through ``logging``).
+    """
+
+    prefers_visual_input = "images"  # every OpenAI-compatible server takes image_url; video_url is vLLM's
+
+    def __init__(self, config: VLMConfig) -> None:
+        openai = require("openai", feature=FEATURE)
+        self._openai = openai
+        self.config = config
+        self.base_urls = tuple(url.strip().rstrip("/") for url in config.base_url.split(",") if url.strip())
+        if not self.base_urls:
+            raise ConfigError("vlm.base_url: expected one URL or a comma-separated list; got an empty value")
+        if config.concurrency < 1:
+            raise ConfigError(f"vlm.concurrency: expected at least 1; got {config.concurrency}")
+        env = config.api_key_env
+        self._clients = [
+            openai.OpenAI(
+                base_url=url,
+                api_key=lambda: os.environ.get(env) or DUMMY_API_KEY,
+                timeout=config.timeout_s,
+                max_retries=0,  # retries are ours: backoff with jitter, and a clear error naming the URL
+            )
+            for url in self.base_urls
+        ]
+        self._next_client = itertools.count()
+        self._lock = threading.Lock()
+        self._pool = ThreadPoolExecutor(max_workers=config.concurrency, thread_name_prefix="plugnav-vlm")
+        self.structured_output_degraded = False
+        self._frames = FrameEncoder(config.jpeg_quality)
+
+    def generate(
+        self,
+        batch: Sequence[Sequence[Message]],
+        *,
+        max_new_tokens: int,
+        temperature: float,
+        json_schema: dict | None = None,
+    ) -> list[Completion]:
+        """One request per conversation, run concurrently; completions come back in batch order."""
+        payloads = self.encode_batch(batch)
+        params: dict[str, Any] = {"max_tokens": max_new_tokens, "temperature": max(temperature, 0.0)}
+        if temperature > 0.0:
+            params["top_p"] = self.config.top_p
+        futures = [self._pool.submit(self._complete, messages, params, json_schema) for messages in payloads]
+        return [future.result() for future in futures]
+
+    def encode_batch(self, batch: Sequence[Sequence[Message]]) -> list[list[dict[str, Any]]]:
+        """The chat ``messages`` payload of each conversation, frames as JPEG data URLs (each frame encoded once)."""
+        return [[message_payload(m, self._frames) for m in conversation] for conversation in batch]
+
+    def close(self) -> None:
+        """Stop the request threads and close the HTTP connections."""
+        self._pool.shutdown(wait=True)
+        for client in self._clients:
+            client.close()
+
+    # --- one request ------------------------------------------------------------------------------------
+
+    def _complete(self, messages: list[dict], params: dict[str, Any], json_schema: dict | None) -> Completion:
+        start = time.perf_counter()
+        with self._lock:
+            index = next(self._next_client) % len(self._clients)
+        structured = self._structured_params(json_schema)
+        if structured:
+            try:
+                response = self._with_retries(index, {**params, **structured}, messages)
+            except self._openai.APIStatusError as exc:
+                if exc.status_code not in STRUCTURED_REJECTED:
+                    raise self._status_error(index, exc) from None
+                response = self._with_retries_or_raise(index, params, messages)
+                self._degrade(index, exc.status_code)
+        else:
+            response = self._with_retries_or_raise(index, params, messages)
+        usage = response.usage
+        return Completion(
+            text=response.choices[0].message.content or "",
+            latency_s=time.perf_counter() - start,
+            prompt_tokens=usage.prompt_tokens if usage is not None else None,
+            completion_tokens=usage.completion_tokens if usage is not None else None,
+        )
+
+    def _with_retries_or_raise(self, index: int, params: dict[str, Any], messages: list[dict]) -> Any:
+        try:
+            return self._with_retries(index, params, messages)
+        except self._openai.APIStatusError as exc:
+            raise self._status_error(index, exc) from None
+
+    def _with_retries(self, index: int, params: dict[str, Any], messages: list[dict]) -> Any:
+        """The response; raises ``APIStatusError`` for a non-retryable status, ``PlugnavError`` after the last try."""
+        openai = self._openai
+        tries = 1 + max(self.config.max_retries, 0)
+        reason = ""
+        for attempt in range(tries):
+            if attempt:
+                wait = self.config.retry_backoff_s * 2 ** (attempt - 1)
+                time.sleep(wait + random.uniform(0.0, wait))
+            try:
+                return self._clients[index].chat.completions.create(
+                    model=self.config.model, messages=messages, **params
+                )
+            except openai.APITimeoutError:
+                reason = f"timed out after {self.config.timeout_s:g} s"
+            except openai.APIConnectionError as exc:
+                reason = f"connection failed ({_root_cause(exc)})"
+            except openai.APIStatusError as exc:
+                if exc.status_code != RETRYABLE_STATUS and exc.status_code < 500:
+                    raise
+                reason = f"HTTP {exc.status_code}: {_error_detail(exc)}"
+        raise PlugnavError(
+            f"vlm.base_url {self.base_urls[index]}: chat request failed after {tries} tries; last: {reason}"
+        )
+
+    def _status_error(self, index: int, exc: Any) -> PlugnavError:
+        return PlugnavError(
+            f"vlm.base_url {self.base_urls[index]}: the server refused the chat request with HTTP "
+            f"{exc.status_code}: {_error_detail(exc)} (model {self.config.model!r})"
+        )
+
+    def _structured_params(self, json_schema: dict | None) -> dict[str, Any]:
+        style = self.config.structured_output_style
+        if json_schema is None or style == "none" or self.structured_output_degraded:
+            return {}
+        if style == "vllm":
+            return {"extra_body": {"structured_outputs": {"json": json_schema}}}
+        return {
+            "response_format": {
+                "type": "json_schema",
+                "json_schema": {"name": SCHEMA_NAME, "schema": json_schema, "strict": True},
+            }
+        }
+
+    def _degrade(self, index: int, status: int) -> None:
+        with self._lock:
+            if self.structured_output_degraded:
+                return
+            self.structured_output_degraded = True
+        logger.warning(
+            "%s rejected structured output (%s, HTTP %d); sending requests without it from now on, "
+            "so replies are not constrained to the schema",
+            self.base_urls[index],
+            self.config.structured_output_style,
+            status,
+        )
+
+
+class FrameEncoder:
+    """Base64 JPEG text of frames, remembered for the last ``capacity`` distinct frame arrays.
+
+    Frames are keyed by array identity, checked through a weak reference, so a recycled ``id`` never
+    returns another frame's text; frames are treated as immutable once observed (the agent keeps them).
+    """
+
+    def __init__(self, quality: int, capacity: int = FRAME_CACHE_SIZE) -> None:
+        self.quality = quality
+        self.capacity = capacity
+        self._cache: OrderedDict[int, tuple[weakref.ref, str]] = OrderedDict()
+
+    def base64(self, frame: np.ndarray) -> str:
+        key = id(frame)
+        hit = self._cache.get(key)
+        if hit is not None and hit[0]() is frame:
+            self._cache.move_to_end(key)
+            return hit[1]
+        text = encode_jpeg_base64(frame, self.quality)
+        try:
+            self._cache[key] = (weakref.ref(frame), text)
+        except TypeError:  # an object without weak references: encode it each time
+            return text
+        self._cache.move_to_end(key)
+        while len(self._cache) > self.capacity:
+            self._cache.popitem(last=False)
+        return text
+
+
+def message_payload(message: Message, frames: FrameEncoder) -> dict[str, Any]:
+    """One chat message as the OpenAI API takes it: plain text, or parts with ``image_url``/``video_url``."""
+    if all(isinstance(part, str) for part in message.content):
+        # Plain string content: every server takes it, some reject part lists in system messages.
+        return {"role": message.role, "content": "".join(message.content)}  # type: ignore[arg-type]
+    parts: list[dict[str, Any]] = []
+    for part in message.content:
+        if isinstance(part, str):
+            parts.append({"type": "text", "text": part})
+        elif isinstance(part, ImagePart):
+            url = "data:image/jpeg;base64," + frames.base64(part.image)
+            parts.append({"type": "image_url", "image_url": {"url": url}})
+        elif isinstance(part, VideoPart):
+            data = ",".join(frames.base64(frame) for frame in part.frames)
+            parts.append({"type": "video_url", "video_url": {"url": "data:video/jpeg;base64," + data}})
+        else:
+            raise TypeError(f"message content part must be str, ImagePart or VideoPart; got {type(part).__name__}")
+    return {"role": message.role, "content": parts}
+
+
+def encode_jpeg_base64(frame: np.ndarray, quality: int) -> str:
+    """Base64 text of ``frame`` ((H, W, 3) uint8) as a JPEG of the given quality (1-95)."""
+    buffer = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(frame)).save(buffer, format="JPEG", quality=quality)
+    return base64.b64encode(buffer.getvalue()).decode("ascii")
+
+
+def _error_detail(exc: Any, limit: int = 200) -> str:
+    """The server's error message on one line, shortened."""
+    body = getattr(exc, "body", None)
+    detail = (body.get("message") or body.get("detail")) if isinstance(body, dict) else None
+    text = " ".join(str(detail or exc.message or "").split())
+    return text[:limit] or "no message"
+
+
+def _root_cause(exc: BaseException) -> str:
+    while exc.__cause__ is not None:
+        exc = exc.__cause__
+    return " ".join(str(exc).split())[:200] or type(exc).__name__

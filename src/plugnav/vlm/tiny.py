@@ -1,0 +1,176 @@
+"""A tiny, randomly initialised Qwen2.5-VL checkpoint for offline pipeline checks.
+
+The checkpoint uses the real ``Qwen2_5_VLConfig`` (tiny dimensions), a real ``Qwen2Tokenizer`` (a byte-level
+BPE trained here on a few sentences, with Qwen's special tokens), Qwen's image and video processors and a chat
+template that renders text, image and video parts. Everything is written with ``save_pretrained``, so
+``AutoProcessor.from_pretrained(dir)`` and ``Qwen2_5_VLForConditionalGeneration.from_pretrained(dir)`` load it
+exactly as they load ``Qwen/Qwen2.5-VL-7B-Instruct``. Its replies are random text: it checks the plumbing, it
+does not navigate.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from plugnav._optional import require
+from plugnav.vlm.triton_guard import block_triton_if_mesa_llvm_loaded
+
+FEATURE = "the tiny Qwen2.5-VL checkpoint"
+
+# Qwen's special tokens, appended after the trained BPE vocabulary in this order (ids are deterministic).
+SPECIAL_TOKENS: tuple[str, ...] = (
+    "<|endoftext|>",
+    "<|im_start|>",
+    "<|im_end|>",
+    "<|vision_start|>",
+    "<|vision_end|>",
+    "<|image_pad|>",
+    "<|video_pad|>",
+)
+
+# What the BPE is trained on: navigation prose and the JSON reply format, so common words become single tokens.
+TRAINING_TEXT: tuple[str, ...] = (
+    "Walk forward through the doorway and turn left at the kitchen table.",
+    "Go past the sofa, enter the bedroom on the right and stop next to the bed.",
+    "Turn right, walk down the hallway and wait at the bottom of the stairs.",
+    "You are a navigation agent in an indoor house. Your camera looks straight ahead.",
+    'Reply with one JSON object: {"action": "move_forward", "reflection": "I see a door ahead."}',
+    '{"action": "turn_left", "reflection": "The kitchen is done; next find the hallway."}',
+    '{"action": "turn_right", "reflection": "A wall blocks the way."} {"action": "stop", "reflection": "done"}',
+    "First frame: before your last action. Second frame: now. Step 3 of 50, 47 steps left.",
+)
+TOKENIZER_VOCAB_SIZE = 512  # BPE vocabulary cap before the special tokens (256 byte symbols + merges; ~470 reached)
+
+# A chat template in the shape of Qwen2.5-VL's: a default system turn, then each message's parts in order.
+# Newlines are written as {{ '\\n' }} because the {%- -%} tags strip the whitespace around them.
+CHAT_TEMPLATE = (
+    "{%- for message in messages -%}"
+    "{%- if loop.first and message['role'] != 'system' -%}"
+    "<|im_start|>system{{ '\\n' }}You are a helpful assistant.<|im_end|>{{ '\\n' }}"
+    "{%- endif -%}"
+    "<|im_start|>{{ message['role'] }}{{ '\\n' }}"
+    "{%- if message['content'] is string -%}{{ message['content'] }}"
+    "{%- else -%}{%- for part in message['content'] -%}"
+    "{%- if part['type'] == 'image' or part['type'] == 'image_url' -%}<|vision_start|><|image_pad|><|vision_end|>"
+    "{%- elif part['type'] == 'video' or part['type'] == 'video_url' -%}<|vision_start|><|video_pad|><|vision_end|>"
+    "{%- elif part['type'] == 'text' -%}{{ part['text'] }}"
+    "{%- endif -%}{%- endfor -%}{%- endif -%}"
+    "<|im_end|>{{ '\\n' }}"
+    "{%- endfor -%}"
+    "{%- if add_generation_prompt -%}<|im_start|>assistant{{ '\\n' }}{%- endif -%}"
+)
+
+# Tiny dimensions. mrope_section sums to half the text head dim (64 / 4 heads = 16 -> 8).
+TEXT_DIMS: dict[str, Any] = {
+    "hidden_size": 64,
+    "intermediate_size": 128,
+    "num_hidden_layers": 2,
+    "num_attention_heads": 4,
+    "num_key_value_heads": 2,
+    "max_position_embeddings": 4096,
+    "rope_parameters": {"rope_type": "default", "rope_theta": 1000000.0, "mrope_section": [2, 3, 3]},
+}
+VISION_DIMS: dict[str, Any] = {
+    "depth": 2,
+    "hidden_size": 32,
+    "intermediate_size": 64,
+    "num_heads": 2,
+    "out_hidden_size": 64,  # = the text hidden size: the merger projects into the language model
+    "patch_size": 14,
+    "spatial_merge_size": 2,
+    "temporal_patch_size": 2,
+    "window_size": 112,
+    "fullatt_block_indexes": [1],
+    "tokens_per_second": 2,
+}
+# Qwen2.5-VL-7B-Instruct's processor bounds (pixels per image or frame).
+PROCESSOR_MIN_PIXELS = 256 * 28 * 28
+PROCESSOR_MAX_PIXELS = 640 * 28 * 28
+
+
+def make_tiny_checkpoint(out_dir: str | Path, *, seed: int = 0) -> Path:
+    """Write a tiny random Qwen2.5-VL checkpoint (model, tokenizer, processors) to ``out_dir``.
+
+    The same ``seed`` gives the same files. Takes about a second on a CPU.
+
+    Returns:
+        The checkpoint folder, ready for ``from_pretrained``.
+    """
+    block_triton_if_mesa_llvm_loaded()  # before transformers imports torch._dynamo (and with it triton)
+    torch = require("torch", feature=FEATURE)
+    transformers = require("transformers", feature=FEATURE)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+
+    tokenizer = _train_tokenizer(transformers)
+    ids = {token: tokenizer.convert_tokens_to_ids(token) for token in SPECIAL_TOKENS}
+    config = transformers.Qwen2_5_VLConfig(
+        text_config={
+            **TEXT_DIMS,
+            "vocab_size": len(tokenizer),
+            "bos_token_id": ids["<|endoftext|>"],
+            "eos_token_id": ids["<|im_end|>"],
+            "pad_token_id": ids["<|endoftext|>"],
+        },
+        vision_config=VISION_DIMS,
+        image_token_id=ids["<|image_pad|>"],
+        video_token_id=ids["<|video_pad|>"],
+        vision_start_token_id=ids["<|vision_start|>"],
+        vision_end_token_id=ids["<|vision_end|>"],
+    )
+    with torch.random.fork_rng(devices=[]):  # seed the initialisation without touching the caller's RNG
+        torch.manual_seed(seed)
+        model = transformers.Qwen2_5_VLForConditionalGeneration(config).eval()
+    model.generation_config = transformers.GenerationConfig(
+        bos_token_id=ids["<|endoftext|>"],
+        eos_token_id=[ids["<|im_end|>"], ids["<|endoftext|>"]],
+        pad_token_id=ids["<|endoftext|>"],
+    )
+    model.save_pretrained(out)
+
+    pixels = {"shortest_edge": PROCESSOR_MIN_PIXELS, "longest_edge": PROCESSOR_MAX_PIXELS}
+    processor = transformers.Qwen2_5_VLProcessor(
+        image_processor=transformers.Qwen2VLImageProcessor(size=pixels),
+        tokenizer=tokenizer,
+        video_processor=transformers.Qwen2VLVideoProcessor(size=pixels, cap_pixels_per_frame=False),
+        chat_template=CHAT_TEMPLATE,
+    )
+    processor.save_pretrained(out)
+    return out
+
+
+def _train_tokenizer(transformers: Any) -> Any:
+    """A ``Qwen2Tokenizer`` whose byte-level BPE is trained on ``TRAINING_TEXT``, plus Qwen's special tokens."""
+    tokenizers = require("tokenizers", feature=FEATURE, hint="pip install 'plugnav[hf]'")  # comes with transformers
+    # Qwen2Tokenizer's own split, so the trained merges match how the loaded tokenizer splits text.
+    qwen2_split = require("transformers.models.qwen2.tokenization_qwen2", feature=FEATURE).PRETOKENIZE_REGEX
+    bpe = tokenizers.Tokenizer(tokenizers.models.BPE())
+    bpe.normalizer = tokenizers.normalizers.NFC()
+    bpe.pre_tokenizer = tokenizers.pre_tokenizers.Sequence(
+        [
+            tokenizers.pre_tokenizers.Split(tokenizers.Regex(qwen2_split), behavior="isolated", invert=False),
+            tokenizers.pre_tokenizers.ByteLevel(add_prefix_space=False, use_regex=False),
+        ]
+    )
+    trainer = tokenizers.trainers.BpeTrainer(
+        vocab_size=TOKENIZER_VOCAB_SIZE,
+        initial_alphabet=tokenizers.pre_tokenizers.ByteLevel.alphabet(),
+        show_progress=False,
+    )
+    bpe.train_from_iterator(TRAINING_TEXT, trainer=trainer)
+    trained = json.loads(bpe.to_str())["model"]
+    merges = [tuple(m.split(" ")) if isinstance(m, str) else tuple(m) for m in trained["merges"]]
+    tokenizer = transformers.Qwen2Tokenizer(
+        vocab=dict(trained["vocab"]),
+        merges=merges,
+        unk_token=None,
+        bos_token=None,
+        eos_token="<|im_end|>",
+        pad_token="<|endoftext|>",
+        extra_special_tokens=[t for t in SPECIAL_TOKENS if t not in ("<|im_end|>", "<|endoftext|>")],
+        chat_template=CHAT_TEMPLATE,
+    )
+    tokenizer.padding_side = "left"
+    return tokenizer

@@ -1,0 +1,82 @@
+"""The OpenAI-compatible backend against a real ``transformers serve`` of the tiny checkpoint on loopback."""
+
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+import pytest
+
+from plugnav.config import VLMConfig
+from plugnav.core import ImagePart, Message
+
+pytestmark = [pytest.mark.server, pytest.mark.hf]
+
+pytest.importorskip("openai")
+
+SIDE = 256
+
+
+def _model(server, **overrides):
+    from plugnav.vlm.openai_compat import OpenAIVisionLanguageModel
+
+    fields = {"backend": "openai", "model": server.model, "base_url": server.base_url, "retry_backoff_s": 0.05}
+    return OpenAIVisionLanguageModel(VLMConfig(**{**fields, **overrides}))
+
+
+def _conversation(i: int) -> list[Message]:
+    # Smooth frames: their JPEG round trip keeps the size, so the server sees what the in-process model sees.
+    y, x = np.mgrid[0:SIDE, 0:SIDE]
+    frames = [np.stack([(x + 16 * i + k) % 256, y, np.full_like(x, 60 * k)], -1).astype(np.uint8) for k in range(2)]
+    return [
+        Message("system", ("You navigate a house.",)),
+        Message("user", (f"Step {i}: walk to the door.", ImagePart(frames[0]), ImagePart(frames[1]))),
+    ]
+
+
+def test_twenty_two_frame_requests_return_text_and_usage(tiny_server, tiny_checkpoint) -> None:
+    from plugnav.vlm.hf import HFVisionLanguageModel
+
+    model = _model(tiny_server, concurrency=4)
+    batch = [_conversation(i) for i in range(20)]
+    completions = model.generate(batch, max_new_tokens=4, temperature=0.0)
+    model.close()
+    assert len(completions) == 20
+    for c in completions:
+        assert isinstance(c.text, str) and c.text
+        assert c.completion_tokens is not None and 1 <= c.completion_tokens <= 4
+        assert c.latency_s > 0
+    # The server applies the checkpoint's chat template and processor settings, as the in-process backend does
+    # with the default pixel bounds (the checkpoint's): the same prompt tokens, one- and two-digit step numbers.
+    local = HFVisionLanguageModel(VLMConfig(model=str(tiny_checkpoint)))
+    for i in (0, 10):
+        (expected,) = local.generate([batch[i]], max_new_tokens=1, temperature=0.0)
+        assert completions[i].prompt_tokens == expected.prompt_tokens
+
+
+def test_response_format_is_accepted(tiny_server, caplog: pytest.LogCaptureFixture) -> None:
+    from plugnav.agent.parsing import REPLY_SCHEMA
+
+    model = _model(tiny_server)
+    with caplog.at_level(logging.WARNING, logger="plugnav.vlm.openai_compat"):
+        (c,) = model.generate([_conversation(0)], max_new_tokens=8, temperature=0.0, json_schema=REPLY_SCHEMA)
+    # transformers serve takes response_format but ignores it: the request is well formed, the reply is random.
+    assert c.completion_tokens is not None
+    assert model.structured_output_degraded is False
+    assert not caplog.records
+
+
+def test_vllm_structured_outputs_rejected_by_transformers_serve_degrades_once(
+    tiny_server, caplog: pytest.LogCaptureFixture
+) -> None:
+    from plugnav.agent.parsing import REPLY_SCHEMA
+
+    model = _model(tiny_server, structured_output_style="vllm")
+    with caplog.at_level(logging.WARNING, logger="plugnav.vlm.openai_compat"):
+        for _ in range(2):
+            completions = model.generate(
+                [_conversation(1), _conversation(2)], max_new_tokens=4, temperature=0.0, json_schema=REPLY_SCHEMA
+            )
+            assert all(c.completion_tokens for c in completions)
+    assert model.structured_output_degraded is True
+    assert len([r for r in caplog.records if r.levelno == logging.WARNING]) == 1
