@@ -150,7 +150,7 @@ class Message:
 @dataclass(frozen=True)
 class Completion:
     text: str
-    latency_s: float  # wall time of the call that produced it (shared by a batch)
+    latency_s: float  # seconds this completion took (a padded batch shares one time; a server reports per request)
     prompt_tokens: int | None = None
     completion_tokens: int | None = None
 

@@ -206,3 +206,75 @@ def test_make_agent_branches() -> None:
     assert isinstance(oracle, OracleAgent) and oracle.simulator is sim and oracle.stop_m == 0.3
     with pytest.raises(ConfigError, match="oracle needs the simulator"):
         make_agent(AgentConfig(kind="oracle"), **none)
+
+
+class Slippery(OpenPlane):
+    """Every forward step reports a collision yet moves the full step (a slide along a wall that gains ground)."""
+
+    def step(self, action: Action) -> Observation:
+        super().step(action)
+        return self._obs(collided=action is Action.MOVE_FORWARD)
+
+
+def test_oracle_judges_progress_by_distance_not_by_collisions() -> None:
+    goal = (0.0, 0.0, -3.0)
+    slippery, open_plane = Slippery(), OpenPlane()
+    actions, position = _run(OracleAgent(slippery), slippery, _episode(goal=goal))
+    assert actions == _run(OracleAgent(open_plane), open_plane, _episode(goal=goal))[0]  # as if nothing touched it
+    assert actions[-1] is Action.STOP and math.dist(position, goal) <= 0.5
+
+
+class Snag(OpenPlane):
+    """A post the straight line clips: forward steps at yaw 0 do not move the agent while it is near the start."""
+
+    def step(self, action: Action) -> Observation:
+        near_start = math.dist(self.position, (0.0, 0.0, 0.0)) < 0.3
+        if action is Action.MOVE_FORWARD and near_start and abs(math.remainder(self.yaw, 2 * math.pi)) < 1e-9:
+            return self._obs(collided=True)
+        return super().step(action)
+
+
+def test_oracle_never_repeats_a_stalled_heading_at_the_same_spot() -> None:
+    sim = Snag()
+    goal = (0.0, 0.0, -3.0)
+    oracle = OracleAgent(sim)
+    obs = sim.reset(_episode(goal=goal))
+    oracle.reset(_episode(goal=goal), SPEC, 100)
+    stalled_forwards = 0
+    for _ in range(100):
+        action = oracle.act(obs).action
+        if action is Action.STOP:
+            break
+        before = obs.position
+        obs = sim.step(action)
+        stalled_forwards += action is Action.MOVE_FORWARD and obs.position == before
+    assert action is Action.STOP and math.dist(obs.position, goal) <= 0.5
+    assert stalled_forwards == 1  # the first stalled step is learnt from, never repeated
+
+
+def test_oracle_passes_a_doorway_jamb_it_clips_in_an_embedded_house() -> None:
+    """val_unseen episode 8: the path hugs a jamb; a quantised heading clips it and slides along the wall.
+
+    The former control law aimed ever further along the path after each colliding step, so it aimed
+    through the wall and oscillated there until the step limit.
+    """
+    from plugnav.sim.house.simulator import HouseSimulator
+
+    goal = (13.833729701583204, 0.0, 9.68378600615763)
+    start = (13.22289283026784, 0.0, 4.697160395568926)
+    episode = Episode("8", "house/100008", "go", start, (0.0, 0.9643928233425092, 0.0, 0.26447397279404217), goal)
+    sim = HouseSimulator(SPEC, render=False)
+    try:
+        obs = sim.reset(episode)
+        oracle = OracleAgent(sim)
+        oracle.reset(episode, SPEC, 500)
+        actions: list[Action] = []
+        while len(actions) < 500 and Action.STOP not in actions:
+            actions.append(oracle.act(obs).action)
+            if actions[-1] is not Action.STOP:
+                obs = sim.step(actions[-1])
+        assert actions[-1] is Action.STOP and sim.geodesic_distance(obs.position, goal) <= 0.5
+        shortest = sim.geodesic_distance(start, goal)
+        assert len(actions) <= math.ceil(shortest / SPEC.forward_step_m) + 12  # the walk plus a few turns
+    finally:
+        sim.close()

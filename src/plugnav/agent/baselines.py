@@ -15,6 +15,9 @@ from plugnav.core import MOVING_ACTIONS, Action, AgentSpec, Decision, Episode, O
 WALK_TOLERANCE = 0.75
 """While walking, the oracle turns once its bearing error exceeds this many turn angles."""
 
+STALL_PROGRESS = 0.2
+"""A forward step that brings the oracle less than this fraction of a step closer to the goal (geodesic) stalled."""
+
 
 class ZeroAgent:
     """Stops at once."""
@@ -63,12 +66,18 @@ class RandomAgent:
 class OracleAgent:
     """Follows the simulator's shortest path with the four actions; stops within ``stop_m`` of the goal.
 
-    Re-plans from the current position at every step (so drift and blocked moves are corrected)
-    and aims at the first waypoint farther than half a forward step. Turning on the spot goes on
-    while the bearing error exceeds half a turn; once walking, it turns again only when the error
-    exceeds ``WALK_TOLERANCE`` turns. That band keeps it from zig-zagging when the bearing lies
-    between two reachable headings. It never undoes its previous turn unless the error exceeds a
-    whole turn, and after a blocked forward step it turns and aims further along the path.
+    Re-plans from the current position at every step (so drift and slides are corrected) and aims at
+    the first waypoint farther than half a forward step. Turning on the spot goes on while the
+    bearing error exceeds half a turn; once walking, it turns again only when the error exceeds
+    ``WALK_TOLERANCE`` turns. That band keeps it from zig-zagging when the bearing lies between two
+    reachable headings. It never undoes its previous turn unless the error exceeds a whole turn.
+
+    Progress is judged by the geodesic distance, not by collisions (a slide along a wall that gets
+    closer is fine): a forward step that gains less than ``STALL_PROGRESS`` of a step marks its
+    heading as failed at that spot. Until the agent has moved a forward step away from where it
+    first stalled, it walks the heading nearest the bearing that has not failed there, so it never
+    repeats a step that gained nothing (the shortest path hugs corners at exactly the agent's radius,
+    and a quantised heading can clip them).
 
     Args:
         simulator: the episode's simulator; only ``geodesic_distance`` and ``shortest_path`` are used.
@@ -81,20 +90,24 @@ class OracleAgent:
         self._goal: Point = (0.0, 0.0, 0.0)
         self._spec = AgentSpec()
         self._last_action: Action | None = None
-        self._last_position: Point | None = None
-        self._blocked = 0  # consecutive forward steps that did not move the agent
+        self._last_distance = math.inf  # geodesic distance to the goal at the previous observation
+        self._last_heading = 0.0  # heading at the previous observation (rad)
+        self._stall_at: Point | None = None  # where the first stalled forward step of the current stall began
+        self._failed: list[float] = []  # headings (rad) whose forward step stalled near ``_stall_at``
 
     def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
         self._goal = episode.goal_position
         self._spec = spec
         self._last_action = None
-        self._last_position = None
-        self._blocked = 0
+        self._last_distance = math.inf
+        self._last_heading = 0.0
+        self._stall_at = None
+        self._failed = []
 
     def act(self, observation: Observation) -> Decision:
         decision = self._decide(observation)
         self._last_action = decision.action
-        self._last_position = observation.position
+        self._last_heading = observation.heading_rad
         return decision
 
     def _decide(self, observation: Observation) -> Decision:
@@ -104,35 +117,57 @@ class OracleAgent:
             return Decision(Action.STOP, reflection="the goal is unreachable from here")
         if distance <= self.stop_m:
             return Decision(Action.STOP, reflection=f"{distance:.2f} m from the goal")
-        self._update_blocked(observation)
+        self._note_progress(position, distance)
         target = self._target(self.simulator.shortest_path(position, self._goal), position)
         if target is None:
             return Decision(Action.STOP, reflection="no path to the goal")
         bearing = math.atan2(-(target[0] - position[0]), -(target[2] - position[2]))  # yaw that faces the target
+        if self._failed:
+            return self._avoid_failed(bearing, observation.heading_rad, distance)
         error = wrap_angle(bearing - observation.heading_rad)
         turn = math.radians(self._spec.turn_deg)
         wanted = Action.TURN_LEFT if error >= 0 else Action.TURN_RIGHT  # a left turn adds to the yaw
         tolerance = turn * (WALK_TOLERANCE if self._last_action == Action.MOVE_FORWARD else 0.5)
         if abs(error) > tolerance and not (_undoes(wanted, self._last_action) and abs(error) <= turn):
             return Decision(wanted, reflection=f"bearing error {math.degrees(error):.1f} deg")
-        if self._blocked and self._last_action == Action.MOVE_FORWARD:
-            return Decision(wanted, reflection="blocked; turning")
         return Decision(Action.MOVE_FORWARD, reflection=f"{distance:.2f} m to go")
 
-    def _update_blocked(self, observation: Observation) -> None:
-        if self._last_action != Action.MOVE_FORWARD or self._last_position is None:
-            return
-        moved = _flat_distance(observation.position, self._last_position) > 1e-6
-        self._blocked = 0 if moved and not observation.collided else self._blocked + 1
+    def _note_progress(self, position: Point, distance: float) -> None:
+        """Record a stalled forward step; forget the failed headings once a step away from the stall."""
+        stalled = self._last_distance - distance < STALL_PROGRESS * self._spec.forward_step_m
+        if self._last_action == Action.MOVE_FORWARD and stalled:
+            if self._stall_at is None:
+                self._stall_at = position
+            self._failed.append(self._last_heading)
+        elif self._stall_at is not None and _flat_distance(position, self._stall_at) > self._spec.forward_step_m:
+            self._stall_at = None
+            self._failed = []
+        self._last_distance = distance
+
+    def _avoid_failed(self, bearing: float, heading: float, distance: float) -> Decision:
+        """Walk, or turn toward, the reachable heading nearest ``bearing`` that has not stalled here."""
+        turn = math.radians(self._spec.turn_deg)
+        reach = math.ceil(math.pi / turn)  # turns that reach every heading one way or the other
+        candidates = sorted(range(-reach, reach + 1), key=lambda k: (abs(wrap_angle(heading + k * turn - bearing)), -k))
+        for k in candidates:
+            if all(abs(wrap_angle(heading + k * turn - failed)) > turn / 2 for failed in self._failed):
+                break
+        else:
+            self._stall_at, self._failed = None, []  # every heading stalled: start afresh
+            k = candidates[0]
+        if k == 0:
+            return Decision(Action.MOVE_FORWARD, reflection=f"{distance:.2f} m to go; avoiding stalled headings")
+        action = Action.TURN_LEFT if k > 0 else Action.TURN_RIGHT
+        return Decision(action, reflection=f"stalled; turning to a heading {math.degrees(k * turn):.0f} deg away")
 
     def _target(self, path: list[Point], position: Point) -> Point | None:
-        """The first waypoint farther than half a forward step; further ahead after blocked steps."""
+        """The first waypoint farther than half a forward step."""
         if not path:
             return None
         near = self._spec.forward_step_m / 2
-        for index, waypoint in enumerate(path):
+        for waypoint in path:
             if _flat_distance(waypoint, position) > near:
-                return path[min(index + self._blocked, len(path) - 1)]
+                return waypoint
         return path[-1]
 
 
