@@ -46,6 +46,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenes(sub)
     _add_evaluation(sub)
     _add_merge(sub)
+    _add_bench(sub)
     return parser
 
 
@@ -160,6 +161,7 @@ def _add_vlm(sub: argparse._SubParsersAction) -> None:
     check.add_argument("--image", action="append", default=[], help="a frame file; give it twice (default: synthetic)")
     check.add_argument("--visual-input", choices=("auto", "video", "images"), default="auto", help="how frames go")
     check.add_argument("--no-structured", action="store_true", help="do not send the reply JSON schema")
+    check.add_argument("--max-new-tokens", type=int, default=None, help="completion budget (default: 96)")
     check.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (vlm.*)")
     check.set_defaults(handler=_cmd_vlm_check)
 
@@ -182,7 +184,13 @@ def _cmd_vlm_check(args: argparse.Namespace) -> int:
     if args.image and len(args.image) != 2:
         raise ConfigError(f"--image: give exactly two frames (before the last action, now); got {len(args.image)}")
     frames = (load_frame(args.image[0]), load_frame(args.image[1])) if args.image else None
-    result = check_vlm(cfg.vlm, frames=frames, visual_input=args.visual_input, structured=not args.no_structured)
+    result = check_vlm(
+        cfg.vlm,
+        frames=frames,
+        visual_input=args.visual_input,
+        structured=not args.no_structured,
+        max_new_tokens=args.max_new_tokens,
+    )
     print(format_check(result))
     decision = parse_reply(result.text, fallback=cfg.agent.fallback_action)
     print(
@@ -296,7 +304,11 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from plugnav.report.demo import run_demo
 
-    print(run_demo(args.out))
+    try:
+        print(run_demo(args.out))
+    except KeyboardInterrupt:
+        print(f"\nplugnav: interrupted; episodes done are kept: rerun plugnav demo --out {args.out}", file=sys.stderr)
+        return 130
     return 0
 
 
@@ -323,6 +335,32 @@ def _cmd_merge(args: argparse.Namespace) -> int:
     merge_runs(args.shards, args.out, command=sys.argv, label=args.label)
     print(compare([args.out]))
     print(f"report: {write_report(args.out)}")
+    return 0
+
+
+# --- bench ----------------------------------------------------------------------------------------
+
+
+def _add_bench(sub: argparse._SubParsersAction) -> None:
+    bench = sub.add_parser("bench", help="measure simulator speed, loop overhead, batched throughput and tokens")
+    bench.add_argument("--quick", action="store_true", help="a smaller run (under two minutes on 2 CPU cores)")
+    bench.add_argument("--json", dest="json_path", default=None, metavar="PATH", help="also write the result as JSON")
+    bench.add_argument(
+        "--only",
+        default=None,
+        metavar="SECTIONS",
+        help="comma-separated subset of sim,overhead,inprocess,server,tokens (default: all)",
+    )
+    bench.set_defaults(handler=_cmd_bench)
+
+
+def _cmd_bench(args: argparse.Namespace) -> int:
+    from plugnav.eval.bench import format_bench, run_bench
+
+    result = run_bench(
+        quick=args.quick, json_path=args.json_path, only=args.only, log=lambda line: print(line, file=sys.stderr)
+    )
+    print(format_bench(result))
     return 0
 
 

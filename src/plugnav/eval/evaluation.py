@@ -1,0 +1,215 @@
+"""A whole evaluation into one run folder: episodes, simulators, agents, records, summary, resume.
+
+:func:`evaluate` is what ``plugnav eval`` calls. It builds the pieces through :class:`Components`
+(the real factories by default; tests pass doubles), skips episodes the folder already holds, runs
+the rest in lockstep slots, appends one record per finished episode and writes ``summary.json``.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from collections import Counter
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from plugnav.config import PRESETS, Config, apply_overrides, build_config, load_config_file
+from plugnav.core import Agent, Episode, Simulator, VisionLanguageModel
+from plugnav.errors import ConfigError, PlugnavError
+from plugnav.eval.batching import BatchedDecider, Decider, SequentialDecider
+from plugnav.eval.frames import FrameWriter, frames_enabled
+from plugnav.eval.progress import Progress
+from plugnav.eval.records import (
+    CONFIG_FILE,
+    RecordWriter,
+    load_run_config,
+    prepare_run_folder,
+    read_records,
+    write_summary,
+)
+from plugnav.eval.runner import Slot, run_lockstep
+from plugnav.eval.shards import select_shard
+from plugnav.eval.sources import load_episode_source
+
+
+@dataclass(frozen=True)
+class Components:
+    """Factories for the pieces of a run; one simulator and one agent per lockstep slot, one model."""
+
+    simulator: Callable[[Config], Simulator]
+    model: Callable[[Config], VisionLanguageModel | None]
+    agent: Callable[[Config, Simulator, VisionLanguageModel | None], Agent]
+
+
+def _make_simulator(config: Config) -> Simulator:
+    from plugnav.sim.factory import make_simulator
+
+    return make_simulator(config.sim, config.spec)
+
+
+def _make_model(config: Config) -> VisionLanguageModel | None:
+    if config.agent.kind != "vlm":
+        return None
+    from plugnav.vlm import make_vlm
+
+    return make_vlm(config.vlm)
+
+
+def _make_agent(config: Config, simulator: Simulator, model: VisionLanguageModel | None) -> Agent:
+    from plugnav.agent import make_agent
+    from plugnav.agent.prompt import resolve_visual_input
+
+    # "auto" follows the backend: video for transformers (two frames cost one image), images for servers.
+    preferred = getattr(model, "prefers_visual_input", "video" if config.vlm.backend == "hf" else "images")
+    visual_input = resolve_visual_input(config.agent.visual_input, preferred)
+    return make_agent(config.agent, model=model, simulator=simulator, visual_input=visual_input)
+
+
+DEFAULT_COMPONENTS = Components(simulator=_make_simulator, model=_make_model, agent=_make_agent)
+
+
+@dataclass(frozen=True)
+class RunResult:
+    run_dir: Path
+    summary: dict[str, Any]
+    ran: int  # episodes run by this call
+    skipped: int  # episodes the folder already held (resumed)
+
+
+def load_run_episodes(config: Config) -> list[Episode]:
+    """The run's episode list, in order (only shard ``run.shard`` when set); ids must be unique (resume is by id)."""
+    run = config.run
+    episodes = load_episode_source(run.episodes, gt_path=run.gt_path or None, limit=run.limit or None)
+    repeated = sorted(k for k, n in Counter(e.episode_id for e in episodes).items() if n > 1)
+    if repeated:
+        raise PlugnavError(f"{run.episodes}: episode id(s) appear more than once: {', '.join(repeated[:20])}")
+    return select_shard(episodes, run.shard)
+
+
+def evaluate(
+    config: Config,
+    out_dir: str | Path,
+    *,
+    command: Sequence[str] | None = None,
+    progress: bool | None = None,
+    components: Components = DEFAULT_COMPONENTS,
+    episodes: Sequence[Episode] | None = None,
+    label: str = "",
+) -> RunResult:
+    """Evaluate ``config`` into the run folder ``out_dir``, resuming what is already there.
+
+    Args:
+        config: the resolved configuration (``config.run`` says which episodes, steps, batch).
+        out_dir: the run folder; created if absent.
+        command: the command line to store in ``config.json`` (default: ``sys.argv``).
+        progress: draw the progress bar on stderr; ``None`` = only when stderr is a terminal.
+        components: how simulators, the model and agents are made.
+        episodes: the episodes to run instead of loading ``config.run.episodes``.
+        label: the run's name in tables and reports (stored in ``config.json``) and the progress line.
+
+    Raises:
+        ConfigError: the folder holds a run with another configuration.
+        KeyboardInterrupt: after the line being written is on disk and the summary is updated.
+    """
+    run_dir = Path(out_dir)
+    prepare_run_folder(run_dir, config, command, label=label)
+    finished = read_records(run_dir, repair=True)
+    episode_list = list(episodes) if episodes is not None else load_run_episodes(config)
+    done_ids = {r.episode_id for r in finished}
+    todo = [(i, e) for i, e in enumerate(episode_list) if e.episode_id not in done_ids]
+    ran = 0
+    if todo:
+        try:
+            ran = _run(config, run_dir, todo, len(episode_list), finished, components, progress, label)
+        except BaseException:
+            with contextlib.suppress(Exception):  # keep summary.json in step with what is on disk
+                write_summary(run_dir)
+            raise
+    summary = write_summary(run_dir)
+    return RunResult(run_dir=run_dir, summary=summary, ran=ran, skipped=len(episode_list) - len(todo))
+
+
+def _run(
+    config: Config,
+    run_dir: Path,
+    todo: list[tuple[int, Episode]],
+    total: int,
+    finished: Sequence[Any],
+    components: Components,
+    show_progress: bool | None,
+    label: str,
+) -> int:
+    slots: list[Slot] = []
+    model: VisionLanguageModel | None = None
+    frames = FrameWriter(run_dir) if frames_enabled(config.run.save_frames, total) else None
+    progress = Progress(
+        len(todo),
+        done=len(finished),
+        successes=sum(r.metrics.get("success", 0.0) > 0 for r in finished),
+        enabled=show_progress,
+        label=label,
+    )
+    ran = 0
+    try:
+        model = components.model(config)
+        for _ in range(max(1, min(config.run.batch, len(todo)))):
+            simulator = components.simulator(config)
+            slots.append(Slot(simulator, components.agent(config, simulator, model)))
+        decider: Decider = BatchedDecider(model) if model is not None else SequentialDecider()
+        with RecordWriter(run_dir) as writer:
+            for record in run_lockstep(
+                slots, todo, config.run, decider=decider, frame_sink=frames, on_step=progress.step
+            ):
+                writer.append(record)
+                ran += 1
+                progress.episode(record.metrics.get("success", 0.0) > 0)
+    finally:
+        progress.close()
+        for slot in slots:
+            with contextlib.suppress(Exception):
+                slot.simulator.close()
+        close_model = getattr(model, "close", None)
+        if callable(close_model):
+            with contextlib.suppress(Exception):
+                close_model()
+        if frames is not None:
+            frames.close()
+    return ran
+
+
+def resume_hint(run_dir: str | Path) -> str:
+    """What to tell a user whose run stopped early."""
+    done = len(read_records(run_dir)) if (Path(run_dir) / "episodes.jsonl").exists() else 0
+    return f"{done} episode(s) are saved in {run_dir}. Resume with: plugnav eval --resume --out {run_dir}"
+
+
+def resolve_run_config(
+    out_dir: str | Path,
+    *,
+    preset: str | None = None,
+    config_file: str | Path | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    resume: bool = False,
+) -> Config:
+    """The configuration ``plugnav eval`` runs with.
+
+    Defaults, then the preset, the file and the explicit overrides — on top of the run folder's saved
+    configuration when ``resume`` is set, so ``plugnav eval --resume --out RUN`` needs no other flag
+    (and a flag that changes the saved configuration is refused by :func:`evaluate`).
+
+    Raises:
+        ConfigError: a bad preset, file or key; ``resume`` with no run in ``out_dir``.
+    """
+    if not resume:
+        return build_config(preset=preset, config_file=config_file, overrides=overrides)
+    if not (Path(out_dir) / CONFIG_FILE).exists():
+        raise ConfigError(f"--resume: {out_dir} holds no run to resume (no {CONFIG_FILE}); drop --resume to start one")
+    cfg = load_run_config(out_dir)
+    if preset:
+        if preset not in PRESETS:
+            raise ConfigError(f"--preset: unknown preset '{preset}'. Known: {', '.join(PRESETS)}")
+        cfg = apply_overrides(cfg, PRESETS[preset], source=f"preset {preset}")
+    if config_file:
+        cfg = apply_overrides(cfg, load_config_file(config_file), source=str(config_file))
+    return apply_overrides(cfg, overrides or {})

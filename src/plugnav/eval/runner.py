@@ -1,0 +1,265 @@
+"""Running episodes: one episode-running state machine shared by every executor.
+
+:class:`EpisodeRun` is one episode in progress (reset, then one :meth:`EpisodeRun.apply` per decision);
+:func:`run_episode` drives one to the end; :func:`run_lockstep` keeps K slots busy, asking a
+:class:`~plugnav.eval.batching.Decider` for the K decisions of a step at once (one batched model call),
+and refills a slot with the next episode as soon as its episode ends. A remote executor (Ray) runs
+:func:`run_episode` inside its workers, so every executor ends episodes for the same reasons and
+writes the same records.
+
+End reasons: ``stopped`` (the agent called stop), ``max_steps`` (the budget ran out, no stop, as in
+VLN-CE), ``error`` (the simulator or the model raised; the message is kept and the run goes on), and
+``reached_goal`` (``run.stop_on_success``: the runner ended the episode within the success distance,
+which uses privileged information).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable, Iterable, Iterator, Sequence
+from dataclasses import dataclass, replace
+
+from plugnav.config import RunConfig
+from plugnav.core import Action, Agent, Decision, Episode, Observation, Point, Simulator
+from plugnav.eval.batching import Decider, SequentialDecider
+from plugnav.eval.frames import FrameSink
+from plugnav.eval.records import (
+    END_ERROR,
+    END_MAX_STEPS,
+    END_REACHED_GOAL,
+    END_STOPPED,
+    EpisodeRecord,
+    StepDecision,
+    compute_metrics,
+)
+
+
+@dataclass
+class Slot:
+    """What one lockstep slot owns and reuses from episode to episode."""
+
+    simulator: Simulator
+    agent: Agent
+
+
+class EpisodeRun:
+    """One episode in progress. Construction resets the simulator and the agent.
+
+    After construction either :attr:`done` is true (the reset failed) or :attr:`observation` is what
+    the agent must decide on next; feed each decision to :meth:`apply` (or an exception to
+    :meth:`fail`) until :attr:`done`, then take :meth:`record`.
+    """
+
+    def __init__(
+        self,
+        slot: Slot,
+        episode: Episode,
+        run_cfg: RunConfig,
+        *,
+        index: int = 0,
+        frame_sink: FrameSink | None = None,
+    ) -> None:
+        self.slot = slot
+        self.episode = episode
+        self.index = index
+        self.max_steps = run_cfg.max_steps
+        self.stop_on_success = run_cfg.stop_on_success
+        self.frame_sink = frame_sink
+        self.observation: Observation | None = None
+        self.done = False
+        self.end_reason = ""
+        self.error: str | None = None
+        self.positions: list[Point] = []
+        self.headings: list[float] = []
+        self.distances: list[float | None] = []
+        self.decisions: list[StepDecision] = []
+        self.shortest_distance: float | None = None
+        self.started_at = time.time()
+        self._clock = time.perf_counter()
+        self._wall_time_s = 0.0
+        try:
+            observation = slot.simulator.reset(episode)
+            slot.agent.reset(episode, slot.simulator.spec, self.max_steps)
+        except Exception as exc:
+            self.fail(exc, where="reset")
+            return
+        if self._observe(observation, step=0):
+            self.shortest_distance = self.distances[0]
+
+    @property
+    def steps(self) -> int:
+        return len(self.decisions)
+
+    def apply(self, decision: Decision) -> None:
+        """Record the agent's decision and carry it out."""
+        if self.done:
+            raise RuntimeError(f"episode {self.episode.episode_id} has already ended ({self.end_reason})")
+        try:
+            action = Action(decision.action)
+        except ValueError:
+            self.fail(ValueError(f"agent returned {decision.action!r}, not an Action"), where="agent")
+            return
+        collided = False
+        if action is not Action.STOP:
+            try:
+                observation = self.slot.simulator.step(action)
+            except Exception as exc:
+                self.decisions.append(_step_decision(decision, action, collided=False))
+                self.fail(exc, where="simulator step")
+                return
+            collided = observation.collided
+        self.decisions.append(_step_decision(decision, action, collided=collided))
+        if action is Action.STOP:
+            self._end(END_STOPPED)
+            return
+        if not self._observe(observation, step=self.steps):
+            return
+        distance = self.distances[-1]
+        if self.stop_on_success and distance is not None and distance < self.episode.success_distance:
+            self._end(END_REACHED_GOAL)
+        elif self.steps >= self.max_steps:
+            self._end(END_MAX_STEPS)
+
+    def fail(self, exc: BaseException, *, where: str = "agent") -> None:
+        """End the episode as ``error`` with the exception's message."""
+        self.error = f"{where}: {type(exc).__name__}: {exc}"
+        self._end(END_ERROR)
+
+    def record(self) -> EpisodeRecord:
+        if not self.done:
+            raise RuntimeError(f"episode {self.episode.episode_id} is still running")
+        record = EpisodeRecord(
+            episode_id=self.episode.episode_id,
+            scene_id=self.episode.scene_id,
+            instruction=self.episode.instruction_text,
+            goal_position=self.episode.goal_position,
+            end_reason=self.end_reason,
+            stop_called=self.end_reason in (END_STOPPED, END_REACHED_GOAL),
+            steps=self.steps,
+            positions=tuple(self.positions) or (self.episode.start_position,),
+            headings=tuple(self.headings),
+            distances=tuple(self.distances),
+            decisions=tuple(self.decisions),
+            success_distance=self.episode.success_distance,
+            shortest_distance=self.shortest_distance
+            if self.shortest_distance is not None
+            else self.episode.geodesic_distance,
+            reference_path=self.episode.reference_path,
+            gt_locations=self.episode.gt_locations,
+            error=self.error,
+            index=self.index,
+            started_at=self.started_at,
+            wall_time_s=self._wall_time_s,
+        )
+        return _with_metrics(record)
+
+    def _observe(self, observation: Observation, *, step: int) -> bool:
+        """Keep the pose, its distance to the goal and the frame; False if measuring failed."""
+        self.observation = observation
+        self.positions.append(tuple(float(v) for v in observation.position))  # type: ignore[arg-type]
+        self.headings.append(float(observation.heading_rad))
+        try:
+            distance = float(self.slot.simulator.geodesic_distance(observation.position, self.episode.goal_position))
+        except Exception as exc:
+            self.distances.append(None)
+            self.fail(exc, where="geodesic distance")
+            return False
+        self.distances.append(distance if math.isfinite(distance) else None)
+        if self.frame_sink is not None:
+            self.frame_sink.put(self.episode.episode_id, step, observation.rgb)
+        return True
+
+    def _end(self, reason: str) -> None:
+        self.done = True
+        self.end_reason = reason
+        self.observation = None
+        self._wall_time_s = time.perf_counter() - self._clock
+
+
+def _step_decision(decision: Decision, action: Action, *, collided: bool) -> StepDecision:
+    return StepDecision(
+        action=action.value,
+        reflection=decision.reflection,
+        raw_text=decision.raw_text,
+        parse_error=decision.parse_error,
+        retries=decision.retries,
+        prompt_tokens=decision.prompt_tokens,
+        completion_tokens=decision.completion_tokens,
+        latency_s=decision.latency_s,
+        collided=collided,
+    )
+
+
+def _with_metrics(record: EpisodeRecord) -> EpisodeRecord:
+    return replace(record, metrics=compute_metrics(record))
+
+
+def run_episode(
+    simulator: Simulator,
+    agent: Agent,
+    episode: Episode,
+    run_cfg: RunConfig,
+    *,
+    index: int = 0,
+    frame_sink: FrameSink | None = None,
+) -> EpisodeRecord:
+    """Run one episode to its end and return its record; never raises for simulator or model errors."""
+    run = EpisodeRun(Slot(simulator, agent), episode, run_cfg, index=index, frame_sink=frame_sink)
+    decider = SequentialDecider()
+    while not run.done:
+        outcome = decider.decide([run.slot.agent], [run.observation])[0]  # type: ignore[list-item]
+        if isinstance(outcome, Decision):
+            run.apply(outcome)
+        else:
+            run.fail(outcome)
+    return run.record()
+
+
+def run_lockstep(
+    slots: Sequence[Slot],
+    episodes: Iterable[tuple[int, Episode]],
+    run_cfg: RunConfig,
+    *,
+    decider: Decider | None = None,
+    frame_sink: FrameSink | None = None,
+    on_step: Callable[[int], None] | None = None,
+) -> Iterator[EpisodeRecord]:
+    """Run ``(index, episode)`` pairs on ``len(slots)`` slots in lockstep, yielding records as episodes end.
+
+    At every step the decider gets the episodes still running (one batched model call for a VLM
+    agent); a slot whose episode ends takes the next episode before the next step. With one slot
+    this is exactly :func:`run_episode` applied to each episode in turn.
+    """
+    decider = decider if decider is not None else SequentialDecider()
+    pending = iter(episodes)
+    running: list[EpisodeRun | None] = [None] * len(slots)
+
+    def start(slot: Slot) -> tuple[EpisodeRun | None, list[EpisodeRecord]]:
+        # Episodes that fail at reset end at once; keep starting until one runs or none are left.
+        failed: list[EpisodeRecord] = []
+        for index, episode in pending:
+            run = EpisodeRun(slot, episode, run_cfg, index=index, frame_sink=frame_sink)
+            if not run.done:
+                return run, failed
+            failed.append(run.record())
+        return None, failed
+
+    for i, slot in enumerate(slots):
+        running[i], finished = start(slot)
+        yield from finished
+    while any(run is not None for run in running):
+        active = [run for run in running if run is not None]
+        outcomes = decider.decide([r.slot.agent for r in active], [r.observation for r in active])  # type: ignore[misc]
+        for run, outcome in zip(active, outcomes, strict=True):
+            if isinstance(outcome, Decision):
+                run.apply(outcome)
+            else:
+                run.fail(outcome)
+        if on_step is not None:
+            on_step(len(active))
+        for i, run in enumerate(running):
+            if run is not None and run.done:
+                yield run.record()
+                running[i], finished = start(slots[i])
+                yield from finished

@@ -1,0 +1,185 @@
+"""The results table: one row per run (and per published peer), the paper's columns first.
+
+Columns: DTG (m), SR (%), SPL (%) — the seed paper's — then TL, NE, OS, nDTW, sDTW, mean steps,
+the SR 95% interval, the share of steps with a parse error, tokens per step, seconds per step and
+episodes per hour. DTG and NE are the same quantity (the final geodesic distance to the goal); the
+paper calls it DTG and VLN-CE calls it NE, so both are listed.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from plugnav.eval.records import read_config_document, read_summary
+from plugnav.eval.sources import EMBEDDED_PREFIX
+
+MISSING = "–"  # a value a run or a paper does not have
+
+
+@dataclass(frozen=True)
+class Column:
+    header: str
+    key: str  # summary.json key
+    format: Callable[[Any], str]
+
+
+def _metres(value: Any) -> str:
+    return f"{value:.2f}"
+
+
+def _percent(value: Any) -> str:
+    return f"{100.0 * value:.1f}"
+
+
+def _interval(value: Any) -> str:
+    low, high = value
+    return f"[{100.0 * low:.1f}, {100.0 * high:.1f}]"
+
+
+def _number(digits: int) -> Callable[[Any], str]:
+    return lambda value: f"{value:.{digits}f}"
+
+
+COLUMNS: tuple[Column, ...] = (
+    Column("DTG (m)", "distance_to_goal", _metres),
+    Column("SR (%)", "success", _percent),
+    Column("SPL (%)", "spl", _percent),
+    Column("TL (m)", "path_length", _metres),
+    Column("NE (m)", "distance_to_goal", _metres),
+    Column("OS (%)", "oracle_success", _percent),
+    Column("nDTW (%)", "ndtw", _percent),
+    Column("sDTW (%)", "sdtw", _percent),
+    Column("steps", "mean_steps", _number(1)),
+    Column("SR 95% CI", "sr_ci95", _interval),
+    Column("parse err (%)", "parse_error_share", _percent),
+    Column("tokens/step", "tokens_per_step", _number(0)),
+    Column("s/step", "s_per_step", _number(3)),
+    Column("episodes/h", "episodes_per_hour", _number(0)),
+)
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """What makes two results comparable: the split, the episode count, the step limit, the scenes."""
+
+    split: str
+    episodes: int
+    max_steps: int | None
+    scenes: str
+
+    def describe(self) -> str:
+        return f"{self.scenes} {self.split}, {self.episodes} episodes, {self.max_steps} steps"
+
+
+@dataclass(frozen=True)
+class Row:
+    name: str
+    values: Mapping[str, Any]  # summary.json keys
+    protocol: Protocol
+    published: bool = False
+    source: str = ""
+    flags: tuple[str, ...] = field(default=())  # e.g. "privileged stop_on_success"
+
+    def cells(self) -> list[str]:
+        out = []
+        for column in COLUMNS:
+            value = self.values.get(column.key)
+            out.append(MISSING if value is None else column.format(value))
+        return out
+
+
+def run_protocol(config: Mapping[str, Any], episodes: int) -> Protocol:
+    """The protocol of a run from its nested config dict and its episode count."""
+    run = config.get("run", {})
+    source = str(run.get("episodes", ""))
+    if source.startswith(EMBEDDED_PREFIX):
+        split, scenes = source[len(EMBEDDED_PREFIX) :].split(":")[0], "embedded houses"
+    else:
+        name = Path(source).name
+        split, scenes = name.split(".")[0] or source, "episode file"
+    return Protocol(split=split, episodes=episodes, max_steps=run.get("max_steps"), scenes=scenes)
+
+
+def run_row(run_dir: str | Path) -> Row:
+    """The table row of a run folder (its ``summary.json`` and ``config.json``)."""
+    run_dir = Path(run_dir)
+    document = read_config_document(run_dir)
+    summary = read_summary(run_dir)
+    flags = ("privileged: stop_on_success",) if summary.get("stop_on_success") else ()
+    return Row(
+        name=str(document.get("label") or run_dir.name),
+        values=summary,
+        protocol=run_protocol(document["config"], int(summary.get("episodes", 0))),
+        flags=flags,
+    )
+
+
+def published_rows() -> list[Row]:
+    """Peers' published R2R-CE val-unseen numbers, kept as package data (``eval/published.json``)."""
+    text = resources.files("plugnav.eval").joinpath("published.json").read_text(encoding="utf-8")
+    rows = []
+    for entry in json.loads(text)["rows"]:
+        p = entry["protocol"]
+        rows.append(
+            Row(
+                name=entry["name"],
+                values=entry["metrics"],
+                protocol=Protocol(p["split"], int(p["episodes"]), p["max_steps"], p["scenes"]),
+                published=True,
+                source=entry["source"],
+            )
+        )
+    return rows
+
+
+def format_markdown(rows: Sequence[Row]) -> str:
+    """One Markdown table: a row per run, published rows marked as such."""
+    headers = ["run", "episodes", *(c.header for c in COLUMNS)]
+    lines = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
+    for row in rows:
+        name = _cell_text(row.name)
+        if row.published:
+            name += " (published, not measured)"
+        if row.flags:
+            name += " (" + "; ".join(row.flags) + ")"
+        lines.append("| " + " | ".join([name, str(row.protocol.episodes), *row.cells()]) + " |")
+    return "\n".join(lines)
+
+
+def _cell_text(text: str) -> str:
+    return text.replace("|", "\\|").replace("\n", " ")
+
+
+def protocol_warnings(rows: Sequence[Row]) -> list[str]:
+    """One line per published row whose protocol differs from the measured runs', naming what differs."""
+    measured = [r for r in rows if not r.published]
+    warnings = []
+    for peer in (r for r in rows if r.published):
+        differences = []
+        for name, label in (("scenes", "scenes"), ("split", "split"), ("episodes", "episodes"), ("max_steps", "steps")):
+            ours = sorted({str(getattr(r.protocol, name)) for r in measured} - {str(getattr(peer.protocol, name))})
+            if ours:
+                differences.append(f"{label} {'/'.join(ours)} here vs {getattr(peer.protocol, name)}")
+        if differences:
+            warnings.append(f"warning: {peer.name} is not directly comparable: {'; '.join(differences)}.")
+    return warnings
+
+
+def compare(run_dirs: Sequence[str | Path], *, published: bool = False) -> str:
+    """The Markdown comparison of runs (``plugnav compare``), with sources and protocol warnings."""
+    rows = [run_row(d) for d in run_dirs]
+    if published:
+        rows.extend(published_rows())
+    parts = [format_markdown(rows)]
+    if published:
+        sources = [f"- {r.name}: {r.source}" for r in rows if r.published]
+        parts.append("Published rows (not measured by plugnav):\n" + "\n".join(sources))
+        warnings = protocol_warnings(rows)
+        if warnings:
+            parts.append("\n".join(warnings))
+    return "\n\n".join(parts)

@@ -1,0 +1,262 @@
+"""Whole evaluations on the embedded houses: every agent, resume after SIGKILL, a model server that is down."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from plugnav.config import build_config
+from plugnav.eval.evaluation import evaluate
+from plugnav.eval.metrics import METRIC_KEYS
+from plugnav.eval.records import read_records, read_summary
+from plugnav.report.html import write_report
+
+pytestmark = pytest.mark.miniworld
+
+os.environ["HF_HUB_OFFLINE"] = "1"  # nothing may come from the hub in tests
+
+PLUGNAV = [sys.executable, "-m", "plugnav.cli"]
+KILL_EPISODES = 6  # the kill test's run: long enough to be killed in the middle
+KILL_STEPS = 120
+
+
+def _config(agent: str, *, episodes: str = "embedded:val_unseen:3", **extra: object):
+    overrides = {"run.episodes": episodes, "agent.kind": agent, "run.save_frames": "on", **extra}
+    return build_config(preset="paper", overrides=overrides)
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    pytest.importorskip("transformers")
+    out = tmp_path_factory.mktemp("tiny-qwen")
+    # Built in a subprocess, like the VLM run itself (see test_tiny_vlm_runs_three_episodes).
+    subprocess.run([*PLUGNAV, "vlm", "make-tiny", "--out", str(out)], check=True, capture_output=True, timeout=300)
+    return out
+
+
+def _check_run(run_dir: Path, *, episodes: int, max_steps: int) -> list:
+    records = read_records(run_dir)
+    assert sorted(r.episode_id for r in records) == sorted({r.episode_id for r in records})
+    assert len(records) == episodes
+    for record in records:
+        assert set(record.metrics) == set(METRIC_KEYS)
+        assert 1 <= record.steps <= max_steps or record.end_reason == "error"
+        assert len(record.positions) == len(record.headings) == len(record.distances)
+        assert record.scene_id.startswith("house/")
+        assert (run_dir / "frames" / record.episode_id / "0.jpg").exists()
+    summary = read_summary(run_dir)
+    assert summary["episodes"] == episodes
+    assert sum(summary["end_reasons"].values()) == episodes
+    page = write_report(run_dir).read_text(encoding="utf-8")
+    assert page.count('class="episode-row"') == episodes
+    return records
+
+
+@pytest.mark.parametrize("agent", ["zero", "random", "forward", "oracle"])
+def test_baseline_runs_three_episodes(agent: str, tmp_path: Path) -> None:
+    result = evaluate(_config(agent), tmp_path, command=["test"], progress=False)
+    records = _check_run(tmp_path, episodes=3, max_steps=50)
+    if agent == "zero":
+        assert all(r.steps == 1 and r.end_reason == "stopped" and r.metrics["path_length"] == 0 for r in records)
+    if agent == "forward":
+        assert all(r.end_reason == "max_steps" and not r.stop_called for r in records)
+    assert result.summary["success"] == pytest.approx(sum(r.metrics["success"] for r in records) / 3)
+
+
+@pytest.mark.hf
+def test_tiny_vlm_runs_three_episodes(tiny_checkpoint: Path, tmp_path: Path) -> None:
+    # In its own process: importing triton (via transformers) after Mesa's llvmpipe is loaded
+    # segfaults, and other tests in this process have made simulators already.
+    args = ["--episodes", "embedded:val_unseen:3", "--agent", "vlm", "--vlm", "hf", "--model", str(tiny_checkpoint)]
+    done = subprocess.run(
+        [
+            *PLUGNAV,
+            "eval",
+            "--preset",
+            "paper",
+            *args,
+            "--max-steps",
+            "10",
+            "--save-frames",
+            "on",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    records = _check_run(tmp_path, episodes=3, max_steps=10)
+    decisions = [d for r in records for d in r.decisions]
+    assert all(d.prompt_tokens and d.prompt_tokens > 0 for d in decisions)
+    assert all(d.latency_s > 0 for d in decisions)
+    summary = read_summary(tmp_path)
+    assert summary["tokens_per_step"] > 0 and 0.0 <= summary["parse_error_share"] <= 1.0
+
+
+@pytest.mark.hf
+@pytest.mark.slow
+def test_tiny_vlm_lockstep_equals_one_at_a_time(tiny_checkpoint: Path, tmp_path: Path) -> None:
+    args = ["--episodes", "embedded:val_unseen:2", "--agent", "vlm", "--model", str(tiny_checkpoint)]
+    args += ["--max-steps", "4"]
+    for k in (1, 2):
+        done = subprocess.run(
+            [*PLUGNAV, "eval", *args, "--batch", str(k), "--save-frames", "off", "--out", str(tmp_path / f"k{k}")],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+        assert done.returncode == 0, done.stderr[-3000:]
+    one, two = ({r.episode_id: r for r in read_records(tmp_path / f"k{k}")} for k in (1, 2))
+    assert one.keys() == two.keys()
+    for episode_id, record in one.items():
+        assert two[episode_id].actions == record.actions
+        assert [d.raw_text for d in two[episode_id].decisions] == [d.raw_text for d in record.decisions]
+        assert two[episode_id].metrics == record.metrics
+
+
+@pytest.mark.slow
+def test_oracle_reaches_the_goal(tmp_path: Path) -> None:
+    config = build_config(
+        overrides={"run.episodes": "embedded:val_unseen:20", "agent.kind": "oracle", "run.save_frames": "off"}
+    )
+    summary = evaluate(config, tmp_path, command=["test"], progress=False).summary
+    assert summary["episodes"] == 20
+    assert summary["success"] >= 0.95, summary["end_reasons"]
+
+
+def _run_cli(out: Path, *extra: str) -> subprocess.Popen:
+    args = [
+        *PLUGNAV,
+        "eval",
+        "--episodes",
+        f"embedded:val_unseen:{KILL_EPISODES}",
+        "--agent",
+        "oracle",
+        "--max-steps",
+        str(KILL_STEPS),
+        "--save-frames",
+        "off",
+        "--out",
+        str(out),
+        *extra,
+    ]
+    return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _lines(path: Path) -> int:
+    return path.read_bytes().count(b"\n") if path.exists() else 0
+
+
+def _metrics(run_dir: Path) -> dict[str, dict[str, float]]:
+    return {r.episode_id: r.metrics for r in read_records(run_dir)}
+
+
+@pytest.mark.slow
+def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None:
+    killed = tmp_path / "killed"
+    process = _run_cli(killed)
+    deadline = time.monotonic() + 240
+    while _lines(killed / "episodes.jsonl") < 2 and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert process.poll() is None, "the run ended before it could be killed: make it longer"
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    assert 2 <= len(read_records(killed)) < KILL_EPISODES
+
+    resumed = _run_cli(killed, "--resume")
+    out, err = resumed.communicate(timeout=300)
+    assert resumed.returncode == 0, err
+    assert "| killed |" in out
+
+    straight = tmp_path / "straight"
+    finished = _run_cli(straight)
+    finished.communicate(timeout=300)
+    assert finished.returncode == 0
+
+    ids = [json.loads(line)["episode_id"] for line in (killed / "episodes.jsonl").read_text().splitlines()]
+    assert sorted(ids) == sorted(set(ids)) and len(ids) == KILL_EPISODES
+    assert _metrics(killed) == _metrics(straight)
+    a, b = read_summary(killed), read_summary(straight)
+    for key in (*METRIC_KEYS, "episodes", "sr_ci95", "end_reasons", "mean_steps"):
+        assert a[key] == b[key], key
+
+
+def test_resume_refuses_another_configuration(tmp_path: Path) -> None:
+    evaluate(_config("zero", episodes="embedded:val_unseen:1"), tmp_path, command=["t"], progress=False)
+    done = subprocess.run(
+        [*PLUGNAV, "eval", "--resume", "--max-steps", "77", "--out", str(tmp_path)], capture_output=True, text=True
+    )
+    assert done.returncode == 2
+    assert "run.max_steps: 50 in the folder, 77 now" in done.stderr
+
+
+def test_unknown_set_key_lists_the_valid_keys(tmp_path: Path) -> None:
+    done = subprocess.run(
+        [*PLUGNAV, "eval", "--set", "run.max_stpes=3", "--out", str(tmp_path / "x")], capture_output=True, text=True
+    )
+    assert done.returncode == 2
+    assert "unknown key 'run.max_stpes'" in done.stderr and "run.max_steps" in done.stderr
+
+
+def test_model_server_down_records_errors_and_summarizes(tmp_path: Path) -> None:
+    pytest.importorskip("openai")
+    with socket.socket() as sock:  # a loopback port nothing listens on
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    config = _config(
+        "vlm",
+        episodes="embedded:val_unseen:2",
+        **{
+            "vlm.backend": "openai",
+            "vlm.model": "nobody",
+            "vlm.base_url": f"http://127.0.0.1:{port}/v1",
+            "vlm.max_retries": 1,
+            "vlm.retry_backoff_s": 0.01,
+            "vlm.timeout_s": 2.0,
+        },
+    )
+    result = evaluate(config, tmp_path, command=["t"], progress=False)
+    assert result.summary["end_reasons"] == {"error": 2}
+    assert result.summary["success"] == 0.0
+    records = read_records(tmp_path)
+    assert all(r.steps == 0 or r.decisions[-1] for r in records)
+    assert all(f"127.0.0.1:{port}" in r.error or "onnect" in r.error for r in records)
+    assert (tmp_path / "summary.json").exists()
+
+
+def test_lockstep_batch_gives_the_same_records(tmp_path: Path) -> None:
+    single = evaluate(_config("oracle", episodes="embedded:val_unseen:4"), tmp_path / "k1", progress=False)
+    batched = evaluate(
+        _config("oracle", episodes="embedded:val_unseen:4", **{"run.batch": 3}), tmp_path / "k3", progress=False
+    )
+    assert batched.ran == single.ran == 4
+    assert _metrics(tmp_path / "k1") == _metrics(tmp_path / "k3")
+    by_id = {r.episode_id: r for r in read_records(tmp_path / "k3")}
+    for record in read_records(tmp_path / "k1"):
+        assert by_id[record.episode_id].positions == record.positions
+        assert by_id[record.episode_id].actions == record.actions
+
+
+def test_ctrl_c_saves_the_finished_episodes_and_hints_resume(tmp_path: Path) -> None:
+    process = _run_cli(tmp_path)
+    deadline = time.monotonic() + 240
+    while _lines(tmp_path / "episodes.jsonl") < 1 and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert process.poll() is None, "the run ended before it could be interrupted"
+    process.send_signal(signal.SIGINT)
+    _, err = process.communicate(timeout=120)
+    assert process.returncode == 130
+    assert f"Resume with: plugnav eval --resume --out {tmp_path}" in err
+    records = read_records(tmp_path)  # every line on disk is whole
+    assert 1 <= len(records) < KILL_EPISODES
+    assert read_summary(tmp_path)["episodes"] == len(records)

@@ -1,0 +1,131 @@
+"""The HTML report: untrusted model text is escaped, the page renders in headless Chromium."""
+
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from plugnav.config import Config, RunConfig
+from plugnav.eval.records import (
+    EpisodeRecord,
+    RecordWriter,
+    StepDecision,
+    compute_metrics,
+    frames_dir,
+    prepare_run_folder,
+)
+from plugnav.report.html import write_report
+
+CHROMIUM = Path("/usr/bin/chromium")
+# Set PLUGNAV_DOCS_SCREENSHOT=1 to keep the screenshot as docs/report.png (otherwise it stays in tmp).
+SCREENSHOT = Path(__file__).resolve().parents[2] / "docs" / "report.png"
+
+SCRIPT_REPLY = '<script>document.title="pwned"</script>{"action": "stop"}'
+IMG_REPLY = '"><img src=x onerror=alert(1)>'
+
+
+def _record(i: int, *, raw: str, reflection: str) -> EpisodeRecord:
+    # A walk along -Z toward a goal 4 m ahead: one turn, four moves, then stop.
+    positions = [(0.0, 0.0, 0.0), (0.0, 0.0, 0.0), *((0.0, 0.0, -0.25 * k) for k in range(1, 5))]
+    decisions = [StepDecision("turn_left", reflection=reflection, raw_text=raw, parse_error="no JSON object")]
+    decisions += [StepDecision("move_forward", reflection=f"step {k}", raw_text=raw) for k in range(4)]
+    decisions += [StepDecision("stop", reflection="I am at the door", raw_text=raw)]
+    record = EpisodeRecord(
+        episode_id=f"ep{i}",
+        scene_id="mp3d/test/test.glb",  # not an embedded house: the plain path plot
+        instruction=f"Walk ahead to the door <b>{i}</b> & stop.",
+        goal_position=(0.0, 0.0, -4.0),
+        end_reason="stopped",
+        stop_called=True,
+        steps=len(decisions),
+        positions=tuple(positions),
+        headings=tuple(math.radians(15.0) * (k > 0) for k in range(len(positions))),
+        distances=tuple(4.0 - abs(p[2]) for p in positions),
+        decisions=tuple(decisions),
+        shortest_distance=4.0,
+        reference_path=((0.0, 0.0, 0.0), (0.0, 0.0, -4.0)),
+        index=i,
+        started_at=1000.0 + 10 * i,
+        wall_time_s=2.0,
+    )
+    return EpisodeRecord.from_dict({**record.to_dict(), "metrics": compute_metrics(record)})
+
+
+@pytest.fixture
+def run_dir(tmp_path: Path) -> Path:
+    prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=50)), ["plugnav", "eval", "--out", str(tmp_path)])
+    records = [_record(0, raw=SCRIPT_REPLY, reflection=IMG_REPLY), _record(1, raw=IMG_REPLY, reflection=SCRIPT_REPLY)]
+    with RecordWriter(tmp_path) as writer:
+        for record in records:
+            writer.append(record)
+    for record in records:
+        folder = frames_dir(tmp_path, record.episode_id)
+        folder.mkdir(parents=True)
+        for step in range(len(record.positions)):
+            shade = np.full((64, 64, 3), 40 * step % 256, dtype=np.uint8)
+            Image.fromarray(shade).save(folder / f"{step}.jpg")
+    return tmp_path
+
+
+def test_model_text_is_escaped(run_dir: Path) -> None:
+    page = write_report(run_dir).read_text(encoding="utf-8")
+    assert "<script>document.title" not in page
+    assert "&lt;script&gt;document.title=&#34;pwned&#34;&lt;/script&gt;" in page
+    assert "<img src=x onerror" not in page
+    assert "&#34;&gt;&lt;img src=x onerror=alert(1)&gt;" in page
+    assert "door &lt;b&gt;0&lt;/b&gt; &amp; stop" in page
+    assert "<script" not in page  # the page has no script at all
+    assert (run_dir / "summary.json").exists()
+    assert (run_dir / "report_files" / "maps" / "ep0.png").exists()
+    assert 'src="frames/ep0/0.jpg"' in page
+
+
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="Debian chromium is not installed at /usr/bin/chromium")
+def test_report_renders_in_headless_chromium(run_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> None:
+    report = write_report(run_dir)
+    profile = tmp_path_factory.mktemp("chromium-profile")
+    flags = [
+        str(CHROMIUM),
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-background-networking",
+        "--disable-component-update",
+        "--disable-sync",
+        "--no-first-run",
+        f"--user-data-dir={profile}",
+    ]
+    dom = subprocess.run(
+        [*flags, "--dump-dom", report.as_uri()], capture_output=True, text=True, timeout=120, check=True
+    ).stdout
+    assert dom.count('class="episode-row"') == 2
+    assert "pwned" not in dom.split("<title>")[1].split("</title>")[0]  # the injected script did not run
+    assert "&lt;script&gt;" in dom and '<img src="x"' not in dom
+    shot = tmp_path_factory.mktemp("shot") / "report.png"
+    subprocess.run(
+        [*flags, f"--screenshot={shot}", "--window-size=1280,1600", "--hide-scrollbars", report.as_uri()],
+        capture_output=True,
+        timeout=120,
+        check=True,
+    )
+    image = Image.open(shot)
+    assert image.size == (1280, 1600)
+    assert len(np.unique(np.asarray(image.convert("L")))) > 16  # something was drawn, not a blank page
+    if os.environ.get("PLUGNAV_DOCS_SCREENSHOT") == "1":
+        SCREENSHOT.parent.mkdir(exist_ok=True)
+        shutil.copyfile(shot, SCREENSHOT)
+
+
+def test_privileged_runs_say_so(tmp_path: Path) -> None:
+    prepare_run_folder(tmp_path, Config(run=RunConfig(stop_on_success=True)), ["plugnav", "eval"])
+    with RecordWriter(tmp_path) as writer:
+        writer.append(_record(0, raw="{}", reflection="ok"))
+    page = write_report(tmp_path).read_text(encoding="utf-8")
+    assert 'id="privileged"' in page and "stop_on_success" in page

@@ -1,0 +1,155 @@
+"""Episode records and the run folder: JSON round trip, crash-cut lines, config checks, summary."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pytest
+from runner_doubles import GoalSeekingAgent, PlaneSimulator, RaisingAgent, make_episode
+
+from plugnav.config import Config, RunConfig, VLMConfig
+from plugnav.core import Action
+from plugnav.errors import ConfigError, PlugnavError
+from plugnav.eval.metrics import METRIC_KEYS
+from plugnav.eval.records import (
+    EPISODES_FILE,
+    EpisodeRecord,
+    RecordWriter,
+    StepDecision,
+    compute_metrics,
+    config_document,
+    load_run_config,
+    prepare_run_folder,
+    read_records,
+    safe_name,
+    scrub_secrets,
+    summarize,
+    write_summary,
+)
+from plugnav.eval.runner import run_episode
+
+
+def _record(i: int = 0, **changes) -> EpisodeRecord:
+    record = run_episode(PlaneSimulator(), GoalSeekingAgent(), make_episode(i), RunConfig(max_steps=40), index=i)
+    return EpisodeRecord.from_dict({**record.to_dict(), **changes})
+
+
+def test_json_round_trip_is_exact() -> None:
+    record = _record(0, decisions=[vars(StepDecision(action="stop", raw_text='"><img src=x onerror=alert(1)> ü'))])
+    line = record.to_json()
+    assert "\n" not in line
+    again = EpisodeRecord.from_json(line)
+    assert again == record
+    assert isinstance(again.positions[0], tuple) and isinstance(again.decisions[0], StepDecision)
+    assert json.loads(line)["actions"] == ["stop"]
+
+
+def test_non_finite_numbers_become_null() -> None:
+    record = _record(0, distances=[None, math.inf], shortest_distance=math.nan)
+    data = json.loads(record.to_json())
+    assert data["distances"][:2] == [None, None] and data["shortest_distance"] is None
+
+
+def test_metrics_are_recomputable_from_the_record_alone() -> None:
+    record = _record(3)
+    assert set(record.metrics) == set(METRIC_KEYS)
+    assert compute_metrics(EpisodeRecord.from_json(record.to_json())) == record.metrics
+    assert record.metrics["success"] == 1.0
+
+
+def test_truncated_last_line_is_dropped_and_repaired(tmp_path) -> None:
+    with RecordWriter(tmp_path) as writer:
+        writer.append(_record(0))
+        writer.append(_record(1))
+    path = tmp_path / EPISODES_FILE
+    intact = path.read_bytes()
+    path.write_bytes(intact + _record(2).to_json().encode()[:57])  # a crash in the middle of a write
+    assert [r.episode_id for r in read_records(tmp_path)] == ["ep0", "ep1"]
+    assert path.read_bytes() != intact  # reading alone does not rewrite
+    assert [r.episode_id for r in read_records(tmp_path, repair=True)] == ["ep0", "ep1"]
+    assert path.read_bytes() == intact
+    with RecordWriter(tmp_path) as writer:
+        writer.append(_record(2))
+    assert [r.episode_id for r in read_records(tmp_path)] == ["ep0", "ep1", "ep2"]
+
+
+def test_broken_line_in_the_middle_is_an_error(tmp_path) -> None:
+    (tmp_path / EPISODES_FILE).write_text(_record(0).to_json() + "\n{oops\n" + _record(1).to_json() + "\n")
+    with pytest.raises(PlugnavError, match="line 2 is not a valid episode record"):
+        read_records(tmp_path)
+
+
+def test_duplicate_episode_is_an_error(tmp_path) -> None:
+    line = _record(0).to_json() + "\n"
+    (tmp_path / EPISODES_FILE).write_text(line + line)
+    with pytest.raises(PlugnavError, match="more than once: ep0"):
+        read_records(tmp_path)
+
+
+def test_config_mismatch_names_the_keys(tmp_path) -> None:
+    prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=50)), ["plugnav", "eval"])
+    prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=50)), ["plugnav", "eval", "--resume"])  # same: fine
+    with pytest.raises(ConfigError) as info:
+        prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=500, batch=4)), None)
+    message = str(info.value)
+    assert "run.max_steps: 50 in the folder, 500 now" in message
+    assert "run.batch" in message and "2 key(s) differ" in message
+    assert load_run_config(tmp_path).run.max_steps == 50
+
+
+def test_secrets_are_scrubbed() -> None:
+    doc = config_document(
+        Config(vlm=VLMConfig(base_url="https://bob:hunter2@example.com/v1")),
+        ["plugnav", "eval", "--base-url", "http://u:p@10.0.0.1:8000/v1"],
+    )
+    text = json.dumps(doc)
+    assert "hunter2" not in text and "u:p@" not in text
+    assert doc["config"]["vlm"]["api_key_env"] == "OPENAI_API_KEY"  # a variable's name, not a secret
+    assert doc["config"]["agent"]["max_new_tokens"] == 128
+    assert scrub_secrets({"api_key": "sk-123", "hf_token": "hf_x", "n": {"secret": "s"}}) == {
+        "api_key": "<redacted>",
+        "hf_token": "<redacted>",
+        "n": {"secret": "<redacted>"},
+    }
+
+
+def test_summary_keys_and_values(tmp_path) -> None:
+    good = [_record(i) for i in range(3)]
+    failed = run_episode(PlaneSimulator(), RaisingAgent([Action.MOVE_FORWARD], fail_at=3), make_episode(9), RunConfig())
+    summary = summarize([*good, failed], {"run": {"episodes": "x.json", "max_steps": 40}})
+    for key in (*METRIC_KEYS, "episodes", "sr_ci95", "end_reasons", "mean_steps", "parse_error_share"):
+        assert key in summary
+    for key in ("tokens_per_step", "s_per_step", "episodes_per_hour", "stop_on_success", "protocol"):
+        assert key in summary
+    assert summary["episodes"] == 4
+    assert summary["success"] == pytest.approx(0.75)
+    assert summary["end_reasons"] == {"stopped": 3, "error": 1}
+    assert 0.0 <= summary["sr_ci95"][0] < 0.75 < summary["sr_ci95"][1] <= 1.0
+    assert summary["mean_steps"] == pytest.approx(sum(r.steps for r in [*good, failed]) / 4)
+    assert summary["stop_on_success"] is False and "privileged" not in summary
+    assert summary["protocol"]["max_steps"] == 40
+
+
+def test_episodes_per_hour_counts_overlapping_time_once() -> None:
+    a = _record(0, started_at=100.0, wall_time_s=10.0)
+    b = _record(1, started_at=105.0, wall_time_s=10.0)  # overlaps a (lockstep)
+    c = _record(2, started_at=1000.0, wall_time_s=5.0)  # after a pause (resumed)
+    summary = summarize([a, b, c])
+    assert summary["wall_time_s"] == pytest.approx(20.0)
+    assert summary["episodes_per_hour"] == pytest.approx(3 * 3600 / 20.0)
+
+
+def test_write_summary_reads_the_folder(tmp_path) -> None:
+    prepare_run_folder(tmp_path, Config(run=RunConfig(stop_on_success=True)), [])
+    with RecordWriter(tmp_path) as writer:
+        writer.append(_record(0))
+    summary = write_summary(tmp_path)
+    assert json.loads((tmp_path / "summary.json").read_text()) == summary
+    assert summary["stop_on_success"] is True and "privileged" in summary
+
+
+def test_safe_name() -> None:
+    assert safe_name("12") == "12"
+    assert safe_name("../etc/passwd") == "_etc_passwd"
+    assert safe_name("") == "_"

@@ -1,0 +1,208 @@
+"""The episode runner with doubles: end reasons, errors, privileged stop, lockstep = sequential."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import pytest
+from runner_doubles import EchoModel, GoalSeekingAgent, PlaneSimulator, RaisingAgent, ScriptedAgent, make_episode
+
+from plugnav.agent.vlm_agent import VLMAgent
+from plugnav.config import AgentConfig, Config, RunConfig
+from plugnav.core import Action, Decision
+from plugnav.eval.batching import BatchedDecider
+from plugnav.eval.evaluation import Components, evaluate
+from plugnav.eval.records import read_records, read_summary
+from plugnav.eval.runner import Slot, run_episode, run_lockstep
+
+F, L, S = Action.MOVE_FORWARD, Action.TURN_LEFT, Action.STOP
+
+
+def test_stop_ends_the_episode_and_is_recorded() -> None:
+    record = run_episode(PlaneSimulator(), ScriptedAgent([F, F, L, S]), make_episode(0), RunConfig(max_steps=50))
+    assert record.end_reason == "stopped"
+    assert record.stop_called is True
+    assert record.steps == 4
+    assert record.actions == ("move_forward", "move_forward", "turn_left", "stop")
+    # start + one entry per moving action; the stop adds none
+    assert len(record.positions) == len(record.headings) == len(record.distances) == 4
+    assert record.positions[0] == (0.0, 0.0, 0.0)
+    assert record.positions[2] == pytest.approx((0.0, 0.0, -0.5))
+    assert record.distances[2] == pytest.approx(((3.0**2) + (2.5**2)) ** 0.5)
+    assert record.metrics["path_length"] == pytest.approx(0.5)
+    assert record.metrics["success"] == 0.0
+    assert record.error is None
+
+
+def test_step_budget_ends_without_stop() -> None:
+    agent = ScriptedAgent([F])
+    record = run_episode(PlaneSimulator(), agent, make_episode(0), RunConfig(max_steps=7))
+    assert record.end_reason == "max_steps"
+    assert record.stop_called is False
+    assert record.steps == 7
+    assert agent.resets == [("ep0", 7)]  # the agent is told the budget
+
+
+def test_max_steps_near_goal_is_not_a_success() -> None:
+    # Walk to within 3 m of a goal straight ahead, never stop: oracle success but no success.
+    episode = make_episode(0, goal_x=0.0, goal_z=-4.0)
+    record = run_episode(PlaneSimulator(), ScriptedAgent([F]), episode, RunConfig(max_steps=10))
+    assert record.end_reason == "max_steps"
+    assert record.metrics["oracle_success"] == 1.0
+    assert record.metrics["success"] == 0.0
+
+
+def test_simulator_error_is_recorded() -> None:
+    record = run_episode(PlaneSimulator(fail_on_step=3), ScriptedAgent([F]), make_episode(0), RunConfig())
+    assert record.end_reason == "error"
+    assert record.stop_called is False
+    assert "simulator step" in record.error and "renderer lost its context" in record.error
+    assert record.steps == 3  # the decision that could not be carried out is kept
+    assert len(record.positions) == 3
+
+
+def test_model_error_is_recorded() -> None:
+    record = run_episode(PlaneSimulator(), RaisingAgent([F], fail_at=2), make_episode(0), RunConfig())
+    assert record.end_reason == "error"
+    assert record.error.startswith("agent: ConnectionError: model server unreachable")
+    assert record.steps == 1
+    assert set(record.metrics) >= {"success", "spl", "ndtw", "distance_to_goal"}
+
+
+def test_reset_error_is_recorded() -> None:
+    class BrokenReset(PlaneSimulator):
+        def reset(self, episode):  # type: ignore[override]
+            raise FileNotFoundError("scene missing.glb")
+
+    record = run_episode(BrokenReset(), ScriptedAgent([F]), make_episode(0), RunConfig())
+    assert record.end_reason == "error"
+    assert "reset: FileNotFoundError" in record.error
+    assert record.steps == 0
+    assert record.positions == ((0.0, 0.0, 0.0),)  # metrics still computable from the start
+
+
+def test_stop_on_success_ends_within_success_distance() -> None:
+    episode = make_episode(0, goal_x=0.0, goal_z=-4.0)
+    record = run_episode(PlaneSimulator(), ScriptedAgent([F]), episode, RunConfig(stop_on_success=True))
+    assert record.end_reason == "reached_goal"
+    assert record.stop_called is True
+    assert record.distances[-1] < 3.0 <= record.distances[-2]
+    assert record.metrics["success"] == 1.0
+    assert record.steps == 5  # 4.0 -> 2.75 m after five forward moves
+
+
+def test_collisions_are_recorded() -> None:
+    sim = PlaneSimulator(wall_x=0.1)
+    episode = replace(make_episode(0), start_rotation=(0.0, -(2**-0.5), 0.0, 2**-0.5))  # facing +X
+    record = run_episode(sim, ScriptedAgent([F, F, S]), episode, RunConfig())
+    assert [d.collided for d in record.decisions] == [True, True, False]
+    assert record.metrics["path_length"] == 0.0
+
+
+def test_frames_reach_the_sink() -> None:
+    seen: list[tuple[str, int]] = []
+
+    class Sink:
+        def put(self, episode_id, step, rgb):
+            seen.append((episode_id, step))
+
+    run_episode(PlaneSimulator(), ScriptedAgent([F, L, S]), make_episode(4), RunConfig(), frame_sink=Sink())
+    assert seen == [("ep4", 0), ("ep4", 1), ("ep4", 2)]
+
+
+def test_lockstep_matches_sequential_and_refills_slots() -> None:
+    episodes = [make_episode(i, goal_x=-1.0 - i, goal_z=-2.0) for i in range(5)]
+    cfg = RunConfig(max_steps=60)
+    sequential = [run_episode(PlaneSimulator(), GoalSeekingAgent(), e, cfg, index=i) for i, e in enumerate(episodes)]
+    slots = [Slot(PlaneSimulator(), GoalSeekingAgent()) for _ in range(3)]
+    steps: list[int] = []
+    batched = list(run_lockstep(slots, list(enumerate(episodes)), cfg, on_step=steps.append))
+    assert sorted(r.episode_id for r in batched) == [e.episode_id for e in episodes]
+    by_id = {r.episode_id: r for r in batched}
+    for record in sequential:
+        other = by_id[record.episode_id]
+        assert other.positions == record.positions
+        assert other.actions == record.actions
+        assert other.metrics == record.metrics
+        assert other.index == record.index
+    assert max(steps) == 3  # three slots were busy at once
+    assert sum(steps) == sum(r.steps for r in sequential)
+
+
+def _vlm_agents(model, n: int) -> list[VLMAgent]:
+    agents = [VLMAgent(model, AgentConfig(parse_retries=1), visual_input="images") for _ in range(n)]
+    for agent in agents:
+        agent.reset(make_episode(0), PlaneSimulator().spec, 10)
+    return agents
+
+
+def test_batched_decider_sends_one_call_per_round() -> None:
+    model = EchoModel(reply="not json at all")
+    observation = PlaneSimulator().reset(make_episode(0))
+    outcomes = BatchedDecider(model).decide(_vlm_agents(model, 4), [observation] * 4)
+    assert model.batch_sizes == [4, 4]  # the four prompts, then the four re-asks, each in one call
+    assert all(isinstance(o, Decision) and o.retries == 1 and o.parse_error for o in outcomes)
+
+
+def test_batched_decider_turns_a_failed_call_into_errors() -> None:
+    class DownModel:
+        def generate(self, batch, **kwargs):
+            raise ConnectionError("connection refused")
+
+    observation = PlaneSimulator().reset(make_episode(0))
+    outcomes = BatchedDecider(DownModel()).decide(_vlm_agents(DownModel(), 2), [observation] * 2)
+    assert all(isinstance(o, ConnectionError) for o in outcomes)
+    baselines = BatchedDecider(DownModel()).decide([ScriptedAgent([F])], [observation])
+    assert isinstance(baselines[0], Decision)  # agents without a model are asked directly
+
+
+def _components(agent_factory, sims: list[PlaneSimulator] | None = None) -> Components:
+    def simulator(config):
+        sim = PlaneSimulator()
+        if sims is not None:
+            sims.append(sim)
+        return sim
+
+    return Components(simulator=simulator, model=lambda config: None, agent=lambda c, s, m: agent_factory())
+
+
+def test_evaluate_writes_a_run_folder_and_resumes(tmp_path) -> None:
+    episodes = [make_episode(i) for i in range(4)]
+    config = Config(run=RunConfig(max_steps=40, save_frames="on"))
+    sims: list[PlaneSimulator] = []
+    first = evaluate(
+        config, tmp_path, episodes=episodes[:2], components=_components(GoalSeekingAgent, sims), command=["t"]
+    )
+    assert first.ran == 2 and first.skipped == 0
+    assert all(sim.closed for sim in sims)
+    result = evaluate(config, tmp_path, episodes=episodes, components=_components(GoalSeekingAgent), command=["t"])
+    assert result.ran == 2 and result.skipped == 2
+    records = read_records(tmp_path)
+    assert [r.episode_id for r in records] == ["ep0", "ep1", "ep2", "ep3"]
+    summary = read_summary(tmp_path)
+    assert summary["episodes"] == 4
+    assert summary["success"] == 1.0
+    assert summary["end_reasons"] == {"stopped": 4}
+    assert summary["tokens_per_step"] == pytest.approx(110.0)
+    assert (tmp_path / "frames" / "ep0" / "0.jpg").stat().st_size > 0
+    assert len(list((tmp_path / "frames" / "ep3").glob("*.jpg"))) == records[3].steps  # start + moves
+    saved = json.loads((tmp_path / "config.json").read_text())
+    assert saved["command"] == ["t"] and saved["config"]["run"]["max_steps"] == 40
+
+
+def test_evaluate_goes_on_after_errors_and_flags_privileged_runs(tmp_path) -> None:
+    config = Config(run=RunConfig(max_steps=30, stop_on_success=True, save_frames="off"))
+
+    class FailsOnFirstEpisode(RaisingAgent):
+        def reset(self, episode, spec, max_steps):
+            super().reset(episode, spec, max_steps)
+            self.fail_at = 1 if episode.episode_id == "ep0" else 0
+
+    episodes = [make_episode(0, goal_x=0.0, goal_z=-4.0), make_episode(1, goal_x=0.0, goal_z=-4.0)]
+    agent = FailsOnFirstEpisode([F], fail_at=1)
+    result = evaluate(config, tmp_path, episodes=episodes, components=_components(lambda: agent))
+    assert result.summary["end_reasons"] == {"error": 1, "reached_goal": 1}
+    assert result.summary["stop_on_success"] is True
+    assert "privileged" in result.summary
+    assert not (tmp_path / "frames").exists()

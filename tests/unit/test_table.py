@@ -1,0 +1,74 @@
+"""The results table, published reference rows, and the progress line."""
+
+from __future__ import annotations
+
+import io
+
+import pytest
+from runner_doubles import GoalSeekingAgent, PlaneSimulator, make_episode
+
+from plugnav.config import Config, RunConfig
+from plugnav.eval.evaluation import Components, evaluate
+from plugnav.eval.progress import Progress
+from plugnav.eval.table import COLUMNS, compare, published_rows, run_protocol
+
+
+def test_columns_start_with_the_papers() -> None:
+    headers = [c.header for c in COLUMNS]
+    assert headers[:3] == ["DTG (m)", "SR (%)", "SPL (%)"]
+    assert headers[3:8] == ["TL (m)", "NE (m)", "OS (%)", "nDTW (%)", "sDTW (%)"]
+    assert headers[8:] == ["steps", "SR 95% CI", "parse err (%)", "tokens/step", "s/step", "episodes/h"]
+
+
+def test_published_rows_hold_the_cited_numbers() -> None:
+    rows = {r.name: r for r in published_rows()}
+    assert rows["CMA"].values == {"distance_to_goal": 7.60, "oracle_success": 0.36, "success": 0.29, "spl": 0.27}
+    assert rows["ETPNav"].values["success"] == 0.57 and rows["ETPNav"].values["distance_to_goal"] == 4.71
+    assert rows["BEVBert (continuous)"].values["spl"] == 0.50
+    assert rows["NaVid"].values["spl"] == pytest.approx(0.359)
+    seed = rows["Seed paper (frozen VLM)"]
+    assert seed.values["distance_to_goal"] == 7.748 and seed.protocol.episodes == 20 and seed.protocol.max_steps == 50
+    assert all(r.published and r.source for r in rows.values())
+
+
+def test_protocol_of_a_run() -> None:
+    embedded = run_protocol({"run": {"episodes": "embedded:val_unseen:20", "max_steps": 50}}, 20)
+    assert (embedded.split, embedded.scenes, embedded.max_steps) == ("val_unseen", "embedded houses", 50)
+    on_file = run_protocol({"run": {"episodes": "data/R2R_VLNCE_v1-3/val_seen/val_seen.json.gz"}}, 778)
+    assert on_file.split == "val_seen"
+
+
+def test_compare_marks_published_rows_and_warns(tmp_path) -> None:
+    components = Components(
+        simulator=lambda c: PlaneSimulator(), model=lambda c: None, agent=lambda c, s, m: GoalSeekingAgent()
+    )
+    config = Config(run=RunConfig(max_steps=50, save_frames="off"))
+    evaluate(config, tmp_path / "mine", episodes=[make_episode(i) for i in range(2)], components=components)
+    text = compare([tmp_path / "mine"], published=True)
+    lines = text.splitlines()
+    assert lines[0].startswith("| run | episodes | DTG (m) | SR (%) | SPL (%) |")
+    mine = next(line for line in lines if line.startswith("| mine |"))
+    assert "| 2 |" in mine and "| 100.0 |" in mine
+    assert "| CMA (published, not measured) | 1839 | 7.60 | 29.0 | 27.0 |" in text
+    assert (
+        "warning: CMA is not directly comparable: scenes embedded houses here vs Matterport3D (R2R-CE); "
+        "episodes 2 here vs 1839; steps 50 here vs 500." in text
+    )
+    plain = compare([tmp_path / "mine"])
+    assert "published" not in plain and len(plain.splitlines()) == 3
+
+
+def test_progress_line_and_quiet_off_a_terminal() -> None:
+    stream = io.StringIO()
+    progress = Progress(4, done=1, successes=1, stream=stream)
+    assert progress.enabled is False  # StringIO is not a terminal
+    progress.step(10)
+    progress.episode(True)
+    progress.close()
+    assert stream.getvalue() == ""
+    line = progress.line()
+    assert "2/5" in line and "SR 100.0%" in line and "steps/s" in line and "ETA" in line
+    loud = Progress(2, stream=stream, enabled=True)
+    loud.episode(False)
+    loud.close()
+    assert "1/2" in stream.getvalue() and stream.getvalue().endswith("\n")
