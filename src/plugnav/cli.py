@@ -213,6 +213,7 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
         description="Flags override the configuration: defaults < --preset < --config < --set < flags.",
     )
     ev.add_argument("--episodes", help=f"an R2R VLN-CE file or embedded:SPLIT[:COUNT] (default: {run.episodes})")
+    ev.add_argument("--sim", choices=("house", "habitat", "habitat-lab"), help="simulator backend (default: house)")
     ev.add_argument(
         "--agent", choices=("vlm", "zero", "random", "forward", "oracle"), help=f"who acts (default: {agent.kind})"
     )
@@ -260,6 +261,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
 
     flags = {
         "run.episodes": args.episodes,
+        "sim.backend": args.sim,
         "agent.kind": args.agent,
         "vlm.backend": args.vlm,
         "vlm.model": args.model,

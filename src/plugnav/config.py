@@ -25,7 +25,7 @@ from plugnav.errors import ConfigError
 class SimConfig:
     backend: Literal["house", "habitat", "habitat-lab"] = "house"  # embedded MiniWorld houses need no GPU
     depth: bool = False  # also render depth (metres) into each observation
-    workers: int = 0  # >0: run each simulator in its own spawned process (CPU-bound renderers)
+    processes: bool = False  # run each lockstep simulator in its own spawned process, stepped in parallel
     scenes_dir: str = "data/scene_datasets"  # Habitat: folder that scene_id paths are relative to
     gpu_device_id: int = 0  # Habitat: CUDA/EGL device used for rendering
     habitat_lab_config: str = "benchmark/nav/vln_r2r.yaml"  # habitat-lab cross-check: task config path
@@ -92,7 +92,7 @@ class RunConfig:
     # Ray executor: "" = start a private Ray on this machine; "auto" = the cluster of `ray start`; or HOST:PORT.
     ray_address: str = ""
     # Ray executor: actors, each owning one simulator, agent and (transformers) model; 0 = as many as fit.
-    # Not sim.workers, which puts each simulator of *this* process in its own spawned subprocess.
+    # Not sim.processes, which puts each lockstep simulator of *this* process in its own spawned subprocess.
     ray_workers: int = 0
     ray_actor_cpus: float = 1.0  # Ray executor: CPUs reserved per actor (fractions let more actors share a core)
     ray_actor_gpus: float = 0.0  # Ray executor: GPUs per actor; 1 for an in-process transformers model

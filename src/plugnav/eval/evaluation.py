@@ -112,10 +112,13 @@ def evaluate(
         ConfigError: the folder holds a run with another configuration.
         KeyboardInterrupt: after the line being written is on disk and the summary is updated.
     """
+    from plugnav.sim.factory import check_backend_ready
+
     run_dir = Path(out_dir)
+    episode_list = list(episodes) if episodes is not None else load_run_episodes(config)
+    check_backend_ready(config.sim, episode_list)
     prepare_run_folder(run_dir, config, command, label=label)
     finished = read_records(run_dir, repair=True)
-    episode_list = list(episodes) if episodes is not None else load_run_episodes(config)
     done_ids = {r.episode_id for r in finished}
     todo = [(i, e) for i, e in enumerate(episode_list) if e.episode_id not in done_ids]
     ran = 0
@@ -159,7 +162,13 @@ def _run(
         decider: Decider = BatchedDecider(model) if model is not None else SequentialDecider()
         with RecordWriter(run_dir) as writer:
             for record in run_lockstep(
-                slots, todo, config.run, decider=decider, frame_sink=frames, on_step=progress.step
+                slots,
+                todo,
+                config.run,
+                decider=decider,
+                frame_sink=frames,
+                on_step=progress.step,
+                parallel=config.sim.processes and len(slots) > 1,
             ):
                 writer.append(record)
                 ran += 1

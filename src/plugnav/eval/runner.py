@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 from plugnav.config import RunConfig
@@ -216,6 +217,13 @@ def run_episode(
     return run.record()
 
 
+def _carry_out(run: EpisodeRun, outcome: Decision | Exception) -> None:
+    if isinstance(outcome, Decision):
+        run.apply(outcome)
+    else:
+        run.fail(outcome)
+
+
 def run_lockstep(
     slots: Sequence[Slot],
     episodes: Iterable[tuple[int, Episode]],
@@ -224,13 +232,29 @@ def run_lockstep(
     decider: Decider | None = None,
     frame_sink: FrameSink | None = None,
     on_step: Callable[[int], None] | None = None,
+    parallel: bool = False,
 ) -> Iterator[EpisodeRecord]:
     """Run ``(index, episode)`` pairs on ``len(slots)`` slots in lockstep, yielding records as episodes end.
 
     At every step the decider gets the episodes still running (one batched model call for a VLM
     agent); a slot whose episode ends takes the next episode before the next step. With one slot
-    this is exactly :func:`run_episode` applied to each episode in turn.
+    this is exactly :func:`run_episode` applied to each episode in turn. ``parallel`` steps the
+    slots' simulators from one thread each: only for simulators in their own processes
+    (``sim.processes``), since an in-process renderer's GL context belongs to one thread.
     """
+    with ThreadPoolExecutor(max_workers=len(slots) if parallel else 1, thread_name_prefix="plugnav-step") as pool:
+        yield from _lockstep(slots, episodes, run_cfg, decider, frame_sink, on_step, pool if parallel else None)
+
+
+def _lockstep(
+    slots: Sequence[Slot],
+    episodes: Iterable[tuple[int, Episode]],
+    run_cfg: RunConfig,
+    decider: Decider | None,
+    frame_sink: FrameSink | None,
+    on_step: Callable[[int], None] | None,
+    pool: ThreadPoolExecutor | None,
+) -> Iterator[EpisodeRecord]:
     decider = decider if decider is not None else SequentialDecider()
     pending = iter(episodes)
     running: list[EpisodeRun | None] = [None] * len(slots)
@@ -251,11 +275,11 @@ def run_lockstep(
     while any(run is not None for run in running):
         active = [run for run in running if run is not None]
         outcomes = decider.decide([r.slot.agent for r in active], [r.observation for r in active])  # type: ignore[misc]
-        for run, outcome in zip(active, outcomes, strict=True):
-            if isinstance(outcome, Decision):
-                run.apply(outcome)
-            else:
-                run.fail(outcome)
+        if pool is None:
+            for run, outcome in zip(active, outcomes, strict=True):
+                _carry_out(run, outcome)
+        else:
+            list(pool.map(_carry_out, active, outcomes))
         if on_step is not None:
             on_step(len(active))
         for i, run in enumerate(running):
