@@ -206,3 +206,38 @@ def test_evaluate_goes_on_after_errors_and_flags_privileged_runs(tmp_path) -> No
     assert result.summary["stop_on_success"] is True
     assert "privileged" in result.summary
     assert not (tmp_path / "frames").exists()
+
+
+class _LabScoringSimulator(PlaneSimulator):
+    """A plane that also scores episodes itself, as habitat-lab does."""
+
+    def __init__(self, *, broken: bool = False) -> None:
+        super().__init__()
+        self.broken = broken
+        self.asked: list[bool] = []
+
+    def backend_metrics(self, *, stopped: bool) -> dict[str, float]:
+        self.asked.append(stopped)
+        if self.broken:
+            raise RuntimeError("measure missing")
+        return {"distance_to_goal": 1.5, "success": float(stopped), "spl": 0.5}
+
+
+def test_backend_metrics_are_recorded_next_to_plugnavs() -> None:
+    sim = _LabScoringSimulator()
+    agent = ScriptedAgent([Action.MOVE_FORWARD, Action.STOP])
+    record = run_episode(sim, agent, make_episode(0), RunConfig())
+    assert sim.asked == [True]
+    assert record.backend_metrics == {"distance_to_goal": 1.5, "success": 1.0, "spl": 0.5}
+    assert type(record).from_json(record.to_json()).backend_metrics == record.backend_metrics
+
+
+def test_a_failing_backend_measure_keeps_the_record() -> None:
+    record = run_episode(_LabScoringSimulator(broken=True), ScriptedAgent([Action.STOP]), make_episode(0), RunConfig())
+    assert record.end_reason == "stopped"
+    assert record.backend_metrics == {"error": "RuntimeError: measure missing"}
+
+
+def test_plain_simulators_record_no_backend_metrics() -> None:
+    record = run_episode(PlaneSimulator(), ScriptedAgent([Action.STOP]), make_episode(0), RunConfig())
+    assert record.backend_metrics == {}

@@ -96,6 +96,8 @@ class EpisodeRecord:
     gt_locations: tuple[Point, ...] = ()  # dense ground-truth path for nDTW, when the episode has one
     error: str | None = None  # "where: ExceptionType: message" for end_reason "error"
     metrics: Mapping[str, float] = field(default_factory=dict)  # episode_metrics(...) of this record
+    # The simulator's own scores where it keeps them (habitat-lab: distance_to_goal, success, spl).
+    backend_metrics: Mapping[str, float | str] = field(default_factory=dict)
     index: int = 0  # the episode's position in the run's episode list (report order)
     started_at: float = 0.0  # unix seconds
     wall_time_s: float = 0.0  # reset to the last step, seconds
@@ -109,6 +111,7 @@ class EpisodeRecord:
         """Plain JSON values (tuples become lists, ``actions`` is added for readers of the file)."""
         out = asdict(self)
         out["metrics"] = dict(self.metrics)
+        out["backend_metrics"] = dict(self.backend_metrics)
         out["actions"] = list(self.actions)
         return out
 
@@ -123,6 +126,7 @@ class EpisodeRecord:
         values["distances"] = tuple(None if d is None else float(d) for d in values.get("distances", ()))
         values["decisions"] = tuple(StepDecision(**d) for d in values.get("decisions", ()))
         values["metrics"] = dict(values.get("metrics", {}))
+        values["backend_metrics"] = dict(values.get("backend_metrics", {}))
         return cls(**values)
 
     def to_json(self) -> str:

@@ -22,7 +22,7 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 from plugnav.config import RunConfig
-from plugnav.core import Action, Agent, Decision, Episode, Observation, Point, Simulator
+from plugnav.core import Action, Agent, Decision, Episode, Observation, Point, ReportsBackendMetrics, Simulator
 from plugnav.eval.batching import Decider, SequentialDecider
 from plugnav.eval.frames import FrameSink
 from plugnav.eval.records import (
@@ -71,6 +71,7 @@ class EpisodeRun:
         self.done = False
         self.end_reason = ""
         self.error: str | None = None
+        self.backend_metrics: dict[str, float | str] = {}
         self.positions: list[Point] = []
         self.headings: list[float] = []
         self.distances: list[float | None] = []
@@ -149,6 +150,7 @@ class EpisodeRun:
             reference_path=self.episode.reference_path,
             gt_locations=self.episode.gt_locations,
             error=self.error,
+            backend_metrics=self.backend_metrics,
             index=self.index,
             started_at=self.started_at,
             wall_time_s=self._wall_time_s,
@@ -176,6 +178,13 @@ class EpisodeRun:
         self.end_reason = reason
         self.observation = None
         self._wall_time_s = time.perf_counter() - self._clock
+        simulator = self.slot.simulator
+        if reason != END_ERROR and isinstance(simulator, ReportsBackendMetrics):
+            try:
+                stopped = reason in (END_STOPPED, END_REACHED_GOAL)
+                self.backend_metrics = dict(simulator.backend_metrics(stopped=stopped))
+            except Exception as exc:  # the backend's own scoring must never cost the episode's record
+                self.backend_metrics = {"error": f"{type(exc).__name__}: {exc}"}
 
 
 def _step_decision(decision: Decision, action: Action, *, collided: bool) -> StepDecision:
