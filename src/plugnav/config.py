@@ -68,6 +68,9 @@ class VLMConfig:
     max_retries: int = 3  # on connection errors, 429 and 5xx, with exponential backoff and jitter
     concurrency: int = 8  # OpenAI backend: concurrent requests per batch
     jpeg_quality: int = 90  # OpenAI backend: frames are sent as JPEG data URLs
+    # transformers backend: torch's CPU threads; 0 = torch's default (all cores). On a small CPU box that
+    # also renders, 1 avoids OpenMP threads spinning against the renderer (measured: much faster there).
+    cpu_threads: int = 0
     top_p: float = 1.0  # nucleus sampling, used only when temperature > 0 (1.0 = off)
     repetition_penalty: float = 1.0  # transformers backend; set explicitly (the 7B's generation_config has 1.05)
     retry_backoff_s: float = 1.0  # OpenAI backend: first retry wait; doubles each try, plus up to as much jitter

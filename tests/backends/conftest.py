@@ -3,18 +3,12 @@
 from __future__ import annotations
 
 import os
-import shutil
-import subprocess
-import sys
-import time
-import urllib.error
-import urllib.request
 from collections.abc import Iterator
-from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
-from vlm_stub_server import free_port
+
+from plugnav.eval.bench.server import Server, serve_checkpoint
 
 # Nothing may come from the hub in tests; set before huggingface_hub is imported and reads its constants.
 os.environ["HF_HUB_OFFLINE"] = "1"
@@ -46,56 +40,14 @@ def hf_model(tiny_checkpoint: Path):
     return HFVisionLanguageModel(VLMConfig(backend="hf", model=str(tiny_checkpoint), min_pixels=HF_TEST_MIN_PIXELS))
 
 
-@dataclass(frozen=True)
-class ServedModel:
-    base_url: str  # ends in /v1
-    model: str  # the name requests must use: the checkpoint folder
-    log: Path
-
-
 @pytest.fixture(scope="session")
-def tiny_server(tiny_checkpoint: Path, tmp_path_factory: pytest.TempPathFactory) -> Iterator[ServedModel]:
+def tiny_server(tiny_checkpoint: Path) -> Iterator[Server]:
     """``transformers serve <tiny dir>`` on a free loopback port, stopped after the session."""
     global _server_log
     pytest.importorskip("fastapi")
-    executable = shutil.which("transformers", path=str(Path(sys.executable).parent)) or shutil.which("transformers")
-    if executable is None:
-        pytest.fail("the `transformers` command is not installed (pip install 'transformers[serving]')")
-    port = free_port()
-    log = tmp_path_factory.mktemp("serve") / "transformers-serve.log"
-    _server_log = log
-    with log.open("wb") as out:
-        process = subprocess.Popen(
-            [executable, "serve", str(tiny_checkpoint), "--host", "127.0.0.1", "--port", str(port), "--device", "cpu"],
-            stdout=out,
-            stderr=subprocess.STDOUT,
-            env={**os.environ, "HF_HUB_OFFLINE": "1"},
-        )
-    try:
-        _wait_healthy(f"http://127.0.0.1:{port}/health", process, log)
-        yield ServedModel(base_url=f"http://127.0.0.1:{port}/v1", model=str(tiny_checkpoint), log=log)
-    finally:
-        process.terminate()
-        try:
-            process.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-
-
-def _wait_healthy(url: str, process: subprocess.Popen, log: Path) -> None:
-    deadline = time.monotonic() + SERVER_START_TIMEOUT_S
-    while time.monotonic() < deadline:
-        if process.poll() is not None:
-            pytest.fail(f"transformers serve exited with {process.returncode}:\n{_tail(log)}")
-        try:
-            with urllib.request.urlopen(url, timeout=2) as response:
-                if response.status == 200:
-                    return
-        except (urllib.error.URLError, ConnectionError, TimeoutError):
-            pass
-        time.sleep(0.25)
-    pytest.fail(f"transformers serve did not answer {url} within {SERVER_START_TIMEOUT_S:g} s:\n{_tail(log)}")
+    with serve_checkpoint(tiny_checkpoint, continuous_batching=False, start_timeout_s=SERVER_START_TIMEOUT_S) as server:
+        _server_log = server.log
+        yield server
 
 
 def _tail(log: Path) -> str:

@@ -169,3 +169,16 @@ def test_cli_check_in_process(tiny_checkpoint: Path, capsys: pytest.CaptureFixtu
     # Constrained, with "action" first: even a reply cut off inside the reflection yields its action.
     parsed = out.split("parsed:")[1].split()[0]
     assert parsed in ACTIONS and "fallback" not in out
+
+
+def test_cpu_threads_sets_torchs_thread_count(tiny_checkpoint: Path) -> None:
+    import torch
+
+    from plugnav.vlm.hf import HFVisionLanguageModel
+
+    before = torch.get_num_threads()
+    try:
+        HFVisionLanguageModel(VLMConfig(model=str(tiny_checkpoint), cpu_threads=1))
+        assert torch.get_num_threads() == 1
+    finally:
+        torch.set_num_threads(before)

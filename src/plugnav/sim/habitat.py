@@ -52,9 +52,9 @@ from plugnav.sim.habitat_config import (
 HABITAT_SIM_HINT = (
     "conda install habitat-sim headless -c conda-forge -c aihabitat  (habitat-sim 0.3.x; the stable aihabitat "
     "builds are for Python 3.9 only, so for plugnav's Python >= 3.10 use -c aihabitat-nightly or build "
-    "habitat-sim from source; see docs/habitat.md)"
+    "habitat-sim from source; see the README's Habitat section)"
 )
-HABITAT_LAB_HINT = "pip install habitat-lab==0.3.3  (after habitat-sim 0.3.x; see docs/habitat.md)"
+HABITAT_LAB_HINT = "pip install habitat-lab==0.3.3  (after habitat-sim 0.3.x; see the README)"
 LAB_METRICS = ("distance_to_goal", "success", "spl")  # habitat-lab's R2R VLN measures, recorded by the runner
 
 

@@ -237,7 +237,7 @@ def check_scenes(episodes: Iterable[Episode], scenes_dir: str | Path) -> list[Pa
 def _scenes_advice(scenes_dir: str | Path, scene_ids: Iterable[str]) -> str:
     advice = (
         f"sim.scenes_dir is '{scenes_dir}'; R2R VLN-CE expects Matterport3D scenes as <scenes_dir>/{MP3D_LAYOUT} "
-        "(set it with --set sim.scenes_dir=DIR; see docs/habitat.md for the download)."
+        "(set it with --set sim.scenes_dir=DIR; see the README's Habitat section for the download)."
     )
     if any(is_embedded_scene(sid) for sid in scene_ids):
         advice += (

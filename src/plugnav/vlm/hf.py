@@ -54,6 +54,8 @@ class HFVisionLanguageModel:
         self._transformers = require("transformers", feature=FEATURE)
         require("torchvision", feature=FEATURE)  # Qwen's video processor is torchvision-only
         self.config = config
+        if config.cpu_threads > 0:
+            self._torch.set_num_threads(config.cpu_threads)
         self.processor, self.model = _load(config, self._torch, self._transformers)
         self.processor.tokenizer.padding_side = "left"  # new tokens continue every row at the same column
         generation = self.model.generation_config

@@ -44,8 +44,10 @@ def free_port() -> int:
 
 
 @contextlib.contextmanager
-def serve_checkpoint(checkpoint: str | Path, *, continuous_batching: bool = True) -> Iterator[Server]:
-    """Run ``transformers serve CHECKPOINT --continuous-batching`` on loopback until the block ends.
+def serve_checkpoint(
+    checkpoint: str | Path, *, continuous_batching: bool = True, start_timeout_s: float = START_TIMEOUT_S
+) -> Iterator[Server]:
+    """Run ``transformers serve CHECKPOINT [--continuous-batching]`` on loopback until the block ends.
 
     Raises:
         MissingDependency: the ``transformers`` command is not installed.
@@ -65,7 +67,7 @@ def serve_checkpoint(checkpoint: str | Path, *, continuous_batching: bool = True
                 command, stdout=out, stderr=subprocess.STDOUT, env={**os.environ, "HF_HUB_OFFLINE": "1"}
             )
         try:
-            _wait_healthy(f"http://127.0.0.1:{port}/health", process, log)
+            _wait_healthy(f"http://127.0.0.1:{port}/health", process, log, start_timeout_s)
             yield Server(base_url=f"http://127.0.0.1:{port}/v1", model=str(checkpoint), log=log)
         finally:
             process.terminate()
@@ -76,8 +78,8 @@ def serve_checkpoint(checkpoint: str | Path, *, continuous_batching: bool = True
                 process.wait()
 
 
-def _wait_healthy(url: str, process: subprocess.Popen, log: Path) -> None:
-    deadline = time.monotonic() + START_TIMEOUT_S
+def _wait_healthy(url: str, process: subprocess.Popen, log: Path, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
     while time.monotonic() < deadline:
         if process.poll() is not None:
             raise PlugnavError(f"transformers serve exited with status {process.returncode}:\n{_tail(log)}")
@@ -88,7 +90,7 @@ def _wait_healthy(url: str, process: subprocess.Popen, log: Path) -> None:
         except (urllib.error.URLError, ConnectionError, TimeoutError):
             pass
         time.sleep(0.25)
-    raise PlugnavError(f"transformers serve did not answer {url} within {START_TIMEOUT_S:g} s:\n{_tail(log)}")
+    raise PlugnavError(f"transformers serve did not answer {url} within {timeout_s:g} s:\n{_tail(log)}")
 
 
 def _tail(log: Path) -> str:
