@@ -8,7 +8,7 @@ import math
 import pytest
 from runner_doubles import GoalSeekingAgent, PlaneSimulator, RaisingAgent, make_episode
 
-from plugnav.config import Config, RunConfig, VLMConfig
+from plugnav.config import Config, RunConfig, SimConfig, VLMConfig
 from plugnav.core import Action
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.metrics import METRIC_KEYS
@@ -91,11 +91,18 @@ def test_config_mismatch_names_the_keys(tmp_path) -> None:
     prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=50)), ["plugnav", "eval"])
     prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=50)), ["plugnav", "eval", "--resume"])  # same: fine
     with pytest.raises(ConfigError) as info:
-        prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=500, batch=4)), None)
+        prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=500, limit=4)), None)
     message = str(info.value)
     assert "run.max_steps: 50 in the folder, 500 now" in message
-    assert "run.batch" in message and "2 key(s) differ" in message
+    assert "run.limit" in message and "2 key(s) differ" in message
     assert load_run_config(tmp_path).run.max_steps == 50
+
+
+def test_a_run_resumes_with_other_execution_settings(tmp_path) -> None:
+    prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=50)), None)
+    faster = Config(run=RunConfig(max_steps=50, batch=8, executor="ray", ray_workers=4), sim=SimConfig(processes=True))
+    prepare_run_folder(tmp_path, faster, None)  # how episodes run is not what is evaluated
+    assert load_run_config(tmp_path).run.batch == 1  # config.json keeps the first session's values
 
 
 def test_secrets_are_scrubbed() -> None:

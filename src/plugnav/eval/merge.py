@@ -1,7 +1,7 @@
 """Joining the run folders of ``--shard 1/N … N/N`` into one run folder (``plugnav merge``).
 
 The shards must have been made with the same configuration (apart from the keys in
-:data:`EXECUTION_KEYS`, which say how a run was executed, not what was evaluated), hold disjoint
+:data:`MERGE_IGNORED_KEYS`: the shard and how it was executed, not what was evaluated), hold disjoint
 episodes, and together cover the whole episode list of that configuration (recomputed from its
 episode source and limit). The merged folder is a run folder like any other — ``config.json``
 without the shard, ``episodes.jsonl`` in the episode list's order, ``frames/``, ``summary.json`` —
@@ -24,6 +24,7 @@ from plugnav.eval.evaluation import load_run_episodes
 from plugnav.eval.records import (
     CONFIG_FILE,
     EPISODES_FILE,
+    EXECUTION_KEYS,
     EpisodeRecord,
     frames_dir,
     prepare_run_folder,
@@ -32,16 +33,8 @@ from plugnav.eval.records import (
     write_summary,
 )
 
-# Keys that may differ between shards: where and how each shard ran, not what it evaluated.
-EXECUTION_KEYS = (
-    "run.shard",
-    "run.executor",
-    "run.ray_address",
-    "run.ray_workers",
-    "run.ray_actor_cpus",
-    "run.ray_actor_gpus",
-    "run.ray_episode_retries",
-)
+# What merge ignores when it compares the shards' configurations: the shard itself and how it was executed.
+MERGE_IGNORED_KEYS = ("run.shard", *EXECUTION_KEYS)
 
 # Summary fields measured with the wall clock (and model latency): they differ between any two runs.
 TIMING_KEYS = ("wall_time_s", "s_per_step", "episodes_per_hour", "model_s_per_step")
@@ -114,7 +107,7 @@ def _check_same_configuration(shards: Sequence[Path], documents: Sequence[Mappin
     problems = []
     for shard, document in zip(shards[1:], documents[1:], strict=True):
         values = flatten(document)
-        differing = [k for k in diff_configs(documents[0], document) if k not in EXECUTION_KEYS]
+        differing = [k for k in diff_configs(documents[0], document) if k not in MERGE_IGNORED_KEYS]
         if differing:
             changes = "; ".join(f"{k}: {reference.get(k)!r} vs {values.get(k)!r}" for k in differing)
             problems.append(f"{shards[0]} and {shard} differ in {len(differing)} key(s): {changes}")

@@ -236,10 +236,26 @@ def load_run_config(run_dir: str | Path) -> Config:
     return from_dict(read_config_document(run_dir)["config"], source=str(path))
 
 
+# Keys that say how episodes are executed, not what is evaluated: a run may be resumed (and shards merged)
+# with other values. Lockstep batches and simulator processes give the same records (tested).
+EXECUTION_KEYS: tuple[str, ...] = (
+    "run.executor",
+    "run.ray_address",
+    "run.ray_workers",
+    "run.ray_actor_cpus",
+    "run.ray_actor_gpus",
+    "run.ray_episode_retries",
+    "run.batch",
+    "sim.processes",
+)
+
+
 def prepare_run_folder(
     run_dir: str | Path, config: Config, command: Sequence[str] | None = None, *, label: str = ""
 ) -> None:
     """Create the folder and ``config.json``, or check that an existing run used the same configuration.
+
+    The check ignores :data:`EXECUTION_KEYS`; ``config.json`` keeps the values of the session that made it.
 
     Raises:
         ConfigError: the folder holds a run with a different configuration (the keys are listed).
@@ -250,7 +266,7 @@ def prepare_run_folder(
     document = config_document(config, command, label=label)
     if path.exists():
         saved = read_config_document(run_dir)["config"]
-        differing = diff_configs(saved, document["config"])
+        differing = [k for k in diff_configs(saved, document["config"]) if k not in EXECUTION_KEYS]
         if differing:
             old, new = flatten(saved), flatten(document["config"])
             changes = "; ".join(f"{k}: {old.get(k)!r} in the folder, {new.get(k)!r} now" for k in differing)
