@@ -92,6 +92,13 @@ def test_a_good_reply_becomes_the_decision_with_its_records() -> None:
     assert len(model.calls) == 1 and len(model.calls[0].batch) == 1
 
 
+def test_a_reflection_longer_than_the_cap_is_cut_to_it() -> None:
+    model = ScriptedModel([_reply("turn_left", "x" * 130)])
+    decision = _agent(model, reflection_max_chars=120).act(_obs(0))
+    assert decision.reflection == "x" * 120
+    assert decision.raw_text == _reply("turn_left", "x" * 130)
+
+
 def test_history_window_is_honoured_in_the_prompt() -> None:
     model = ScriptedModel([_reply("turn_left", f"reflection number {i}") for i in range(6)])
     agent = _agent(model, history_window=2)

@@ -140,6 +140,8 @@ class VLMAgent:
             return step.request
         decision = replace(
             parsed,
+            # The prompt promises the cap; a constrained decoder can overshoot it by a few replacement characters.
+            reflection=parsed.reflection[: self.config.reflection_max_chars],
             retries=step.retries,
             prompt_tokens=step.prompt_tokens,
             completion_tokens=step.completion_tokens,
