@@ -52,6 +52,11 @@ GOOD_REPLIES: list[tuple[str, Action, str | None]] = [
     ('{action: move_forward, reflection: "unquoted key"}', F, None),
     ("{'action': 'move_forward', 'reflection': 'Python dict with True', 'done': True, 'extra': None}", F, None),
     ('Reasoning first... {"action":"turn_right","reflection":"shelf"} that is all', R, "shelf"),
+    # Cut off by max_new_tokens: words inside the reflection are not the reply's action.
+    ('{"action": "move_forward", "reflection": "past the door. Next action: stop at the ta', F, None),
+    ('{"action": "turn_right", "reflection": "the previous action: left did not help', R, None),
+    ('{"reflection": "the action: stop is near", "action": "turn_left"', L, None),
+    ("reflection: the door is ahead, action: stop", S, None),
 ]
 
 BAD_REPLIES: list[tuple[str, str]] = [

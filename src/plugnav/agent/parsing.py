@@ -241,8 +241,14 @@ def _as_text(value: object) -> str:
 
 
 def _recover(text: str) -> tuple[Action, str] | None:
-    """Action and partial reflection from a broken or cut-off object; the last complete action wins."""
+    """Action and partial reflection from a broken or cut-off object; the last complete action wins.
+
+    Words inside a reflection ("next action: stop at the table") are not the reply's action.
+    """
+    inside = _reflection_spans(text)
     for match in reversed(list(_ACTION_VALUE.finditer(text))):
+        if any(start <= match.start() < end for start, end in inside):
+            continue
         value = next(g for g in match.groups() if g is not None)
         action = normalize_action(value)
         if action is None and match.group(3) is not None:
@@ -250,6 +256,20 @@ def _recover(text: str) -> tuple[Action, str] | None:
         if action is not None:
             return action, _partial_reflection(text)
     return None
+
+
+def _reflection_spans(text: str) -> list[tuple[int, int]]:
+    """Character spans of every reflection value: to its closing quote, or to the end when cut off."""
+    spans = []
+    for match in _REFLECTION_VALUE.finditer(text):
+        opener = text[match.end() - 1] if text[match.end() - 1] in "\"'" else ""
+        end = len(text)
+        pattern = rf"(?<!\\){re.escape(opener)}\s*[,}}]" if opener else r"[,}\n]"  # unquoted: to the next field
+        close = re.search(pattern, text[match.end() :])
+        if close is not None:
+            end = match.end() + close.start()
+        spans.append((match.end(), end))
+    return spans
 
 
 def _partial_reflection(text: str) -> str:
