@@ -147,14 +147,41 @@ def test_batched_decider_sends_one_call_per_round() -> None:
 
 def test_batched_decider_turns_a_failed_call_into_errors() -> None:
     class DownModel:
+        def __init__(self) -> None:
+            self.batch_sizes: list[int] = []
+
         def generate(self, batch, **kwargs):
+            self.batch_sizes.append(len(batch))
             raise ConnectionError("connection refused")
 
+    model = DownModel()
     observation = PlaneSimulator().reset(make_episode(0))
-    outcomes = BatchedDecider(DownModel()).decide(_vlm_agents(DownModel(), 2), [observation] * 2)
+    outcomes = BatchedDecider(model).decide(_vlm_agents(model, 2), [observation] * 2)
     assert all(isinstance(o, ConnectionError) for o in outcomes)
+    assert model.batch_sizes == [2, 1, 1]  # the batch, then each row alone
     baselines = BatchedDecider(DownModel()).decide([ScriptedAgent([F])], [observation])
     assert isinstance(baselines[0], Decision)  # agents without a model are asked directly
+
+
+def test_one_failing_request_costs_only_its_own_slot() -> None:
+    class PickyModel(EchoModel):
+        """Rejects any batch that holds the second agent's (longer) prompt, as a server rejects a long one."""
+
+        def generate(self, batch, **kwargs):
+            if any(len(conversation) > 2 or "too long" in str(conversation[0].content) for conversation in batch):
+                self.batch_sizes.append(len(batch))
+                raise ValueError("400: prompt too long")
+            return super().generate(batch, **kwargs)
+
+    model = PickyModel()
+    agents = _vlm_agents(model, 3)
+    long_episode = replace(make_episode(1), instruction_text="too long " * 50)
+    agents[1].reset(long_episode, PlaneSimulator().spec, 10)
+    observation = PlaneSimulator().reset(make_episode(0))
+    outcomes = BatchedDecider(model).decide(agents, [observation] * 3)
+    assert isinstance(outcomes[1], ValueError)
+    assert isinstance(outcomes[0], Decision) and isinstance(outcomes[2], Decision)
+    assert outcomes[0].action is Action.STOP and outcomes[2].action is Action.STOP
 
 
 def _components(agent_factory, sims: list[PlaneSimulator] | None = None) -> Components:

@@ -153,20 +153,25 @@ class VLMAgent:
         return decision
 
     def act(self, observation: Observation) -> Decision:
-        return decide_batch(self.model, [self], [observation])[0]
+        outcome = decide_batch(self.model, [self], [observation])[0]
+        if isinstance(outcome, Exception):
+            raise outcome
+        return outcome
 
 
 def decide_batch(
     model: VisionLanguageModel, agents: Sequence[VLMAgent], observations: Sequence[Observation]
-) -> list[Decision]:
+) -> list[Decision | Exception]:
     """One step for each agent, with one ``generate`` call per round (per distinct generation settings).
 
     Round 1 sends every agent's prompt; each later round only the re-asks of agents whose reply did
-    not parse (at most ``parse_retries`` rounds more).
+    not parse (at most ``parse_retries`` rounds more). When a batched call fails, each of its rows is
+    asked alone, so one bad request (too long, rejected) costs only its own agent: that agent's
+    outcome is the exception.
     """
     if len(agents) != len(observations):
         raise ValueError(f"{len(agents)} agents but {len(observations)} observations")
-    decisions: list[Decision | None] = [None] * len(agents)
+    outcomes: list[Decision | Exception | None] = [None] * len(agents)
     pending = {i: agent.prepare(obs) for i, (agent, obs) in enumerate(zip(agents, observations, strict=True))}
     while pending:
         groups: dict[tuple[int, float, str], list[int]] = {}
@@ -174,23 +179,38 @@ def decide_batch(
             groups.setdefault(request.settings_key(), []).append(i)
         next_pending: dict[int, ModelRequest] = {}
         for indices in groups.values():
-            first = pending[indices[0]]
-            completions = model.generate(
-                [pending[i].messages for i in indices],
-                max_new_tokens=first.max_new_tokens,
-                temperature=first.temperature,
-                json_schema=first.json_schema,
-            )
-            if len(completions) != len(indices):
-                raise RuntimeError(f"the model returned {len(completions)} completions for {len(indices)} prompts")
-            for i, completion in zip(indices, completions, strict=True):
+            for i, completion in _generate(model, [(i, pending[i]) for i in indices]):
+                if isinstance(completion, Exception):
+                    outcomes[i] = completion
+                    continue
                 outcome = agents[i].consume(completion)
                 if isinstance(outcome, Decision):
-                    decisions[i] = outcome
+                    outcomes[i] = outcome
                 else:
                     next_pending[i] = outcome
         pending = next_pending
-    return [d for d in decisions if d is not None]
+    return [o for o in outcomes if o is not None]
+
+
+def _generate(
+    model: VisionLanguageModel, rows: Sequence[tuple[int, ModelRequest]]
+) -> list[tuple[int, Completion | Exception]]:
+    """Completions for requests that share their settings: one call, or one call per row if that fails."""
+    first = rows[0][1]
+    try:
+        completions = model.generate(
+            [request.messages for _, request in rows],
+            max_new_tokens=first.max_new_tokens,
+            temperature=first.temperature,
+            json_schema=first.json_schema,
+        )
+        if len(completions) != len(rows):
+            raise RuntimeError(f"the model returned {len(completions)} completions for {len(rows)} prompts")
+    except Exception as exc:
+        if len(rows) == 1:
+            return [(rows[0][0], exc)]
+        return [pair for row in rows for pair in _generate(model, [row])]
+    return [(i, completion) for (i, _), completion in zip(rows, completions, strict=True)]
 
 
 def _add(total: int | None, value: int | None) -> int | None:

@@ -42,7 +42,8 @@ class BatchedDecider:
     """Sends the model requests of all slots as one ``generate`` call per round.
 
     VLM agents go through :func:`plugnav.agent.vlm_agent.decide_batch` (round 1: every prompt; later rounds:
-    the re-asks); a call that fails after the backend's retries is every slot's error. Agents that do not
+    the re-asks); when a batched call fails its rows are asked one by one, so a failure is only the error of
+    the slots whose own request fails. Agents that do not
     use the model (baselines) are asked one at a time.
     """
 
@@ -54,6 +55,6 @@ class BatchedDecider:
         if not all(isinstance(agent, VLMAgent) for agent in agents):
             return self._sequential.decide(agents, observations)
         try:
-            return list(decide_batch(self.model, agents, observations))  # type: ignore[arg-type]
-        except Exception as exc:  # the batch's call failed: the runner records it for every slot
+            return decide_batch(self.model, agents, observations)  # type: ignore[arg-type]
+        except Exception as exc:  # not the model (decide_batch keeps those per slot): an agent's own bug
             return [exc] * len(agents)
