@@ -180,13 +180,72 @@ def from_dict(nested: Mapping[str, Any], *, source: str = "config") -> Config:
 
 
 def apply_overrides(cfg: Config, overrides: Mapping[str, Any], *, source: str = "--set") -> Config:
-    """A copy of ``cfg`` with dotted keys replaced; string values are parsed by the field's type."""
+    """A copy of ``cfg`` with dotted keys replaced; string values are parsed by the field's type.
+
+    Raises:
+        ConfigError: an unknown key, a value of the wrong type, or one out of its range (see ``RANGES``).
+    """
     keys = valid_keys(cfg)
     for key, raw in overrides.items():
         if key not in keys:
             raise ConfigError(f"{source}: unknown key '{key}'. Valid keys: {', '.join(keys)}")
         cfg = _replace_path(cfg, key.split("."), raw, key, source)
+    for key in overrides:
+        _check_range(cfg, key, source)
     return cfg
+
+
+# Allowed ranges of numeric keys: (lowest, highest), either end inclusive; None = unbounded.
+RANGES: dict[str, tuple[float | None, float | None]] = {
+    "spec.forward_step_m": (1e-3, None),
+    "spec.turn_deg": (1e-3, 180.0),
+    "spec.hfov_deg": (1.0, 179.0),
+    "spec.width": (1, None),
+    "spec.height": (1, None),
+    "spec.radius_m": (0.0, None),
+    "spec.camera_height_m": (0.0, None),
+    "spec.agent_height_m": (0.0, None),
+    "agent.history_window": (0, None),
+    "agent.frames": (1, None),
+    "agent.parse_retries": (0, None),
+    "agent.max_new_tokens": (1, None),
+    "agent.reflection_max_chars": (1, None),
+    "agent.temperature": (0.0, None),
+    "agent.random_stop_prob": (0.0, 1.0),
+    "agent.oracle_stop_m": (0.0, None),
+    "vlm.min_pixels": (1, None),
+    "vlm.max_pixels": (1, None),
+    "vlm.timeout_s": (1e-3, None),
+    "vlm.max_retries": (0, None),
+    "vlm.concurrency": (1, None),
+    "vlm.jpeg_quality": (1, 100),
+    "vlm.cpu_threads": (0, None),
+    "vlm.retry_backoff_s": (0.0, None),
+    "run.limit": (0, None),
+    "run.max_steps": (1, None),
+    "run.batch": (1, None),
+    "run.ray_workers": (0, None),
+    "run.ray_actor_cpus": (0.0, None),
+    "run.ray_actor_gpus": (0.0, None),
+    "run.ray_episode_retries": (0, None),
+}
+
+
+def _check_range(cfg: Config, key: str, source: str) -> None:
+    if key not in RANGES:
+        return
+    value: Any = cfg
+    for part in key.split("."):
+        value = getattr(value, part)
+    low, high = RANGES[key]
+    if (low is not None and value < low) or (high is not None and value > high):
+        if high is None:
+            expected = f"at least {low:g}"
+        elif low is None:
+            expected = f"at most {high:g}"
+        else:
+            expected = f"between {low:g} and {high:g}"
+        raise ConfigError(f"{source}: '{key}' must be {expected}; got {value!r}")
 
 
 def _replace_path(obj: Any, parts: list[str], raw: Any, key: str, source: str) -> Any:

@@ -96,3 +96,26 @@ def test_to_dict_round_trips_through_json():
         "spec.hfov_deg",
     ]
     assert set(PRESETS["paper"]) <= set(valid_keys())
+
+
+@pytest.mark.parametrize(
+    ("key", "value", "expected"),
+    [
+        ("run.limit", "-1", "'run.limit' must be at least 0; got -1"),
+        ("run.max_steps", "0", "'run.max_steps' must be at least 1; got 0"),
+        ("run.batch", "0", "'run.batch' must be at least 1"),
+        ("agent.random_stop_prob", "2", "'agent.random_stop_prob' must be between 0 and 1; got 2.0"),
+        ("vlm.jpeg_quality", "101", "between 1 and 100"),
+        ("spec.hfov_deg", "180", "between 1 and 179"),
+    ],
+)
+def test_values_out_of_range_name_the_key_and_the_range(key, value, expected):
+    with pytest.raises(ConfigError) as err:
+        apply_overrides(Config(), {key: value})
+    assert expected in str(err.value)
+
+
+def test_every_ranged_key_exists():
+    from plugnav.config import RANGES
+
+    assert set(RANGES) <= set(valid_keys())

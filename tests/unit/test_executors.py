@@ -20,9 +20,8 @@ from plugnav.eval.executors import ray as ray_executor
     ],
 )
 def test_bad_ray_settings_are_refused_before_anything_runs(overrides: dict[str, str], message: str, tmp_path) -> None:
-    config = build_config(overrides={"run.executor": "ray", **overrides})
-    with pytest.raises(ConfigError, match=message):
-        evaluate_with_executor(config, tmp_path / "run")
+    with pytest.raises(ConfigError, match=message):  # negative counts already when the configuration is built
+        evaluate_with_executor(build_config(overrides={"run.executor": "ray", **overrides}), tmp_path / "run")
     assert not (tmp_path / "run").exists()
 
 
