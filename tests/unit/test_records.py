@@ -8,7 +8,7 @@ import math
 import pytest
 from runner_doubles import GoalSeekingAgent, PlaneSimulator, RaisingAgent, make_episode
 
-from plugnav.config import Config, RunConfig, SimConfig, VLMConfig
+from plugnav.config import AgentConfig, Config, RunConfig, SimConfig, VLMConfig
 from plugnav.core import Action
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.metrics import METRIC_KEYS
@@ -89,6 +89,7 @@ def test_duplicate_episode_is_an_error(tmp_path) -> None:
 
 def test_config_mismatch_names_the_keys(tmp_path) -> None:
     prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=50)), ["plugnav", "eval"])
+    (tmp_path / EPISODES_FILE).write_text(_record(0).to_json() + "\n")
     prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=50)), ["plugnav", "eval", "--resume"])  # same: fine
     with pytest.raises(ConfigError) as info:
         prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=500, limit=4)), None)
@@ -98,8 +99,15 @@ def test_config_mismatch_names_the_keys(tmp_path) -> None:
     assert load_run_config(tmp_path).run.max_steps == 50
 
 
+def test_a_folder_without_finished_episodes_takes_a_new_configuration(tmp_path) -> None:
+    prepare_run_folder(tmp_path, Config(agent=AgentConfig(prompt="nope")), None)  # that start then failed
+    prepare_run_folder(tmp_path, Config(agent=AgentConfig(prompt="compact")), None)
+    assert load_run_config(tmp_path).agent.prompt == "compact"
+
+
 def test_a_run_resumes_with_other_execution_settings(tmp_path) -> None:
     prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=50)), None)
+    (tmp_path / EPISODES_FILE).write_text(_record(0).to_json() + "\n")
     faster = Config(run=RunConfig(max_steps=50, batch=8, executor="ray", ray_workers=4), sim=SimConfig(processes=True))
     prepare_run_folder(tmp_path, faster, None)  # how episodes run is not what is evaluated
     assert load_run_config(tmp_path).run.batch == 1  # config.json keeps the first session's values

@@ -82,6 +82,16 @@ def test_reset_error_is_recorded() -> None:
     assert record.positions == ((0.0, 0.0, 0.0),)  # metrics still computable from the start
 
 
+def test_a_failed_reset_scores_the_files_geodesic_not_the_straight_line() -> None:
+    class BrokenReset(PlaneSimulator):
+        def reset(self, episode):  # type: ignore[override]
+            raise FileNotFoundError("scene missing.glb")
+
+    episode = replace(make_episode(0), geodesic_distance=7.5)  # walls make it longer than the 4.2 m line
+    record = run_episode(BrokenReset(), ScriptedAgent([F]), episode, RunConfig())
+    assert record.metrics["distance_to_goal"] == pytest.approx(7.5)
+
+
 def test_stop_on_success_ends_within_success_distance() -> None:
     episode = make_episode(0, goal_x=0.0, goal_z=-4.0)
     record = run_episode(PlaneSimulator(), ScriptedAgent([F]), episode, RunConfig(stop_on_success=True))

@@ -22,6 +22,7 @@ from plugnav.eval.frames import FrameWriter, frames_enabled
 from plugnav.eval.progress import Progress
 from plugnav.eval.records import (
     CONFIG_FILE,
+    EpisodeRecord,
     RecordWriter,
     load_run_config,
     prepare_run_folder,
@@ -87,6 +88,41 @@ def load_run_episodes(config: Config) -> list[Episode]:
     return select_shard(episodes, run.shard)
 
 
+@dataclass(frozen=True)
+class OpenedRun:
+    """A run folder ready to (re)start: what is done, what is left."""
+
+    run_dir: Path
+    episodes: list[Episode]  # the whole episode list of the run, in order
+    finished: list[EpisodeRecord]  # records already in episodes.jsonl (a cut-short last line dropped)
+    todo: list[tuple[int, Episode]]  # (position in the list, episode) still to run
+
+
+def open_run(
+    config: Config,
+    out_dir: str | Path,
+    *,
+    command: Sequence[str] | None = None,
+    label: str = "",
+    episodes: Sequence[Episode] | None = None,
+) -> OpenedRun:
+    """Load the episodes, check the backend can run them, then create or check the folder; every executor's start.
+
+    Nothing is written before the episodes loaded and the backend is ready, so a failed start does not
+    pin its configuration on the folder.
+    """
+    from plugnav.sim.factory import check_backend_ready
+
+    run_dir = Path(out_dir)
+    episode_list = list(episodes) if episodes is not None else load_run_episodes(config)
+    check_backend_ready(config.sim, episode_list)
+    prepare_run_folder(run_dir, config, command, label=label)
+    finished = read_records(run_dir, repair=True)
+    done_ids = {r.episode_id for r in finished}
+    todo = [(i, e) for i, e in enumerate(episode_list) if e.episode_id not in done_ids]
+    return OpenedRun(run_dir, episode_list, finished, todo)
+
+
 def evaluate(
     config: Config,
     out_dir: str | Path,
@@ -112,15 +148,8 @@ def evaluate(
         ConfigError: the folder holds a run with another configuration.
         KeyboardInterrupt: after the line being written is on disk and the summary is updated.
     """
-    from plugnav.sim.factory import check_backend_ready
-
-    run_dir = Path(out_dir)
-    episode_list = list(episodes) if episodes is not None else load_run_episodes(config)
-    check_backend_ready(config.sim, episode_list)
-    prepare_run_folder(run_dir, config, command, label=label)
-    finished = read_records(run_dir, repair=True)
-    done_ids = {r.episode_id for r in finished}
-    todo = [(i, e) for i, e in enumerate(episode_list) if e.episode_id not in done_ids]
+    opened = open_run(config, out_dir, command=command, label=label, episodes=episodes)
+    run_dir, episode_list, finished, todo = opened.run_dir, opened.episodes, opened.finished, opened.todo
     ran = 0
     if todo:
         try:

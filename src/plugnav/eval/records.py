@@ -174,13 +174,17 @@ def recorded_distance(record: EpisodeRecord) -> DistanceFn:
     """The geodesic distances measured during the episode, as a distance function of its positions.
 
     A position whose distance was measured unreachable (``None`` in the record) is ``inf``; a pair
-    the run never measured (a simulator error before it could) falls back to the straight line.
+    the run never measured (a simulator error before it could) falls back to the episode's start -> goal
+    geodesic from the file for the start, and to the straight line otherwise.
     """
     goal = record.goal_position
     table = {
         position: (math.inf if d is None else d)
         for position, d in zip(record.positions, record.distances, strict=False)
     }
+
+    if record.positions and _point(record.positions[0]) not in table and record.shortest_distance is not None:
+        table[_point(record.positions[0])] = record.shortest_distance  # reset failed: the file's start -> goal
 
     def distance(a: Point, b: Point) -> float:
         known = table.get(_point(a)) if _point(b) == goal else None
@@ -256,6 +260,7 @@ def prepare_run_folder(
     """Create the folder and ``config.json``, or check that an existing run used the same configuration.
 
     The check ignores :data:`EXECUTION_KEYS`; ``config.json`` keeps the values of the session that made it.
+    A folder without any finished episode (a start that failed) takes the new configuration.
 
     Raises:
         ConfigError: the folder holds a run with a different configuration (the keys are listed).
@@ -264,7 +269,9 @@ def prepare_run_folder(
     run_dir.mkdir(parents=True, exist_ok=True)
     path = run_dir / CONFIG_FILE
     document = config_document(config, command, label=label)
-    if path.exists():
+    episodes_file = run_dir / EPISODES_FILE
+    holds_records = episodes_file.exists() and episodes_file.stat().st_size > 0
+    if path.exists() and holds_records:
         saved = read_config_document(run_dir)["config"]
         differing = [k for k in diff_configs(saved, document["config"]) if k not in EXECUTION_KEYS]
         if differing:

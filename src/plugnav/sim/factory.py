@@ -15,6 +15,9 @@ def make_simulator(sim_cfg: SimConfig, spec: AgentSpec) -> Simulator:
     With ``sim_cfg.processes`` the simulator runs in a spawned child process behind a proxy.
     """
     if sim_cfg.processes:
+        if sim_cfg.backend == "habitat-lab":
+            # habitat-lab's own scores (backend_metrics) would not cross the process boundary.
+            raise ConfigError("sim.processes: not available with sim.backend=habitat-lab; set it to false")
         from plugnav.sim.process import ProcessSimulator
 
         return ProcessSimulator(sim_cfg, spec)

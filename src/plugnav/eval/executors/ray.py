@@ -42,7 +42,7 @@ from plugnav._optional import require
 from plugnav.config import Config
 from plugnav.core import Episode, quaternion_to_yaw
 from plugnav.errors import ConfigError, PlugnavError
-from plugnav.eval.evaluation import DEFAULT_COMPONENTS, Components, RunResult, load_run_episodes
+from plugnav.eval.evaluation import DEFAULT_COMPONENTS, Components, RunResult, open_run
 from plugnav.eval.frames import FrameWriter, frames_enabled
 from plugnav.eval.progress import Progress
 from plugnav.eval.records import (
@@ -51,8 +51,6 @@ from plugnav.eval.records import (
     RecordWriter,
     compute_metrics,
     frames_dir,
-    prepare_run_folder,
-    read_records,
     write_summary,
 )
 from plugnav.eval.runner import run_episode
@@ -153,12 +151,9 @@ def evaluate_ray(
     """
     _check_settings(config)
     ray = require("ray", feature=FEATURE)
-    run_dir = Path(out_dir)
-    prepare_run_folder(run_dir, config, command, label=label)
-    finished = read_records(run_dir, repair=True)
-    episode_list = list(episodes) if episodes is not None else load_run_episodes(config)
-    done_ids = {r.episode_id for r in finished}
-    todo = [_Task(i, e) for i, e in enumerate(episode_list) if e.episode_id not in done_ids]
+    opened = open_run(config, out_dir, command=command, label=label, episodes=episodes)
+    run_dir, episode_list, finished = opened.run_dir, opened.episodes, opened.finished
+    todo = [_Task(i, e) for i, e in opened.todo]
     ran = 0
     if todo:
         started_here = _init_ray(ray, config.run.ray_address)
