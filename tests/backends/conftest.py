@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import os
 from collections.abc import Iterator
 from pathlib import Path
@@ -22,7 +23,7 @@ _server_log: Path | None = None
 @pytest.fixture(scope="session")
 def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The tiny random Qwen2.5-VL checkpoint, built once per session (seed 0)."""
-    pytest.importorskip("transformers")
+    importlib.import_module("transformers")
     from plugnav.vlm.tiny import make_tiny_checkpoint
 
     return make_tiny_checkpoint(tmp_path_factory.mktemp("tiny-qwen2.5-vl"), seed=0)
@@ -44,7 +45,7 @@ def hf_model(tiny_checkpoint: Path):
 def tiny_server(tiny_checkpoint: Path) -> Iterator[Server]:
     """``transformers serve <tiny dir>`` on a free loopback port, stopped after the session."""
     global _server_log
-    pytest.importorskip("fastapi")
+    importlib.import_module("fastapi")
     with serve_checkpoint(tiny_checkpoint, continuous_batching=False, start_timeout_s=SERVER_START_TIMEOUT_S) as server:
         _server_log = server.log
         yield server

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import json
 from pathlib import Path
 
@@ -14,7 +15,7 @@ from plugnav.errors import ConfigError
 
 pytestmark = pytest.mark.hf
 
-pytest.importorskip("transformers")
+importlib.import_module("transformers")
 
 SIDE = 256  # frames are 256x256, as the embedded simulator renders them
 # With min_pixels = 224*224 (the hf_model fixture) a 256x256 frame becomes 252x252: 18x18 patches of 14 px,

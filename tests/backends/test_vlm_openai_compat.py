@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import importlib
 import io
 import logging
 import time
@@ -18,7 +19,7 @@ from plugnav.errors import PlugnavError
 
 pytestmark = pytest.mark.server
 
-pytest.importorskip("openai")
+importlib.import_module("openai")
 
 SCHEMA = {
     "type": "object",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import logging
 
 import numpy as np
@@ -12,7 +13,7 @@ from plugnav.core import ImagePart, Message
 
 pytestmark = [pytest.mark.server, pytest.mark.hf]
 
-pytest.importorskip("openai")
+importlib.import_module("openai")
 
 SIDE = 256
 

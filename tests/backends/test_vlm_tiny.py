@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import importlib
 import json
 from pathlib import Path
 
@@ -10,7 +11,7 @@ import pytest
 
 pytestmark = pytest.mark.hf
 
-transformers = pytest.importorskip("transformers")
+transformers = importlib.import_module("transformers")
 
 
 def _digest(folder: Path, name: str) -> str:

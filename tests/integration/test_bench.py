@@ -5,6 +5,7 @@ Timing targets are checked by the benchmark's own table, never here.
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 from pathlib import Path
@@ -38,7 +39,7 @@ SUBSET_KEYS = (
 @pytest.mark.hf
 @pytest.mark.miniworld
 def test_quick_subset_writes_finite_positive_numbers(tmp_path: Path) -> None:
-    pytest.importorskip("transformers")
+    importlib.import_module("transformers")
     from plugnav.vlm.tiny import make_tiny_checkpoint
 
     checkpoint = make_tiny_checkpoint(tmp_path / "tiny")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 import json
 import os
 import signal
@@ -35,7 +36,7 @@ def _config(agent: str, *, episodes: str = "embedded:val_unseen:3", **extra: obj
 
 @pytest.fixture(scope="module")
 def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    pytest.importorskip("transformers")
+    importlib.import_module("transformers")
     out = tmp_path_factory.mktemp("tiny-qwen")
     # Built in a subprocess, like the VLM run itself (see test_tiny_vlm_runs_three_episodes).
     subprocess.run([*PLUGNAV, "vlm", "make-tiny", "--out", str(out)], check=True, capture_output=True, timeout=300)
@@ -209,7 +210,7 @@ def test_unknown_set_key_lists_the_valid_keys(tmp_path: Path) -> None:
 
 
 def test_model_server_down_records_errors_and_summarizes(tmp_path: Path) -> None:
-    pytest.importorskip("openai")
+    importlib.import_module("openai")
     with socket.socket() as sock:  # a loopback port nothing listens on
         sock.bind(("127.0.0.1", 0))
         port = sock.getsockname()[1]
@@ -229,7 +230,8 @@ def test_model_server_down_records_errors_and_summarizes(tmp_path: Path) -> None
     assert result.summary["end_reasons"] == {"error": 2}
     assert result.summary["success"] == 0.0
     records = read_records(tmp_path)
-    assert all(r.steps == 0 or r.decisions[-1] for r in records)
+    # The first model call fails: the episode ends before any decision, at its start.
+    assert all(r.steps == 0 and r.decisions == () and len(r.positions) == 1 for r in records)
     assert all(f"127.0.0.1:{port}" in r.error or "onnect" in r.error for r in records)
     assert (tmp_path / "summary.json").exists()
 

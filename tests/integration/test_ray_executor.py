@@ -8,6 +8,7 @@ actor that dies in the middle of an episode, and an episode that kills every act
 from __future__ import annotations
 
 import functools
+import importlib
 import json
 import logging
 import os
@@ -25,8 +26,8 @@ from plugnav.eval.evaluation import DEFAULT_COMPONENTS, Components, RunResult, e
 from plugnav.eval.merge import without_timing
 from plugnav.eval.records import SUMMARY_FILE, read_records
 
-ray = pytest.importorskip("ray")
-evaluate_ray = pytest.importorskip("plugnav.eval.executors.ray").evaluate_ray
+ray = importlib.import_module("ray")
+evaluate_ray = importlib.import_module("plugnav.eval.executors.ray").evaluate_ray
 
 pytestmark = [pytest.mark.slow, pytest.mark.miniworld]
 
@@ -105,7 +106,7 @@ def test_oracle_on_ray_equals_the_sequential_run(local_ray: None, oracle_local: 
 def test_tiny_vlm_on_ray_equals_the_sequential_run(
     local_ray: None, tmp_path_factory: pytest.TempPathFactory, tmp_path: Path
 ) -> None:
-    pytest.importorskip("transformers")
+    importlib.import_module("transformers")
     from plugnav.vlm.tiny import make_tiny_checkpoint
 
     checkpoint = make_tiny_checkpoint(tmp_path_factory.mktemp("tiny"), seed=0)

@@ -5,8 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-pytest.importorskip("openai")
-
 from plugnav.config import VLMConfig
 from plugnav.core import ImagePart, Message, VideoPart
 from plugnav.vlm import openai_compat
