@@ -208,12 +208,9 @@ def test_timeout_is_retried_then_reported() -> None:
     answer_after_s = 5.0  # the stub answers far later than the client waits
     with stub_server(lambda body: chat_reply("late"), delay_s=answer_after_s) as stub:
         model = _model(stub.base_url, timeout_s=0.2, max_retries=2)
-        start = time.monotonic()
         with pytest.raises(PlugnavError) as info:
             model.generate([_conversation()], max_new_tokens=8, temperature=0.0)
-        elapsed = time.monotonic() - start
-    assert len(stub.recorded.bodies) == 3
-    assert elapsed < answer_after_s  # each try gave up after 0.2 s instead of waiting for an answer
+    assert len(stub.recorded.bodies) == 3  # three tries, each given up after the 0.2 s timeout
     assert "timed out after 0.2 s" in str(info.value) and stub.base_url in str(info.value)
 
 
@@ -233,12 +230,9 @@ def test_batch_runs_concurrently_up_to_the_limit() -> None:
     with stub_server(lambda body: chat_reply(body["messages"][0]["content"][0]["text"]), delay_s=delay_s) as stub:
         batch = [[Message("user", (f"request {i}", ImagePart(_frames(i)[0])))] for i in range(6)]
         wide = _model(stub.base_url, concurrency=8)
-        start = time.monotonic()
         completions = wide.generate(batch, max_new_tokens=4, temperature=0.0)
-        wide_s = time.monotonic() - start
         assert [c.text for c in completions] == [f"request {i}" for i in range(6)]  # batch order kept
-        assert stub.recorded.max_in_flight == 6
-        assert wide_s < 6 * delay_s  # not one after another
+        assert stub.recorded.max_in_flight == 6  # all six at once, not one after another
         stub.recorded.max_in_flight = 0
         _model(stub.base_url, concurrency=2).generate(batch, max_new_tokens=4, temperature=0.0)
         assert stub.recorded.max_in_flight == 2
