@@ -15,7 +15,7 @@ from plugnav import __version__
 from plugnav.errors import PlugnavError
 
 if TYPE_CHECKING:
-    from plugnav.core import Episode
+    pass
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -92,6 +92,8 @@ def _cmd_episodes_info(args: argparse.Namespace) -> int:
 
 
 def _add_scenes(sub: argparse._SubParsersAction) -> None:
+    from plugnav.core import AgentSpec
+
     group = sub.add_parser("scenes", help="pictures of the embedded houses: maps and first frames")
     cmds = group.add_subparsers(title="scenes commands", metavar="COMMAND")
     ref_help = "a scene id (house/12) or an episode: SOURCE#EPISODE_ID, e.g. embedded:val_unseen#3 or FILE.json.gz#3"
@@ -103,43 +105,29 @@ def _add_scenes(sub: argparse._SubParsersAction) -> None:
     view = cmds.add_parser("view", help="save the RGB frame an episode's agent sees at its start")
     view.add_argument("target", metavar="EPISODE", help="SOURCE#EPISODE_ID, e.g. embedded:val_unseen#3")
     view.add_argument("--out", required=True, help="PNG file to write")
-    view.add_argument("--width", type=int, default=256, help="frame width in pixels")
-    view.add_argument("--height", type=int, default=256, help="frame height in pixels")
-    view.add_argument("--hfov", type=float, default=90.0, help="horizontal field of view in degrees")
+    spec = AgentSpec()
+    view.add_argument("--width", type=int, default=spec.width, help=f"pixels (default: {spec.width})")
+    view.add_argument("--height", type=int, default=spec.height, help=f"pixels (default: {spec.height})")
+    view.add_argument("--hfov", type=float, default=spec.hfov_deg, help=f"degrees (default: {spec.hfov_deg:g})")
     view.set_defaults(handler=_cmd_scenes_view)
 
 
-def _scene_or_episode(target: str) -> str | Episode:
-    """``SOURCE#ID`` -> that episode of the source; anything else is a scene id."""
-    from plugnav.errors import ConfigError
-    from plugnav.eval.sources import load_episode_source
-
-    source, sep, episode_id = target.rpartition("#")
-    if not sep:
-        return target
-    for episode in load_episode_source(source):
-        if episode.episode_id == episode_id:
-            return episode
-    raise ConfigError(f"{source}: no episode with episode_id '{episode_id}'")
-
-
 def _cmd_scenes_show(args: argparse.Namespace) -> int:
+    from plugnav.eval.sources import scene_or_episode
     from plugnav.sim.house.pictures import scene_map
 
-    scene_map(_scene_or_episode(args.target), size=args.size).save(args.out)
+    scene_map(scene_or_episode(args.target), size=args.size).save(args.out)
     print(f"wrote {args.out}")
     return 0
 
 
 def _cmd_scenes_view(args: argparse.Namespace) -> int:
-    from plugnav.core import AgentSpec, Episode
-    from plugnav.errors import ConfigError
+    from plugnav.core import AgentSpec
+    from plugnav.eval.sources import find_episode
     from plugnav.sim.house.pictures import first_frame
 
-    episode = _scene_or_episode(args.target)
-    if not isinstance(episode, Episode):
-        raise ConfigError(f"scenes view needs an episode (SOURCE#EPISODE_ID), got the scene id '{args.target}'")
-    first_frame(episode, AgentSpec(width=args.width, height=args.height, hfov_deg=args.hfov)).save(args.out)
+    spec = AgentSpec(width=args.width, height=args.height, hfov_deg=args.hfov)
+    first_frame(find_episode(args.target), spec).save(args.out)
     print(f"wrote {args.out}")
     return 0
 
@@ -234,6 +222,9 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--ray-address", help="Ray: auto = the `ray start` cluster, or HOST:PORT (default: a private Ray)")
     ev.add_argument("--workers", type=int, help="Ray: number of actors; 0 = as many as fit (default: 0)")
     ev.add_argument("--resume", action="store_true", help="continue the run in --out with its saved configuration")
+    ev.add_argument(
+        "--retry-errors", action="store_true", help="run again the episodes that ended in an error (default: keep)"
+    )
     ev.add_argument("--label", default="", help="the run's name in tables and reports (default: the folder name)")
     ev.add_argument("--out", required=True, help="the run folder, e.g. runs/NAME")
     ev.set_defaults(handler=_cmd_eval)
@@ -274,6 +265,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         "run.executor": args.executor,
         "run.ray_address": args.ray_address,
         "run.ray_workers": args.workers,
+        "run.retry_errors": True if args.retry_errors else None,
     }
     overrides = {**parse_set_args(args.set), **{k: v for k, v in flags.items() if v is not None}}
     cfg = resolve_run_config(

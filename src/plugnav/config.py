@@ -88,6 +88,7 @@ class RunConfig:
     stop_on_success: bool = False  # end an episode once within success distance (privileged!)
     save_frames: Literal["auto", "on", "off"] = "auto"  # JPEG per step; auto = on for runs up to 200 episodes
     batch: int = 1  # K episodes stepped in lockstep, one batched model call per step
+    retry_errors: bool = False  # on resume, run again the episodes that ended in an error (a server was down)
     # This folder holds shard I of N ("I/N", 1-based; contiguous blocks of the episode list); "" = all episodes.
     shard: str = ""
     executor: Literal["local", "ray"] = "local"  # where episodes run: this process, or Ray actors

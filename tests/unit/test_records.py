@@ -168,3 +168,15 @@ def test_safe_name() -> None:
     assert safe_name("12") == "12"
     assert safe_name("../etc/passwd") == "_etc_passwd"
     assert safe_name("") == "_"
+
+
+def test_two_writers_never_share_a_run_folder(tmp_path) -> None:
+    from plugnav.eval.records import RecordWriter
+
+    with RecordWriter(tmp_path) as writer:
+        writer.append(_record(0))
+        with pytest.raises(PlugnavError, match="another plugnav process is writing this run folder"):
+            RecordWriter(tmp_path)
+    with RecordWriter(tmp_path) as writer:  # released on close
+        writer.append(_record(1))
+    assert [r.episode_id for r in read_records(tmp_path)] == [_record(0).episode_id, _record(1).episode_id]

@@ -278,3 +278,39 @@ def test_a_failing_backend_measure_keeps_the_record() -> None:
 def test_plain_simulators_record_no_backend_metrics() -> None:
     record = run_episode(PlaneSimulator(), ScriptedAgent([Action.STOP]), make_episode(0), RunConfig())
     assert record.backend_metrics == {}
+
+
+def test_opening_a_run_clears_frames_of_unfinished_episodes_only(tmp_path) -> None:
+    from plugnav.eval.evaluation import open_run
+    from plugnav.eval.records import RecordWriter, frames_dir
+
+    episodes = [make_episode(0), make_episode(1)]
+    config = Config(run=RunConfig(max_steps=5))
+    open_run(config, tmp_path, episodes=episodes)
+    finished = run_episode(PlaneSimulator(), ScriptedAgent([S]), episodes[0], config.run)
+    with RecordWriter(tmp_path) as writer:
+        writer.append(finished)
+    for episode in episodes:  # frames on disk for both: the second is from an attempt cut short
+        frames_dir(tmp_path, episode.episode_id).mkdir(parents=True)
+        (frames_dir(tmp_path, episode.episode_id) / "7.jpg").write_bytes(b"jpeg")
+    opened = open_run(config, tmp_path, episodes=episodes)
+    assert [e.episode_id for _, e in opened.todo] == [episodes[1].episode_id]
+    assert (frames_dir(tmp_path, episodes[0].episode_id) / "7.jpg").exists()
+    assert not frames_dir(tmp_path, episodes[1].episode_id).exists()
+
+
+def test_retry_errors_runs_the_failed_episodes_again_and_only_them(tmp_path) -> None:
+    config = Config(run=RunConfig(max_steps=10, save_frames="off"))
+    episodes = [make_episode(0), make_episode(1)]
+    down = evaluate(config, tmp_path, episodes=episodes, components=_components(lambda: RaisingAgent([S], fail_at=1)))
+    assert down.summary["end_reasons"] == {"error": 2}
+    kept = evaluate(config, tmp_path, episodes=episodes, components=_components(lambda: ScriptedAgent([S])))
+    assert kept.ran == 0  # by default an error is a result like any other
+    retried = evaluate(
+        replace(config, run=replace(config.run, retry_errors=True)),
+        tmp_path,
+        episodes=episodes,
+        components=_components(lambda: ScriptedAgent([S])),
+    )
+    assert retried.ran == 2 and retried.summary["end_reasons"] == {"stopped": 2}
+    assert sorted(r.episode_id for r in read_records(tmp_path)) == sorted(e.episode_id for e in episodes)

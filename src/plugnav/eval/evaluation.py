@@ -24,6 +24,8 @@ from plugnav.eval.records import (
     CONFIG_FILE,
     EpisodeRecord,
     RecordWriter,
+    clear_frames,
+    drop_error_records,
     load_run_config,
     prepare_run_folder,
     read_records,
@@ -117,9 +119,13 @@ def open_run(
     episode_list = list(episodes) if episodes is not None else load_run_episodes(config)
     check_backend_ready(config.sim, episode_list)
     prepare_run_folder(run_dir, config, command, label=label)
+    if config.run.retry_errors:
+        drop_error_records(run_dir)
     finished = read_records(run_dir, repair=True)
     done_ids = {r.episode_id for r in finished}
     todo = [(i, e) for i, e in enumerate(episode_list) if e.episode_id not in done_ids]
+    for _, episode in todo:  # frames of an attempt cut short by a crash
+        clear_frames(run_dir, episode.episode_id)
     return OpenedRun(run_dir, episode_list, finished, todo)
 
 

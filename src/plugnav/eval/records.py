@@ -19,6 +19,7 @@ import json
 import math
 import os
 import re
+import shutil
 import signal
 import sys
 import threading
@@ -37,6 +38,7 @@ from plugnav.eval.metrics import DistanceFn, aggregate, episode_metrics, euclide
 
 CONFIG_FILE = "config.json"
 EPISODES_FILE = "episodes.jsonl"
+LOCK_FILE = "run.lock"  # held while a process appends to episodes.jsonl
 SUMMARY_FILE = "summary.json"
 FRAMES_DIR = "frames"
 
@@ -250,6 +252,7 @@ EXECUTION_KEYS: tuple[str, ...] = (
     "run.ray_actor_gpus",
     "run.ray_episode_retries",
     "run.batch",
+    "run.retry_errors",
     "sim.processes",
 )
 
@@ -322,8 +325,59 @@ def read_records(run_dir: str | Path, *, repair: bool = False) -> list[EpisodeRe
     if duplicated:
         raise PlugnavError(f"{path}: episode id(s) recorded more than once: {', '.join(duplicated[:20])}")
     if tail.strip() and repair:
-        _write_atomic(path, data[:kept_bytes].decode("utf-8"))
+        lock = RunLock(run_dir)
+        try:
+            _write_atomic(path, data[:kept_bytes].decode("utf-8"))
+        finally:
+            lock.release()
     return records
+
+
+def drop_error_records(run_dir: str | Path) -> list[str]:
+    """Rewrite ``episodes.jsonl`` without the episodes that ended in an error; return their ids."""
+    path = Path(run_dir) / EPISODES_FILE
+    records = read_records(run_dir, repair=True)
+    dropped = [r.episode_id for r in records if r.end_reason == END_ERROR]
+    if dropped:
+        lock = RunLock(run_dir)
+        try:
+            _write_atomic(path, "".join(r.to_json() + "\n" for r in records if r.end_reason != END_ERROR))
+        finally:
+            lock.release()
+    return dropped
+
+
+class RunLock:
+    """An exclusive lock on a run folder (``run.lock``), so two processes never write one ``episodes.jsonl``.
+
+    POSIX ``flock``; where ``fcntl`` does not exist (Windows) there is no lock.
+
+    Raises:
+        PlugnavError: another process holds the folder (for example a requeued job whose first run still lives).
+    """
+
+    def __init__(self, run_dir: str | Path) -> None:
+        self._fd: int | None = None
+        try:
+            import fcntl
+        except ImportError:
+            return
+        path = Path(run_dir) / LOCK_FILE
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise PlugnavError(
+                f"{Path(run_dir)}: another plugnav process is writing this run folder ({path} is locked); "
+                "wait for it to finish or stop it"
+            ) from None
+        self._fd = fd
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor releases the flock
+            self._fd = None
 
 
 class RecordWriter:
@@ -334,6 +388,7 @@ class RecordWriter:
 
     def __init__(self, run_dir: str | Path) -> None:
         self.path = Path(run_dir) / EPISODES_FILE
+        self._lock = RunLock(run_dir)
         self._file: TextIO = self.path.open("a", encoding="utf-8")
 
     def append(self, record: EpisodeRecord) -> None:
@@ -345,6 +400,7 @@ class RecordWriter:
 
     def close(self) -> None:
         self._file.close()
+        self._lock.release()
 
     def __enter__(self) -> RecordWriter:
         return self
@@ -423,6 +479,8 @@ def _timing(records: Sequence[EpisodeRecord]) -> dict[str, float | None]:
         "prompt_tokens_per_step": sum(prompt) / len(prompt) if prompt else None,
         "completion_tokens_per_step": sum(completion) / len(completion) if completion else None,
         "tokens_per_step": sum(both) / len(both) if both else None,
+        # Model latency a decision waited for: in a lockstep batch every row waits the batch's time, so this is
+        # not the amortised cost (s_per_step, from the wall clock, is).
         "model_s_per_step": sum(d.latency_s for d in decisions) / steps if steps else None,
         # Wall time while episodes ran (overlapping lockstep episodes and resume gaps counted once/not at all).
         "wall_time_s": busy_s,
@@ -465,6 +523,11 @@ def read_summary(run_dir: str | Path) -> dict[str, Any]:
 def frames_dir(run_dir: str | Path, episode_id: str) -> Path:
     """Where an episode's frames go; the id is made safe for a file name."""
     return Path(run_dir) / FRAMES_DIR / safe_name(episode_id)
+
+
+def clear_frames(run_dir: str | Path, episode_id: str) -> None:
+    """Remove what an unfinished attempt at an episode left, so a rerun's frames are its own."""
+    shutil.rmtree(frames_dir(run_dir, episode_id), ignore_errors=True)
 
 
 def safe_name(text: str) -> str:

@@ -46,3 +46,22 @@ def load_episode_source(source: str, *, gt_path: str | None = None, limit: int |
     path = Path(source)
     gt = Path(gt_path) if gt_path else find_gt_path(path)
     return load_episodes(path, gt_path=gt, limit=limit)
+
+
+EPISODE_SEPARATOR = "#"  # SOURCE#EPISODE_ID names one episode of a source
+
+
+def find_episode(reference: str) -> Episode:
+    """The episode ``SOURCE#EPISODE_ID`` names, e.g. ``embedded:val_unseen#3`` or ``val_unseen.json.gz#17``."""
+    source, sep, episode_id = reference.rpartition(EPISODE_SEPARATOR)
+    if not sep or not source:
+        raise ConfigError(f"'{reference}': expected SOURCE#EPISODE_ID, e.g. embedded:val_unseen#3")
+    for episode in load_episode_source(source):
+        if episode.episode_id == episode_id:
+            return episode
+    raise ConfigError(f"{source}: no episode with episode_id '{episode_id}'")
+
+
+def scene_or_episode(reference: str) -> str | Episode:
+    """``SOURCE#EPISODE_ID`` -> that episode; anything else is taken as a scene id."""
+    return find_episode(reference) if EPISODE_SEPARATOR in reference else reference

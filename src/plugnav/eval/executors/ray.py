@@ -29,7 +29,6 @@ import logging
 import math
 import os
 import re
-import shutil
 import socket
 import time
 import uuid
@@ -49,8 +48,8 @@ from plugnav.eval.records import (
     END_ERROR,
     EpisodeRecord,
     RecordWriter,
+    clear_frames,
     compute_metrics,
-    frames_dir,
     write_summary,
 )
 from plugnav.eval.runner import run_episode
@@ -97,7 +96,7 @@ class EpisodeWorker:
         frames = None
         if self.save_frames:
             # A retried episode starts from clean frames: a dead actor may have left some of its own.
-            shutil.rmtree(frames_dir(self.run_dir, episode.episode_id), ignore_errors=True)
+            clear_frames(self.run_dir, episode.episode_id)
             frames = FrameWriter(self.run_dir)
         frames_error = None
         try:
