@@ -220,7 +220,12 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--shard", metavar="I/N", help="run only shard I of N (contiguous blocks); join with `merge`")
     ev.add_argument("--executor", choices=("local", "ray"), help=f"where episodes run (default: {run.executor})")
     ev.add_argument("--ray-address", help="Ray: auto = the `ray start` cluster, or HOST:PORT (default: a private Ray)")
-    ev.add_argument("--workers", type=int, help="Ray: number of actors; 0 = as many as fit (default: 0)")
+    ev.add_argument(
+        "--workers",
+        type=int,
+        help="worker processes: Ray actors with --executor ray (0 = as many as fit), else simulator processes "
+        "for --batch K (default: 0, simulators in this process)",
+    )
     ev.add_argument("--resume", action="store_true", help="continue the run in --out with its saved configuration")
     ev.add_argument(
         "--retry-errors", action="store_true", help="run again the episodes that ended in an error (default: keep)"
@@ -264,12 +269,16 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         "run.shard": args.shard,
         "run.executor": args.executor,
         "run.ray_address": args.ray_address,
-        "run.ray_workers": args.workers,
         "run.retry_errors": True if args.retry_errors else None,
     }
     overrides = {**parse_set_args(args.set), **{k: v for k, v in flags.items() if v is not None}}
     cfg = resolve_run_config(
-        args.out, preset=args.preset, config_file=args.config_file, overrides=overrides, resume=args.resume
+        args.out,
+        preset=args.preset,
+        config_file=args.config_file,
+        overrides=overrides,
+        resume=args.resume,
+        workers=args.workers,
     )
     try:
         evaluate_with_executor(cfg, args.out, command=sys.argv, label=args.label)

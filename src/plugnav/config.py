@@ -25,7 +25,7 @@ from plugnav.errors import ConfigError
 class SimConfig:
     backend: Literal["house", "habitat", "habitat-lab"] = "house"  # embedded MiniWorld houses need no GPU
     depth: bool = False  # also render depth (metres) into each observation
-    processes: bool = False  # run each lockstep simulator in its own spawned process, stepped in parallel
+    workers: int = 0  # >0: the lockstep simulators live in this many spawned processes, stepped in parallel
     scenes_dir: str = "data/scene_datasets"  # Habitat: folder that scene_id paths are relative to
     gpu_device_id: int = 0  # Habitat: CUDA/EGL device used for rendering
     habitat_lab_config: str = "benchmark/nav/vln_r2r.yaml"  # habitat-lab cross-check: task config path
@@ -95,7 +95,7 @@ class RunConfig:
     # Ray executor: "" = start a private Ray on this machine; "auto" = the cluster of `ray start`; or HOST:PORT.
     ray_address: str = ""
     # Ray executor: actors, each owning one simulator, agent and (transformers) model; 0 = as many as fit.
-    # Not sim.processes, which puts each lockstep simulator of *this* process in its own spawned subprocess.
+    # Not sim.workers, which puts the lockstep simulators of a local run in spawned processes.
     ray_workers: int = 0
     ray_actor_cpus: float = 1.0  # Ray executor: CPUs reserved per actor (fractions let more actors share a core)
     ray_actor_gpus: float = 0.0  # Ray executor: GPUs per actor; 1 for an in-process transformers model
@@ -226,6 +226,7 @@ RANGES: dict[str, tuple[float | None, float | None]] = {
     "run.max_steps": (1, None),
     "run.batch": (1, None),
     "run.ray_workers": (0, None),
+    "sim.workers": (0, None),
     "run.ray_actor_cpus": (0.0, None),
     "run.ray_actor_gpus": (0.0, None),
     "run.ray_episode_retries": (0, None),

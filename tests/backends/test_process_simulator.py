@@ -1,17 +1,18 @@
-"""Simulators in spawned processes: same observations as in-process, parallel lockstep, clear errors."""
+"""Simulators in spawned worker processes: same observations as in-process, parallel lockstep, clear errors."""
 
 from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from plugnav.config import RunConfig, SimConfig
-from plugnav.core import Action, AgentSpec
-from plugnav.errors import PlugnavError
+from plugnav.config import Config, RunConfig, SimConfig
+from plugnav.core import Action, AgentSpec, Decision
+from plugnav.errors import ConfigError
+from plugnav.eval.evaluation import resolve_run_config
 from plugnav.eval.runner import Slot, run_lockstep
 from plugnav.sim.factory import make_simulator
 from plugnav.sim.house.episodes import make_episodes
-from plugnav.sim.process import ProcessSimulator, SimulatorProcessError
+from plugnav.sim.process import SimulatorPool, SimulatorProcessError
 
 pytestmark = [pytest.mark.miniworld, pytest.mark.slow]
 
@@ -19,12 +20,11 @@ SPEC = AgentSpec(width=64, height=64)
 ACTIONS = [Action.MOVE_FORWARD, Action.TURN_LEFT, Action.MOVE_FORWARD, Action.TURN_RIGHT, Action.MOVE_FORWARD]
 
 
-def test_a_process_simulator_matches_the_in_process_one():
+def test_a_pooled_simulator_matches_the_in_process_one():
     episode = make_episodes("val_unseen", 1)[0]
     local = make_simulator(SimConfig(), SPEC)
-    remote = make_simulator(SimConfig(processes=True), SPEC)
-    try:
-        assert isinstance(remote, ProcessSimulator)
+    with SimulatorPool(SimConfig(), SPEC, workers=1) as pool:
+        remote = pool.simulator()
         pairs = [(local.reset(episode), remote.reset(episode))]
         pairs += [(local.step(a), remote.step(a)) for a in ACTIONS]
         for near, far in pairs:
@@ -32,31 +32,40 @@ def test_a_process_simulator_matches_the_in_process_one():
             assert far.heading_rad == near.heading_rad
             assert far.collided == near.collided
             np.testing.assert_array_equal(far.rgb, near.rgb)
-        goal = episode.goal_position
-        assert remote.geodesic_distance(episode.start_position, goal) == local.geodesic_distance(
-            episode.start_position, goal
-        )
-        assert remote.shortest_path(episode.start_position, goal) == local.shortest_path(episode.start_position, goal)
-    finally:
-        local.close()
-        remote.close()
+        start, goal = episode.start_position, episode.goal_position
+        assert remote.geodesic_distance(start, goal) == local.geodesic_distance(start, goal)
+        assert remote.shortest_path(start, goal) == local.shortest_path(start, goal)
+    local.close()
 
 
-def test_errors_in_the_child_are_raised_in_the_parent_and_the_child_keeps_serving():
+def test_errors_in_a_worker_are_raised_in_the_parent_and_the_worker_keeps_serving():
     episode = make_episodes("val_unseen", 1)[0]
-    remote = ProcessSimulator(SimConfig(), SPEC)
-    try:
+    with SimulatorPool(SimConfig(), SPEC, workers=1) as pool:
+        remote = pool.simulator()
         with pytest.raises(SimulatorProcessError, match=r"reset: .*mp3d/nope/nope\.glb"):
             remote.reset(replace(episode, scene_id="mp3d/nope/nope.glb"))
         assert remote.reset(episode).position == pytest.approx(episode.start_position, abs=1e-6)
-    finally:
-        remote.close()
-    assert issubclass(SimulatorProcessError, PlugnavError)
 
 
-def test_a_child_that_cannot_build_its_simulator_fails_at_construction():
-    with pytest.raises(SimulatorProcessError, match="could not build the simulator"):
-        ProcessSimulator(SimConfig(backend="habitat"), SPEC)
+def test_a_simulator_that_cannot_be_built_fails_when_it_is_asked_for():
+    with (
+        SimulatorPool(SimConfig(backend="habitat"), SPEC, workers=1) as pool,
+        pytest.raises(SimulatorProcessError, match="could not build the simulator: MissingDependency"),
+    ):
+        pool.simulator()
+
+
+def test_habitat_lab_scores_would_not_cross_processes_so_the_pool_refuses_it():
+    with pytest.raises(ConfigError, match=r"not available with sim\.backend=habitat-lab"):
+        SimulatorPool(SimConfig(backend="habitat-lab"), SPEC, workers=2)
+
+
+def test_workers_means_actors_with_ray_and_simulator_processes_otherwise(tmp_path):
+    local = resolve_run_config(tmp_path, overrides={"run.batch": "4"}, workers=2)
+    assert (local.sim.workers, local.run.ray_workers) == (2, 0)
+    ray = resolve_run_config(tmp_path, overrides={"run.executor": "ray"}, workers=3)
+    assert (ray.sim.workers, ray.run.ray_workers) == (0, 3)
+    assert resolve_run_config(tmp_path) == Config()
 
 
 class _Scripted:
@@ -66,23 +75,20 @@ class _Scripted:
         self.todo = list(ACTIONS)
 
     def act(self, observation):
-        from plugnav.core import Decision
-
         return Decision(self.todo.pop(0) if self.todo else Action.STOP)
 
 
-def test_parallel_lockstep_gives_the_same_records_as_sequential():
+def test_parallel_lockstep_in_two_workers_gives_the_same_records_as_in_process():
     episodes = list(enumerate(make_episodes("val_unseen", 4)))
-    records = {}
-    for processes in (False, True):
-        slots = [Slot(make_simulator(SimConfig(processes=processes), SPEC), _Scripted()) for _ in range(2)]
-        try:
-            records[processes] = [
-                (r.episode_id, r.positions, r.headings, r.end_reason)
-                for r in run_lockstep(slots, episodes, RunConfig(max_steps=20), parallel=processes)
-            ]
-        finally:
-            for slot in slots:
-                slot.simulator.close()
-    assert sorted(records[True]) == sorted(records[False])
-    assert len(records[True]) == 4
+    local_slots = [Slot(make_simulator(SimConfig(), SPEC), _Scripted()) for _ in range(3)]
+    expected = sorted(
+        (r.episode_id, r.positions, r.headings, r.end_reason)
+        for r in run_lockstep(local_slots, episodes, RunConfig(max_steps=20))
+    )
+    with SimulatorPool(SimConfig(), SPEC, workers=2) as pool:  # three simulators in two processes
+        slots = [Slot(pool.simulator(), _Scripted()) for _ in range(3)]
+        got = sorted(
+            (r.episode_id, r.positions, r.headings, r.end_reason)
+            for r in run_lockstep(slots, episodes, RunConfig(max_steps=20), parallel=True)
+        )
+    assert got == expected and len(got) == 4

@@ -108,7 +108,7 @@ def test_a_folder_without_finished_episodes_takes_a_new_configuration(tmp_path) 
 def test_a_run_resumes_with_other_execution_settings(tmp_path) -> None:
     prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=50)), None)
     (tmp_path / EPISODES_FILE).write_text(_record(0).to_json() + "\n")
-    faster = Config(run=RunConfig(max_steps=50, batch=8, executor="ray", ray_workers=4), sim=SimConfig(processes=True))
+    faster = Config(run=RunConfig(max_steps=50, batch=8, executor="ray", ray_workers=4), sim=SimConfig(workers=2))
     prepare_run_folder(tmp_path, faster, None)  # how episodes run is not what is evaluated
     assert load_run_config(tmp_path).run.batch == 1  # config.json keeps the first session's values
 

@@ -180,6 +180,7 @@ def _run(
 ) -> int:
     slots: list[Slot] = []
     model: VisionLanguageModel | None = None
+    pool = None  # sim.workers > 0: the simulators live in spawned worker processes
     frames = FrameWriter(run_dir) if frames_enabled(config.run.save_frames, total) else None
     progress = Progress(
         len(todo),
@@ -191,8 +192,12 @@ def _run(
     ran = 0
     try:
         model = components.model(config)
+        if config.sim.workers > 0:
+            from plugnav.sim.process import SimulatorPool
+
+            pool = SimulatorPool(config.sim, config.spec, config.sim.workers)
         for _ in range(max(1, min(config.run.batch, len(todo)))):
-            simulator = components.simulator(config)
+            simulator = pool.simulator() if pool is not None else components.simulator(config)
             slots.append(Slot(simulator, components.agent(config, simulator, model)))
         decider: Decider = BatchedDecider(model) if model is not None else SequentialDecider()
         with RecordWriter(run_dir) as writer:
@@ -203,7 +208,7 @@ def _run(
                 decider=decider,
                 frame_sink=frames,
                 on_step=progress.step,
-                parallel=config.sim.processes and len(slots) > 1,
+                parallel=pool is not None and len(slots) > 1,
             ):
                 writer.append(record)
                 ran += 1
@@ -213,6 +218,8 @@ def _run(
         for slot in slots:
             with contextlib.suppress(Exception):
                 slot.simulator.close()
+        if pool is not None:
+            pool.close()
         close_model = getattr(model, "close", None)
         if callable(close_model):
             with contextlib.suppress(Exception):
@@ -235,8 +242,12 @@ def resolve_run_config(
     config_file: str | Path | None = None,
     overrides: Mapping[str, Any] | None = None,
     resume: bool = False,
+    workers: int | None = None,
 ) -> Config:
     """The configuration ``plugnav eval`` runs with.
+
+    ``workers`` (``--workers N``) counts worker processes of the resolved executor: Ray actors
+    (``run.ray_workers``) with ``run.executor = "ray"``, simulator processes (``sim.workers``) otherwise.
 
     Defaults, then the preset, the file and the explicit overrides — on top of the run folder's saved
     configuration when ``resume`` is set, so ``plugnav eval --resume --out RUN`` needs no other flag
@@ -245,6 +256,20 @@ def resolve_run_config(
     Raises:
         ConfigError: a bad preset, file or key; ``resume`` with no run in ``out_dir``.
     """
+    cfg = _resolve(out_dir, preset, config_file, overrides, resume)
+    if workers is None:
+        return cfg
+    key = "run.ray_workers" if cfg.run.executor == "ray" else "sim.workers"
+    return apply_overrides(cfg, {key: workers}, source="--workers")
+
+
+def _resolve(
+    out_dir: str | Path,
+    preset: str | None,
+    config_file: str | Path | None,
+    overrides: Mapping[str, Any] | None,
+    resume: bool,
+) -> Config:
     if not resume:
         return build_config(preset=preset, config_file=config_file, overrides=overrides)
     if not (Path(out_dir) / CONFIG_FILE).exists():

@@ -253,7 +253,7 @@ EXECUTION_KEYS: tuple[str, ...] = (
     "run.ray_episode_retries",
     "run.batch",
     "run.retry_errors",
-    "sim.processes",
+    "sim.workers",
 )
 
 

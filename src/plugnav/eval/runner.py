@@ -249,7 +249,7 @@ def run_lockstep(
     agent); a slot whose episode ends takes the next episode before the next step. With one slot
     this is exactly :func:`run_episode` applied to each episode in turn. ``parallel`` steps the
     slots' simulators from one thread each: only for simulators in their own processes
-    (``sim.processes``), since an in-process renderer's GL context belongs to one thread.
+    (``sim.workers``), since an in-process renderer's GL context belongs to one thread.
     """
     with ThreadPoolExecutor(max_workers=len(slots) if parallel else 1, thread_name_prefix="plugnav-step") as pool:
         yield from _lockstep(slots, episodes, run_cfg, decider, frame_sink, on_step, pool if parallel else None)

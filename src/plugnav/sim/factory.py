@@ -10,17 +10,10 @@ from plugnav.errors import ConfigError
 
 
 def make_simulator(sim_cfg: SimConfig, spec: AgentSpec) -> Simulator:
-    """A simulator for ``sim_cfg.backend``; heavy backends are imported only when chosen.
+    """A simulator for ``sim_cfg.backend`` in this process; heavy backends are imported only when chosen.
 
-    With ``sim_cfg.processes`` the simulator runs in a spawned child process behind a proxy.
+    (``sim.workers`` > 0 puts a run's simulators in worker processes: ``plugnav.sim.process.SimulatorPool``.)
     """
-    if sim_cfg.processes:
-        if sim_cfg.backend == "habitat-lab":
-            # habitat-lab's own scores (backend_metrics) would not cross the process boundary.
-            raise ConfigError("sim.processes: not available with sim.backend=habitat-lab; set it to false")
-        from plugnav.sim.process import ProcessSimulator
-
-        return ProcessSimulator(sim_cfg, spec)
     if sim_cfg.backend == "house":
         from plugnav.sim.house.simulator import HouseSimulator
 

@@ -1,9 +1,11 @@
-"""A simulator in its own spawned process, so that CPU-bound renderers of a lockstep batch step in parallel.
+"""Simulators in spawned worker processes, so that CPU-bound renderers of a lockstep batch step in parallel.
 
-``ProcessSimulator`` is a ``core.Simulator`` proxy: every call is sent over a pipe to a child
-process that owns the real simulator (built there by ``make_simulator``). The child is started with
-the ``spawn`` method: a child forked after the parent imported pyglet's GL hangs (FACTS: MiniWorld).
-A call blocks in ``recv`` without holding the GIL, so a thread per proxy steps K simulators at once.
+A :class:`SimulatorPool` starts ``workers`` child processes; each :meth:`SimulatorPool.simulator` call
+builds one more simulator (with ``make_simulator``) in the next worker, round-robin, and returns a
+:class:`ProcessSimulator`: a ``core.Simulator`` proxy whose calls go over that worker's pipe. Calls to
+one worker take turns; calls to different workers run at once (a call blocks in ``recv`` without
+holding the GIL, so the runner steps K proxies from K threads). Children are started with ``spawn``:
+a child forked after the parent imported pyglet's GL hangs (FACTS: MiniWorld).
 """
 
 from __future__ import annotations
@@ -18,108 +20,140 @@ from typing import Any
 
 from plugnav.config import SimConfig
 from plugnav.core import Action, AgentSpec, Episode, Observation, Point
-from plugnav.errors import PlugnavError
+from plugnav.errors import ConfigError, PlugnavError
 
 START_METHOD = "spawn"  # never fork: GL state inherited from the parent hangs the child
-CLOSE_TIMEOUT_S = 10.0  # how long close() waits for the child before terminating it
+CLOSE_TIMEOUT_S = 10.0  # how long closing waits for a worker before terminating it
 
 
 class SimulatorProcessError(PlugnavError):
-    """The simulator in the child process raised; the message carries its type, text and traceback."""
+    """A simulator in a worker process raised; the message carries its type, text and traceback."""
 
 
-class ProcessSimulator:
-    """The simulator ``make_simulator(sim_cfg, spec)`` would build, running in a spawned child process."""
+class _Worker:
+    """One spawned process hosting simulators by index."""
 
     def __init__(self, sim_cfg: SimConfig, spec: AgentSpec) -> None:
-        self.spec = spec
         context = multiprocessing.get_context(START_METHOD)
         self._conn, child_conn = context.Pipe()
         self._lock = threading.Lock()
         self._process = context.Process(
-            target=_serve,
-            args=(child_conn, replace(sim_cfg, processes=False), spec),
-            name="plugnav-simulator",
-            daemon=True,
+            target=_serve, args=(child_conn, replace(sim_cfg, workers=0), spec), name="plugnav-simulator", daemon=True
         )
         self._process.start()
         child_conn.close()
-        self._call("ping")  # surfaces a failed start (missing EGL, bad config) here, not at the first step
 
-    def reset(self, episode: Episode) -> Observation:
-        return self._call("reset", episode)
-
-    def step(self, action: Action) -> Observation:
-        return self._call("step", action)
-
-    def geodesic_distance(self, a: Point, b: Point) -> float:
-        return self._call("geodesic_distance", a, b)
-
-    def shortest_path(self, a: Point, b: Point) -> list[Point]:
-        return self._call("shortest_path", a, b)
-
-    def close(self) -> None:
-        if not self._process.is_alive():
-            return
-        with contextlib.suppress(PlugnavError, OSError, EOFError):
-            self._call("close")
-        self._process.join(CLOSE_TIMEOUT_S)
-        if self._process.is_alive():
-            self._process.terminate()
-            self._process.join(CLOSE_TIMEOUT_S)
-        self._conn.close()
-
-    def _call(self, method: str, *args: Any) -> Any:
+    def call(self, index: int, method: str, *args: Any) -> Any:
         with self._lock:
             try:
-                self._conn.send((method, args))
+                self._conn.send((index, method, args))
                 status, payload = self._conn.recv()
-            except (EOFError, OSError, BrokenPipeError) as exc:
-                code = self._process.exitcode
+            except (EOFError, OSError) as exc:
                 raise SimulatorProcessError(
                     f"the simulator process (pid {self._process.pid}) is gone during {method}"
-                    f" (exit code {code}): {type(exc).__name__}"
+                    f" (exit code {self._process.exitcode}): {type(exc).__name__}"
                 ) from None
         if status == "error":
             raise SimulatorProcessError(f"simulator process, {method}: {payload}")
         return payload
 
+    def close(self) -> None:
+        if self._process.is_alive():
+            with contextlib.suppress(PlugnavError):
+                self.call(-1, "shutdown")
+            self._process.join(CLOSE_TIMEOUT_S)
+            if self._process.is_alive():
+                self._process.terminate()
+                self._process.join(CLOSE_TIMEOUT_S)
+        self._conn.close()
+
+
+class SimulatorPool:
+    """``workers`` spawned processes that host the simulators of one run, assigned round-robin."""
+
+    def __init__(self, sim_cfg: SimConfig, spec: AgentSpec, workers: int) -> None:
+        if workers < 1:
+            raise ConfigError(f"sim.workers: a pool needs at least 1 worker process; got {workers}")
+        if sim_cfg.backend == "habitat-lab":
+            # habitat-lab's own scores (backend_metrics) would not cross the process boundary.
+            raise ConfigError("sim.workers: not available with sim.backend=habitat-lab; set it to 0")
+        self.spec = spec
+        self._workers = [_Worker(sim_cfg, spec) for _ in range(workers)]
+        self._count = 0
+
+    def simulator(self) -> ProcessSimulator:
+        """One more simulator, built in the next worker; a failed build raises here, not at the first step."""
+        worker = self._workers[self._count % len(self._workers)]
+        index = self._count
+        self._count += 1
+        worker.call(index, "create")
+        return ProcessSimulator(worker, index, self.spec)
+
+    def close(self) -> None:
+        for worker in self._workers:
+            worker.close()
+
+    def __enter__(self) -> SimulatorPool:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+class ProcessSimulator:
+    """A simulator living in a worker process of a :class:`SimulatorPool`."""
+
+    def __init__(self, worker: _Worker, index: int, spec: AgentSpec) -> None:
+        self.spec = spec
+        self._worker = worker
+        self._index = index
+
+    def reset(self, episode: Episode) -> Observation:
+        return self._worker.call(self._index, "reset", episode)
+
+    def step(self, action: Action) -> Observation:
+        return self._worker.call(self._index, "step", action)
+
+    def geodesic_distance(self, a: Point, b: Point) -> float:
+        return self._worker.call(self._index, "geodesic_distance", a, b)
+
+    def shortest_path(self, a: Point, b: Point) -> list[Point]:
+        return self._worker.call(self._index, "shortest_path", a, b)
+
+    def close(self) -> None:
+        with contextlib.suppress(PlugnavError):
+            self._worker.call(self._index, "close")
+
 
 def _serve(conn: Connection, sim_cfg: SimConfig, spec: AgentSpec) -> None:
     from plugnav.sim.factory import make_simulator
 
-    try:
-        simulator = make_simulator(sim_cfg, spec)
-    except BaseException as exc:
-        _serve_failure(conn, exc)
-        return
+    simulators: dict[int, Any] = {}
     while True:
         try:
-            method, args = conn.recv()
+            index, method, args = conn.recv()
         except (EOFError, OSError):
             break
+        if method == "shutdown":
+            conn.send(("ok", None))
+            break
         try:
-            result = None if method == "ping" else getattr(simulator, method)(*args)
+            if method == "create":
+                simulators[index] = make_simulator(sim_cfg, spec)
+                result = None
+            elif method == "close":
+                simulator = simulators.pop(index, None)
+                result = simulator.close() if simulator is not None else None
+            else:
+                result = getattr(simulators[index], method)(*args)
         except BaseException as exc:
-            conn.send(("error", _describe(exc)))
+            prefix = "could not build the simulator: " if method == "create" else ""
+            conn.send(("error", prefix + _describe(exc)))
             continue
         conn.send(("ok", result))
-        if method == "close":
-            break
-    conn.close()
-
-
-def _serve_failure(conn: Connection, exc: BaseException) -> None:
-    """Answer every request with the start-up error, so the parent reports it instead of hanging."""
-    message = f"could not build the simulator: {_describe(exc)}"
-    while True:
-        try:
-            method, _ = conn.recv()
-        except (EOFError, OSError):
-            break
-        conn.send(("ok", None) if method == "close" else ("error", message))
-        if method == "close":
-            break
+    for simulator in simulators.values():
+        with contextlib.suppress(Exception):
+            simulator.close()
     conn.close()
 
 
