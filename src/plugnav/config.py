@@ -346,9 +346,10 @@ def build_config(
     preset: str | None = None,
     config_file: str | Path | None = None,
     overrides: Mapping[str, Any] | None = None,
+    base: Config | None = None,
 ) -> Config:
-    """Defaults, then the preset, then the file, then explicit overrides (later wins)."""
-    cfg = Config()
+    """``base`` (default: the defaults), then the preset, then the file, then explicit overrides (later wins)."""
+    cfg = base if base is not None else Config()
     if preset:
         if preset not in PRESETS:
             raise ConfigError(f"--preset: unknown preset '{preset}'. Known: {', '.join(PRESETS)}")

@@ -11,11 +11,12 @@ import time
 import numpy as np
 import pytest
 from PIL import Image
-from vlm_stub_server import chat_reply, error_reply, free_port, stub_server
+from vlm_stub_server import chat_reply, error_reply, stub_server
 
 from plugnav.config import VLMConfig
 from plugnav.core import ImagePart, Message, VideoPart
 from plugnav.errors import PlugnavError
+from plugnav.eval.bench.server import free_port
 
 pytestmark = pytest.mark.server
 

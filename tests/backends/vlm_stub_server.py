@@ -6,7 +6,6 @@ It speaks real HTTP, so the backend's client, timeouts and retries run exactly a
 from __future__ import annotations
 
 import json
-import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -28,13 +27,6 @@ class Recorded:
     in_flight: int = 0
     max_in_flight: int = 0
     lock: threading.Lock = field(default_factory=threading.Lock)
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 nothing listens on (at the time of asking)."""
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return sock.getsockname()[1]
 
 
 def chat_reply(text: str, prompt_tokens: int = 11, completion_tokens: int = 7) -> Reply:

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from plugnav.config import PRESETS, Config, apply_overrides, build_config, load_config_file
+from plugnav.config import Config, apply_overrides, build_config
 from plugnav.core import Agent, Episode, Simulator, VisionLanguageModel
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.batching import BatchedDecider, Decider, SequentialDecider
@@ -274,11 +274,4 @@ def _resolve(
         return build_config(preset=preset, config_file=config_file, overrides=overrides)
     if not (Path(out_dir) / CONFIG_FILE).exists():
         raise ConfigError(f"--resume: {out_dir} holds no run to resume (no {CONFIG_FILE}); drop --resume to start one")
-    cfg = load_run_config(out_dir)
-    if preset:
-        if preset not in PRESETS:
-            raise ConfigError(f"--preset: unknown preset '{preset}'. Known: {', '.join(PRESETS)}")
-        cfg = apply_overrides(cfg, PRESETS[preset], source=f"preset {preset}")
-    if config_file:
-        cfg = apply_overrides(cfg, load_config_file(config_file), source=str(config_file))
-    return apply_overrides(cfg, overrides or {})
+    return build_config(preset=preset, config_file=config_file, overrides=overrides, base=load_run_config(out_dir))

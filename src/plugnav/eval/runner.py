@@ -218,11 +218,7 @@ def run_episode(
     run = EpisodeRun(Slot(simulator, agent), episode, run_cfg, index=index, frame_sink=frame_sink)
     decider = SequentialDecider()
     while not run.done:
-        outcome = decider.decide([run.slot.agent], [run.observation])[0]  # type: ignore[list-item]
-        if isinstance(outcome, Decision):
-            run.apply(outcome)
-        else:
-            run.fail(outcome)
+        _carry_out(run, decider.decide([run.slot.agent], [run.observation])[0])  # type: ignore[list-item]
     return run.record()
 
 
