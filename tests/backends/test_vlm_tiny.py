@@ -82,3 +82,29 @@ def test_cli_make_tiny_writes_a_loadable_checkpoint(tmp_path: Path, capsys: pyte
     assert main(["vlm", "make-tiny", "--out", str(tmp_path / "cli")]) == 0
     assert capsys.readouterr().out.strip() == str(tmp_path / "cli")
     assert transformers.AutoConfig.from_pretrained(tmp_path / "cli").model_type == "qwen2_5_vl"
+
+
+GOLDEN_PROMPTS = Path(__file__).parents[1] / "unit" / "golden"
+# Tokens per pre-token piece allowed: Qwen's 151k vocabulary is ~1.0 on common English, a BPE trained on a few
+# sentences was 2.2 (twice the sequence length, four times the attention of the real model).
+MAX_TOKENS_PER_PIECE = 1.35
+
+
+def _tokens_per_piece(tokenizer, texts: list[str]) -> float:
+    import regex
+
+    qwen2_split = importlib.import_module("transformers.models.qwen2.tokenization_qwen2").PRETOKENIZE_REGEX
+    pieces = sum(len(regex.findall(qwen2_split, text)) for text in texts)
+    tokens = sum(len(tokenizer.encode(text)) for text in texts)
+    return tokens / pieces
+
+
+def test_prompts_and_instructions_cost_about_as_many_tokens_as_with_qwen(tiny_checkpoint: Path) -> None:
+    from plugnav.sim.house.episodes import make_episodes
+
+    tokenizer = transformers.AutoTokenizer.from_pretrained(tiny_checkpoint)
+    prompts = [path.read_text(encoding="utf-8") for path in sorted(GOLDEN_PROMPTS.glob("prompt_default_*.txt"))]
+    instructions = [episode.instruction_text for episode in make_episodes("val_unseen", 50)]
+    assert len(prompts) >= 4
+    assert 1.0 <= _tokens_per_piece(tokenizer, prompts) <= MAX_TOKENS_PER_PIECE
+    assert 1.0 <= _tokens_per_piece(tokenizer, instructions) <= MAX_TOKENS_PER_PIECE

@@ -1,11 +1,11 @@
 """A tiny, randomly initialised Qwen2.5-VL checkpoint for offline pipeline checks.
 
 The checkpoint uses the real ``Qwen2_5_VLConfig`` (tiny dimensions), a real ``Qwen2Tokenizer`` (a byte-level
-BPE trained here on a few sentences, with Qwen's special tokens), Qwen's image and video processors and a chat
-template that renders text, image and video parts. Everything is written with ``save_pretrained``, so
-``AutoProcessor.from_pretrained(dir)`` and ``Qwen2_5_VLForConditionalGeneration.from_pretrained(dir)`` load it
-exactly as they load ``Qwen/Qwen2.5-VL-7B-Instruct``. Its replies are random text: it checks the plumbing, it
-does not navigate.
+BPE trained here on navigation prose, with Qwen's special tokens; see :mod:`plugnav.vlm.tiny_corpus`), Qwen's
+image and video processors and a chat template that renders text, image and video parts. Everything is
+written with ``save_pretrained``, so ``AutoProcessor.from_pretrained(dir)`` and
+``Qwen2_5_VLForConditionalGeneration.from_pretrained(dir)`` load it exactly as they load
+``Qwen/Qwen2.5-VL-7B-Instruct``. Its replies are random text: it checks the plumbing, it does not navigate.
 """
 
 from __future__ import annotations
@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from plugnav._optional import require
+from plugnav.vlm.tiny_corpus import CORPUS
 from plugnav.vlm.triton_guard import block_triton_if_mesa_llvm_loaded
 
 FEATURE = "the tiny Qwen2.5-VL checkpoint"
@@ -41,7 +42,8 @@ TRAINING_TEXT: tuple[str, ...] = (
     '{"action": "turn_right", "reflection": "A wall blocks the way."} {"action": "stop", "reflection": "done"}',
     "First frame: before your last action. Second frame: now. Step 3 of 50, 47 steps left.",
 )
-TOKENIZER_VOCAB_SIZE = 512  # BPE vocabulary cap before the special tokens (256 byte symbols + merges; ~470 reached)
+# BPE vocabulary cap before the special tokens: room for every word of the training text to become one token.
+TOKENIZER_VOCAB_SIZE = 4096
 
 # A chat template in the shape of Qwen2.5-VL's: a default system turn, then each message's parts in order.
 # Newlines are written as {{ '\\n' }} because the {%- -%} tags strip the whitespace around them.
@@ -142,7 +144,8 @@ def make_tiny_checkpoint(out_dir: str | Path, *, seed: int = 0) -> Path:
 
 
 def _train_tokenizer(transformers: Any) -> Any:
-    """A ``Qwen2Tokenizer`` whose byte-level BPE is trained on ``TRAINING_TEXT``, plus Qwen's special tokens."""
+    """A ``Qwen2Tokenizer`` whose byte-level BPE is trained on ``TRAINING_TEXT`` and ``CORPUS``, plus Qwen's
+    special tokens."""
     tokenizers = require("tokenizers", feature=FEATURE, hint="pip install 'plugnav[hf]'")  # comes with transformers
     # Qwen2Tokenizer's own split, so the trained merges match how the loaded tokenizer splits text.
     qwen2_split = require("transformers.models.qwen2.tokenization_qwen2", feature=FEATURE).PRETOKENIZE_REGEX
@@ -159,7 +162,7 @@ def _train_tokenizer(transformers: Any) -> Any:
         initial_alphabet=tokenizers.pre_tokenizers.ByteLevel.alphabet(),
         show_progress=False,
     )
-    bpe.train_from_iterator(TRAINING_TEXT, trainer=trainer)
+    bpe.train_from_iterator((*TRAINING_TEXT, *CORPUS), trainer=trainer)
     trained = json.loads(bpe.to_str())["model"]
     merges = [tuple(m.split(" ")) if isinstance(m, str) else tuple(m) for m in trained["merges"]]
     tokenizer = transformers.Qwen2Tokenizer(
