@@ -206,6 +206,43 @@ def test_two_simulators_in_one_process_keep_their_own_houses() -> None:
     assert not np.array_equal(expected_a, expected_b)
 
 
+def test_revisited_houses_come_from_the_world_cache_and_evicted_ones_are_rebuilt(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from dataclasses import replace
+
+    from plugnav.sim.house import render
+
+    # Seeds no other test uses: these plans are not in the process's cache yet.
+    plans = [replace(two_rooms(), seed=2_000_001), replace(box_room(), seed=2_000_002)]
+    plans.append(replace(box_room(box_x=1.5, box_z=4.0), seed=2_000_003))
+    episodes = [
+        episode_in(plans[0], (2.0, 2.0), EAST, (7.0, 2.0)),
+        episode_in(plans[1], (3.0, 4.0), EAST, (1.0, 1.0)),
+        episode_in(plans[2], (3.0, 2.0), 0.0, (1.0, 1.0)),
+    ]
+    sims = [simulator(plan) for plan in plans]
+    sims[0].reset(episodes[0])  # the shared renderer and its env exist from here on
+    renderer = render.HouseRenderer.shared()
+    builds: list[int] = []
+    reset = renderer._env.reset
+
+    def counting_reset(*args: object, **kwargs: object) -> object:
+        builds.append(plans.index(renderer._env.plan))
+        return reset(*args, **kwargs)
+
+    monkeypatch.setattr(renderer._env, "reset", counting_reset)
+    monkeypatch.setattr(render, "WORLD_CACHE_SIZE", 2)
+    expected = [(s.reset(e).rgb, s.step(Action.TURN_LEFT).rgb) for s, e in zip(sims, episodes, strict=True)]
+    assert len({frame.tobytes() for pair in expected for frame in pair}) == 6
+    assert builds == [1, 2]  # 0 was current already; the cache now holds 1 and 2
+    for index in (1, 2, 0, 2, 1, 1):  # hit, hit, miss (1 goes), hit, miss (0 goes), same house
+        assert np.array_equal(sims[index].reset(episodes[index]).rgb, expected[index][0]), index
+        assert np.array_equal(sims[index].step(Action.TURN_LEFT).rgb, expected[index][1]), index
+    assert builds == [1, 2, 0, 1]
+    assert list(renderer._worlds) == [plans[2], plans[1]]
+
+
 @pytest.mark.parametrize(
     ("folder", "name"),
     [("meshes", "medkit"), ("textures", "picket_fence_1"), ("meshes", "potion")],  # RGB; RGBA odd width; RGBA

@@ -2,8 +2,11 @@
 
 One MiniWorld environment lives per process (``HouseRenderer.shared()``): creating and closing
 environments leaks ~5 MB each, so a new plan is loaded by regenerating the world in ``_gen_world``
-(``env.reset()``), which leaks nothing. The renderer only draws a given pose; motion and collisions
-are plugnav's own (``motion.py`` on the nav grid).
+(``env.reset()``), which leaks nothing. The compiled worlds of the last ``WORLD_CACHE_SIZE`` plans are
+kept (their rooms, objects and display lists), so simulators of one process that take turns in
+different houses, as the slots of a lockstep batch do, switch between them without rebuilding any.
+The renderer only draws a given pose; motion and collisions are plugnav's own (``motion.py`` on the
+nav grid).
 
 Conventions converted here and nowhere else: MiniWorld's heading ``dir = 0`` faces +x and
 ``dir = pi/2`` faces -z, so ``dir = habitat_yaw + pi/2``; positions ``(x, y, z)`` are shared.
@@ -22,6 +25,7 @@ import ctypes.util
 import io
 import math
 import os
+from collections import OrderedDict
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from types import ModuleType
@@ -42,12 +46,25 @@ FRAMEBUFFER_SAMPLES = 4  # MSAA samples per observation frame buffer; Mesa's llv
 WINDOW_PX = 16  # MiniWorld's human-view frame buffer; unused here, and its default 800x600 costs 34 MB
 Z_NEAR_M = 0.04  # MiniWorld's clipping planes (render_obs' gluPerspective), needed to decode depth
 Z_FAR_M = 100.0
+WORLD_CACHE_SIZE = 16  # compiled houses kept per process (a lockstep batch of K slots in K houses needs K)
 BALL_KIND = "ball"  # Landmark.kind values that are MiniWorld primitives rather than mesh names
 BOX_KIND = "box"
 
 _miniworld: dict[str, Any] = {}  # the lazily imported modules and the environment class
 _decoder: ThreadPoolExecutor | None = None  # decodes PNGs ahead of their upload (created on first load)
 _decoding: dict[str, Future[np.ndarray]] = {}  # PNG path -> texels being decoded, taken by _load_texture
+
+
+@dataclass(frozen=True)
+class _World:
+    """What rendering a plan needs of a MiniWorld env after ``reset()``: swapped back in to revisit the plan."""
+
+    rooms: list[Any]
+    entities: list[Any]  # the static landmarks and the agent
+    agent: Any
+    wall_segs: Any
+    extents: tuple[float, float, float, float]  # min_x, max_x, min_z, max_z
+    room_lists: tuple[int, int]  # first display list and count (one list per room)
 
 
 @dataclass(frozen=True)
@@ -339,10 +356,7 @@ def _make_env_class(base: type) -> type:
                 super()._render_static()  # list 1 now holds the light and material state only
             finally:
                 self.rooms, self.entities = rooms, entities
-            old = getattr(self, "_room_lists", None)
-            if old is not None:
-                gl.glDeleteLists(old[0], old[1])
-            base = gl.glGenLists(len(self.rooms))
+            base = gl.glGenLists(len(self.rooms))  # freed by the renderer when it drops this world
             self._room_lists = (base, len(self.rooms))
             # Entities were placed in plan.landmarks order; the agent (not static) comes last.
             room_of = {id(ent): mark.room for ent, mark in zip(self.entities, self.plan.landmarks, strict=False)}
@@ -377,6 +391,25 @@ def _make_env_class(base: type) -> type:
             if render_agent:
                 self.agent.render()
             return frame_buffer.resolve()
+
+        def snapshot(self) -> _World:
+            """The world built by the last ``reset()``."""
+            return _World(
+                rooms=self.rooms,
+                entities=self.entities,
+                agent=self.agent,
+                wall_segs=self.wall_segs,
+                extents=(self.min_x, self.max_x, self.min_z, self.max_z),
+                room_lists=self._room_lists,
+            )
+
+        def restore(self, plan: HousePlan, world: _World) -> None:
+            """Make a world built earlier for ``plan`` current again, as if ``reset()`` had just built it."""
+            self.plan = plan
+            self.rooms, self.entities, self.agent = world.rooms, world.entities, world.agent
+            self.wall_segs = world.wall_segs
+            self.min_x, self.max_x, self.min_z, self.max_z = world.extents
+            self._room_lists = world.room_lists
 
         def render_top_view(self, *args: Any, **kwargs: Any) -> Any:
             self.cull_rooms = False  # seen from above, every room is visible
@@ -485,6 +518,7 @@ class HouseRenderer:
         self._modules = _modules()
         self._env: Any = None
         self._plan: HousePlan | None = None
+        self._worlds: OrderedDict[HousePlan, _World] = OrderedDict()  # least recently drawn first
         self._framebuffers: dict[tuple[int, int], Any] = {}
         self.cull_rooms = True  # draw only the rooms the camera can see (visibility.py); False: the whole house
 
@@ -503,6 +537,12 @@ class HouseRenderer:
         """Make ``plan`` the rendered world (a no-op when it already is)."""
         if plan is self._plan or (self._plan is not None and plan == self._plan):
             return
+        world = self._worlds.get(plan)
+        if world is not None:
+            self._env.restore(plan, world)
+            self._worlds.move_to_end(plan)
+            self._plan = plan
+            return
         _start_decoding(plan)
         with contextlib.redirect_stdout(io.StringIO()):  # MiniWorld prints MSAA fallbacks
             if self._env is None:
@@ -512,6 +552,10 @@ class HouseRenderer:
                 self._env.reset()
         _decoding.clear()  # files named like a texture but not used by MiniWorld (rare): drop them
         self._plan = plan
+        self._worlds[plan] = self._env.snapshot()
+        while len(self._worlds) > WORLD_CACHE_SIZE:
+            _, dropped = self._worlds.popitem(last=False)
+            self._modules["gl"].glDeleteLists(*dropped.room_lists)
 
     def _create_env(self, plan: HousePlan) -> Any:
         try:
