@@ -32,7 +32,7 @@ from plugnav.config import AgentConfig, VLMConfig
 from plugnav.core import AgentSpec
 from plugnav.errors import ConfigError
 from plugnav.eval.bench.instant import InstantModel
-from plugnav.eval.bench.loop import bench_episodes, measure_lockstep, measure_overhead
+from plugnav.eval.bench.loop import bench_episodes, measure_lockstep, measure_overhead, warm_up_houses
 
 SECTIONS = ("sim", "overhead", "inprocess", "server", "tokens")
 BATCH_SIZES = (1, 4, 8)  # K measured end to end; speed-ups are relative to the first
@@ -43,7 +43,9 @@ TARGETS: dict[str, tuple[str, float]] = {
     "overhead_ms_median": ("<=", 5.0),
     "inprocess_speedup_k8": (">=", 3.0),
     "server_speedup_k8": (">=", 3.0),
-    "video2_to_image1_ratio": ("<=", 1.0),
+    # Two frames as one video vs one image, visual tokens only: the text around them differs (it describes
+    # two frames instead of one), and that is reported beside it as video2_to_image1_ratio.
+    "visual_video2_to_image1_ratio": ("<=", 1.0),
     "sim_steps_per_s": (">=", 200.0),
 }
 
@@ -56,16 +58,27 @@ class BenchSettings:
     overhead_steps: int  # steps timed around the instant model
     overhead_episode_steps: int  # step budget of those episodes (records are written as they end)
     lockstep_steps: tuple[int, ...]  # lockstep steps timed per K in BATCH_SIZES (after one warm-up step)
-    max_new_tokens: int  # completion budget end to end (the tiny random model always uses all of it)
+    max_new_tokens: int  # completion budget end to end (the tiny random model uses nearly all of it)
 
 
-# End to end, the tiny random model's replies never parse against transformers serve (which ignores the reply
-# schema), so each step there is a request plus a re-ask: keep the step counts and the budget small.
+# The tiny random model writes until its budget runs out, so the budget end to end is set to the length of a real
+# reply: {"action": ..., "reflection": ...} with a reflection of about 200 characters is ~64 tokens (a 300-character
+# one, the prompt's limit, ~85). The tiny model's replies never parse against transformers serve (which ignores
+# the reply schema), so each step there is a request plus a re-ask: keep the step counts small.
+E2E_MAX_NEW_TOKENS = 64
 FULL = BenchSettings(
-    sim_steps=1000, overhead_steps=500, overhead_episode_steps=50, lockstep_steps=(6, 3, 2), max_new_tokens=32
+    sim_steps=1000,
+    overhead_steps=500,
+    overhead_episode_steps=50,
+    lockstep_steps=(12, 6, 4),
+    max_new_tokens=E2E_MAX_NEW_TOKENS,
 )
 QUICK = BenchSettings(
-    sim_steps=300, overhead_steps=100, overhead_episode_steps=25, lockstep_steps=(2, 1, 1), max_new_tokens=16
+    sim_steps=300,
+    overhead_steps=100,
+    overhead_episode_steps=25,
+    lockstep_steps=(4, 2, 2),
+    max_new_tokens=E2E_MAX_NEW_TOKENS,
 )
 
 
@@ -230,15 +243,19 @@ def _lockstep(
     prefix: str, model: Any, visual_input: str, settings: BenchSettings, spec: AgentSpec, agent_cfg: AgentConfig
 ) -> dict[str, Any]:
     out: dict[str, Any] = {}
+    episodes = bench_episodes(max(BATCH_SIZES))
+    warm_up_houses(episodes, spec)
     for k, steps in zip(BATCH_SIZES, settings.lockstep_steps, strict=True):
-        episodes = bench_episodes(4 * k)  # spares for slots whose episode stops early
         measured = measure_lockstep(
-            model, k=k, steps=steps, spec=spec, agent_cfg=agent_cfg, visual_input=visual_input, episodes=episodes
+            model, k=k, steps=steps, spec=spec, agent_cfg=agent_cfg, visual_input=visual_input, episodes=episodes[:k]
         )
         out[f"{prefix}_steps_per_s_k{k}"] = measured["steps_per_s"]
+        out[f"{prefix}_model_ms_per_step_k{k}"] = measured["model_ms_per_step"]
     base = out[f"{prefix}_steps_per_s_k{BATCH_SIZES[0]}"]
+    base_model = out[f"{prefix}_model_ms_per_step_k{BATCH_SIZES[0]}"]
     for k in BATCH_SIZES[1:]:
         out[f"{prefix}_speedup_k{k}"] = out[f"{prefix}_steps_per_s_k{k}"] / base
+        out[f"{prefix}_model_speedup_k{k}"] = base_model / out[f"{prefix}_model_ms_per_step_k{k}"]
     return out
 
 
@@ -283,11 +300,15 @@ _ROWS: tuple[tuple[str, str, str], ...] = (
     ("inprocess_steps_per_s_k8", "in-process tiny model, K=8 (steps/s)", "{:.2f}"),
     ("inprocess_speedup_k4", "in-process speed-up K=4 / K=1", "{:.2f}x"),
     ("inprocess_speedup_k8", "in-process speed-up K=8 / K=1", "{:.2f}x"),
+    ("inprocess_model_ms_per_step_k1", "in-process model time per step, K=1 (ms)", "{:.1f}"),
+    ("inprocess_model_ms_per_step_k8", "in-process model time per step, K=8 (ms)", "{:.1f}"),
+    ("inprocess_model_speedup_k8", "in-process model time speed-up K=8 / K=1", "{:.2f}x"),
     ("server_steps_per_s_k1", "transformers serve, K=1 (steps/s)", "{:.2f}"),
     ("server_steps_per_s_k4", "transformers serve, K=4 (steps/s)", "{:.2f}"),
     ("server_steps_per_s_k8", "transformers serve, K=8 (steps/s)", "{:.2f}"),
     ("server_speedup_k4", "server speed-up K=4 / K=1", "{:.2f}x"),
     ("server_speedup_k8", "server speed-up K=8 / K=1", "{:.2f}x"),
+    ("server_model_speedup_k8", "server request time speed-up K=8 / K=1", "{:.2f}x"),
     ("server_continuous_batching", "server batched the VLM requests", "{}"),
     ("prompt_tokens_image1_w0", "prompt tokens, 1 frame, W=0", "{:.0f}"),
     ("prompt_tokens_video2_w0", "prompt tokens, 2 frames as video, W=0", "{:.0f}"),

@@ -11,11 +11,23 @@ import statistics
 import tempfile
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from plugnav.config import AgentConfig, RunConfig
-from plugnav.core import Action, AgentSpec, Episode, Observation, Point, Simulator, VisionLanguageModel
-from plugnav.eval.batching import BatchedDecider
+from plugnav.core import (
+    Action,
+    Agent,
+    AgentSpec,
+    Completion,
+    Decision,
+    Episode,
+    Message,
+    Observation,
+    Point,
+    Simulator,
+    VisionLanguageModel,
+)
+from plugnav.eval.batching import BatchedDecider, Decider
 from plugnav.eval.frames import FrameWriter
 from plugnav.eval.records import RecordWriter
 from plugnav.eval.runner import Slot, run_lockstep
@@ -66,6 +78,69 @@ def bench_episodes(count: int) -> list[Episode]:
     return make_episodes(BENCH_SPLIT, count)
 
 
+def warm_up_houses(episodes: Sequence[Episode], spec: AgentSpec) -> None:
+    """Load every house of ``episodes`` once in this process, so that one-off costs (mesh files read, textures
+    decoded and uploaded) are paid before timing starts rather than by whichever batch size is timed first."""
+    from plugnav.sim.house.simulator import HouseSimulator
+
+    simulator = HouseSimulator(spec)
+    try:
+        for episode in {e.scene_id: e for e in episodes}.values():
+            simulator.reset(episode)
+    finally:
+        simulator.close()
+
+
+class TimedModel:
+    """Wraps a ``VisionLanguageModel`` and adds up the wall time of its ``generate`` calls."""
+
+    def __init__(self, inner: VisionLanguageModel) -> None:
+        self.inner = inner
+        self.prefers_visual_input = getattr(inner, "prefers_visual_input", "video")
+        self.seconds = 0.0
+
+    def generate(
+        self,
+        batch: Sequence[Sequence[Message]],
+        *,
+        max_new_tokens: int,
+        temperature: float,
+        json_schema: dict | None = None,
+    ) -> list[Completion]:
+        start = time.perf_counter()
+        try:
+            return self.inner.generate(
+                batch, max_new_tokens=max_new_tokens, temperature=temperature, json_schema=json_schema
+            )
+        finally:
+            self.seconds += time.perf_counter() - start
+
+
+class KeepGoing:
+    """A decider whose ``stop`` decisions are carried out as ``turn_left``, so episodes last their step budget.
+
+    The tiny random checkpoint decodes greedily to the same reply for every prompt, and that reply says
+    ``stop``: timed as it is, every episode would end at its first step and the measure would be one of
+    resets into new houses (the ``sim`` section's business), not of steps. A real model stops once per
+    episode, after tens of steps. Everything else about the decision (prompt, generation, parsing,
+    history) is the agent's own.
+    """
+
+    def __init__(self, inner: Decider) -> None:
+        self.inner = inner
+        self.stops_replaced = 0
+
+    def decide(self, agents: Sequence[Agent], observations: Sequence[Observation]) -> list[Decision | Exception]:
+        outcomes = self.inner.decide(agents, observations)
+        kept: list[Decision | Exception] = []
+        for outcome in outcomes:
+            if isinstance(outcome, Decision) and outcome.action == Action.STOP:
+                self.stops_replaced += 1
+                outcome = replace(outcome, action=Action.TURN_LEFT)
+            kept.append(outcome)
+        return kept
+
+
 def make_slots(
     model: VisionLanguageModel, k: int, spec: AgentSpec, agent_cfg: AgentConfig, visual_input: str
 ) -> list[Slot]:
@@ -85,23 +160,29 @@ class _StepClock:
 
     simulators: Sequence[TimedSimulator]
     budget: int  # lockstep steps to time
+    model: TimedModel | None = None  # whose generate time to record per step, if any
     last: float = 0.0
     sim_seconds: float = 0.0
+    model_seconds: float = 0.0
     walls_s: list[float] = field(default_factory=list)  # wall time of each lockstep step
     sims_s: list[float] = field(default_factory=list)  # simulator reset + step time inside it
+    models_s: list[float] = field(default_factory=list)  # the model's generate time inside it
     active: list[int] = field(default_factory=list)  # decisions made in it (running slots)
 
     def start(self) -> None:
         self.last = time.perf_counter()
         self.sim_seconds = sum(s.seconds for s in self.simulators)
+        self.model_seconds = self.model.seconds if self.model is not None else 0.0
 
     def __call__(self, active: int) -> None:
         now = time.perf_counter()
         sim_seconds = sum(s.seconds for s in self.simulators)
+        model_seconds = self.model.seconds if self.model is not None else 0.0
         self.walls_s.append(now - self.last)
         self.sims_s.append(sim_seconds - self.sim_seconds)
+        self.models_s.append(model_seconds - self.model_seconds)
         self.active.append(active)
-        self.last, self.sim_seconds = now, sim_seconds
+        self.last, self.sim_seconds, self.model_seconds = now, sim_seconds, model_seconds
         if len(self.walls_s) >= self.budget:
             raise _BudgetSpent
 
@@ -113,13 +194,14 @@ class _BudgetSpent(Exception):
 def _run_timed(
     slots: Sequence[Slot],
     episodes: Sequence[Episode],
-    model: VisionLanguageModel,
+    decider: Decider,
     steps: int,
     max_steps: int,
+    model: TimedModel | None = None,
 ) -> _StepClock:
     """Run the slots in lockstep for ``steps`` lockstep steps, with records and frames written to a scratch folder."""
     simulators = [slot.simulator for slot in slots]
-    clock = _StepClock(simulators, budget=steps)  # type: ignore[arg-type]
+    clock = _StepClock(simulators, budget=steps, model=model)  # type: ignore[arg-type]
     run_cfg = RunConfig(max_steps=max_steps, batch=len(slots))
     with (
         tempfile.TemporaryDirectory(prefix="plugnav-bench-") as scratch,
@@ -128,7 +210,7 @@ def _run_timed(
     ):
         clock.start()
         records = run_lockstep(
-            slots, list(enumerate(episodes)), run_cfg, decider=BatchedDecider(model), frame_sink=frames, on_step=clock
+            slots, list(enumerate(episodes)), run_cfg, decider=decider, frame_sink=frames, on_step=clock
         )
         try:
             for record in records:
@@ -156,8 +238,9 @@ def measure_overhead(
     episodes = bench_episodes(max(1, steps // max(1, episode_steps) + 2))
     slots = make_slots(model, 1, spec, agent_cfg, visual_input)
     try:
-        _run_timed(slots, episodes[:1], model, steps=min(5, episode_steps), max_steps=episode_steps)  # warm up
-        clock = _run_timed(slots, episodes, model, steps=steps, max_steps=episode_steps)
+        decider = BatchedDecider(model)
+        _run_timed(slots, episodes[:1], decider, steps=min(5, episode_steps), max_steps=episode_steps)  # warm up
+        clock = _run_timed(slots, episodes, decider, steps=steps, max_steps=episode_steps)
     finally:
         for slot in slots:
             slot.simulator.close()
@@ -181,14 +264,26 @@ def measure_lockstep(
 ) -> dict[str, float]:
     """End-to-end steps/s of ``k`` slots in lockstep (simulators + agents + ``model``), after one warm-up step.
 
-    Episodes that end are replaced at once from ``episodes``; ``steps`` lockstep steps are timed.
+    Slots take the first ``k`` of ``episodes`` (each in its own house, as in an evaluation of the embedded
+    splits) and step them for ``steps`` timed lockstep steps through :class:`KeepGoing`, so no episode ends
+    while timed; call :func:`warm_up_houses` first.
     """
-    slots = make_slots(model, k, spec, agent_cfg, visual_input)
+    timed_model = TimedModel(model)
+    slots = make_slots(timed_model, k, spec, agent_cfg, visual_input)
+    decider = KeepGoing(BatchedDecider(timed_model))
     try:
         # Timing starts after the first lockstep step: the initial resets and the first call's warm-up are out.
-        clock = _run_timed(slots, episodes, model, steps=steps + 1, max_steps=RunConfig().max_steps)
+        clock = _run_timed(
+            slots, episodes, decider, steps=steps + 1, max_steps=RunConfig().max_steps, model=timed_model
+        )
     finally:
         for slot in slots:
             slot.simulator.close()
-    timed_s = sum(clock.walls_s[1:])
-    return {"steps_per_s": sum(clock.active[1:]) / timed_s, "lockstep_steps": float(steps), "k": float(k)}
+    decisions = sum(clock.active[1:])
+    return {
+        "steps_per_s": decisions / sum(clock.walls_s[1:]),
+        "model_ms_per_step": 1000.0 * sum(clock.models_s[1:]) / decisions,  # generate time per decision
+        "lockstep_steps": float(steps),
+        "k": float(k),
+        "stops_replaced": float(decider.stops_replaced),
+    }

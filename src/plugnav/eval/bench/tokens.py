@@ -2,9 +2,10 @@
 
 The tiny checkpoint's image and video processors are Qwen2.5-VL's with the 7B's settings (patch 14,
 merge 2, temporal patch 2) and the backend passes ``VLMConfig.min_pixels``/``max_pixels`` to both, so
-the visual token counts are the 7B's exactly. Its tokenizer is a 512-symbol BPE, not Qwen's 151k
-vocabulary, so text costs more tokens here than with the 7B: the visual counts are reported on
-their own (the prompt's tokens minus those of the same prompt without its frames).
+the visual token counts are the 7B's exactly. Its tokenizer is a ~1,000-token BPE trained on navigation
+prose (``plugnav.vlm.tiny_corpus``), not Qwen's 151k vocabulary: text costs about 1.1-1.25 tokens per
+word piece here where Qwen's costs about one, so the visual counts are reported on their own too (the
+prompt's tokens minus those of the same prompt without its frames).
 """
 
 from __future__ import annotations

@@ -1,0 +1,58 @@
+"""The benchmark's loop helpers: stops carried out as turns while timing, and the model's time counted."""
+
+from __future__ import annotations
+
+from runner_doubles import EchoModel, PlaneSimulator, RaisingAgent, ScriptedAgent, make_episode
+
+from plugnav.config import RunConfig
+from plugnav.core import Action, Agent, Message
+from plugnav.eval.batching import Decider, SequentialDecider
+from plugnav.eval.bench.loop import KeepGoing, TimedModel
+from plugnav.eval.records import EpisodeRecord
+from plugnav.eval.runner import Slot, run_lockstep
+
+
+def _run(decider: Decider, agent: Agent, episodes: int = 2, max_steps: int = 5) -> list[EpisodeRecord]:
+    slots = [Slot(PlaneSimulator(), agent)]
+    return list(
+        run_lockstep(
+            slots,
+            list(enumerate(make_episode(i) for i in range(episodes))),
+            RunConfig(max_steps=max_steps),
+            decider=decider,
+        )
+    )
+
+
+def test_keep_going_turns_stops_into_turns_so_episodes_last_their_budget() -> None:
+    plain = _run(SequentialDecider(), ScriptedAgent([Action.STOP]))
+    assert [(r.end_reason, r.steps) for r in plain] == [("stopped", 1), ("stopped", 1)]
+
+    keep = KeepGoing(SequentialDecider())
+    records = _run(keep, ScriptedAgent([Action.MOVE_FORWARD, Action.STOP]))
+    assert [(r.end_reason, r.steps) for r in records] == [("max_steps", 5), ("max_steps", 5)]
+    assert keep.stops_replaced == 2 * 4
+    actions = [d.action for d in records[0].decisions]
+    assert actions == [Action.MOVE_FORWARD] + [Action.TURN_LEFT] * 4
+    assert records[0].decisions[1].reflection == "ok"  # the rest of the decision is the agent's own
+
+
+def test_keep_going_passes_errors_through() -> None:
+    keep = KeepGoing(SequentialDecider())
+    records = _run(keep, RaisingAgent([Action.STOP], fail_at=2), episodes=1)
+    assert records[0].end_reason == "error" and "ConnectionError" in (records[0].error or "")
+    assert keep.stops_replaced == 1
+
+
+def test_timed_model_passes_calls_through_and_adds_up_their_time() -> None:
+    inner = EchoModel()
+    model = TimedModel(inner)
+    assert model.prefers_visual_input == "video"
+    batch = [[Message("user", ("go",))], [Message("user", ("turn",))]]
+    replies = model.generate(batch, max_new_tokens=8, temperature=0.0)
+    assert [r.text for r in replies] == [inner.reply, inner.reply]
+    assert inner.batch_sizes == [2]
+    first = model.seconds
+    assert first > 0.0
+    model.generate(batch[:1], max_new_tokens=8, temperature=0.0)
+    assert inner.batch_sizes == [2, 1] and model.seconds > first
