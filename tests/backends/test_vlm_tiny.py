@@ -76,6 +76,24 @@ def test_make_tiny_leaves_the_global_torch_rng_alone(tmp_path: Path) -> None:
     assert torch.equal(torch.rand(3), expected)
 
 
+def test_make_tiny_draws_no_progress_bar_and_restores_the_setting(
+    tmp_path: Path, capfd: pytest.CaptureFixture[str]
+) -> None:
+    from plugnav.vlm.tiny import make_tiny_checkpoint
+
+    logging = transformers.utils.logging
+    assert logging.is_progress_bar_enabled()
+    make_tiny_checkpoint(tmp_path / "quiet")
+    assert "Writing model shards" not in capfd.readouterr().err
+    assert logging.is_progress_bar_enabled()
+    logging.disable_progress_bar()
+    try:
+        make_tiny_checkpoint(tmp_path / "quiet-off")
+        assert not logging.is_progress_bar_enabled()  # a caller's choice is kept too
+    finally:
+        logging.enable_progress_bar()
+
+
 def test_cli_make_tiny_writes_a_loadable_checkpoint(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     from plugnav.cli import main
 

@@ -10,7 +10,9 @@ written with ``save_pretrained``, so ``AutoProcessor.from_pretrained(dir)`` and
 
 from __future__ import annotations
 
+import contextlib
 import json
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -130,7 +132,8 @@ def make_tiny_checkpoint(out_dir: str | Path, *, seed: int = 0) -> Path:
         eos_token_id=[ids["<|im_end|>"], ids["<|endoftext|>"]],
         pad_token_id=ids["<|endoftext|>"],
     )
-    model.save_pretrained(out)
+    with _no_progress_bars(transformers):  # one shard of a few hundred kB: a bar is only noise
+        model.save_pretrained(out)
 
     pixels = {"shortest_edge": PROCESSOR_MIN_PIXELS, "longest_edge": PROCESSOR_MAX_PIXELS}
     processor = transformers.Qwen2_5_VLProcessor(
@@ -177,3 +180,16 @@ def _train_tokenizer(transformers: Any) -> Any:
     )
     tokenizer.padding_side = "left"
     return tokenizer
+
+
+@contextlib.contextmanager
+def _no_progress_bars(transformers: Any) -> Iterator[None]:
+    """transformers' (and huggingface_hub's) progress bars off inside, back as they were after."""
+    logging = transformers.utils.logging
+    enabled = logging.is_progress_bar_enabled()
+    logging.disable_progress_bar()
+    try:
+        yield
+    finally:
+        if enabled:
+            logging.enable_progress_bar()
