@@ -20,6 +20,10 @@ from plugnav.report.html import write_report
 
 DEMO_EPISODES = "embedded:val_unseen"
 TINY_DIR = "tiny-qwen"  # under the demo folder; built once
+# The untrained model decodes greedily to the same action at every step, and which action depends on its random
+# weights: with seeds 0 and 1 it is `stop` at the first step, which would check one step per episode. With
+# seed 2 it is `move_forward`, so the row runs every step of the budget (history, two frames, sliding).
+TINY_SEED = 2
 TINY_LABEL = "untrained tiny Qwen2.5-VL: pipeline check"
 DEMO_BATCH = 4  # the tiny VLM's episodes go in lockstep batches of 4 (greedy: the same records as one at a time)
 # (run folder, agent kind, label); the VLM runs first: importing transformers (and with it triton's LLVM) after
@@ -54,7 +58,7 @@ def run_demo(out_dir: str | Path, *, progress: bool | None = None) -> str:
     started = time.perf_counter()
     tiny = out / TINY_DIR
     if not (tiny / "config.json").exists():
-        make_tiny_checkpoint(tiny)
+        make_tiny_checkpoint(tiny, seed=TINY_SEED)
     base = build_config(
         preset="paper",
         overrides={"run.episodes": DEMO_EPISODES, "vlm.backend": "hf", "vlm.model": str(tiny)},

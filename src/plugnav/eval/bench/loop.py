@@ -119,11 +119,11 @@ class TimedModel:
 class KeepGoing:
     """A decider whose ``stop`` decisions are carried out as ``turn_left``, so episodes last their step budget.
 
-    The tiny random checkpoint decodes greedily to the same reply for every prompt, and that reply says
-    ``stop``: timed as it is, every episode would end at its first step and the measure would be one of
-    resets into new houses (the ``sim`` section's business), not of steps. A real model stops once per
-    episode, after tens of steps. Everything else about the decision (prompt, generation, parsing,
-    history) is the agent's own.
+    The tiny random checkpoint (seed 0, the benchmark's) decodes greedily to the same reply for every
+    prompt, and that reply says ``stop``: timed as it is, every episode would end at its first step and
+    the measure would be one of resets into new houses (the ``sim`` section's business), not of steps.
+    A real model stops once per episode, after tens of steps. Everything else about the decision
+    (prompt, generation, parsing, history) is the agent's own.
     """
 
     def __init__(self, inner: Decider) -> None:
