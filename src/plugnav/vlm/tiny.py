@@ -66,15 +66,16 @@ CHAT_TEMPLATE = (
     "{%- if add_generation_prompt -%}<|im_start|>assistant{{ '\\n' }}{%- endif -%}"
 )
 
-# Tiny dimensions. mrope_section sums to half the text head dim (64 / 4 heads = 16 -> 8).
+# Tiny dimensions. The text head dim is 64 / 2 heads = 32, the smallest vLLM's CPU attention serves (its head
+# sizes: 32 to 512), with grouped KV heads as in the 7B; mrope_section sums to half of it (16).
 TEXT_DIMS: dict[str, Any] = {
     "hidden_size": 64,
     "intermediate_size": 128,
     "num_hidden_layers": 2,
-    "num_attention_heads": 4,
-    "num_key_value_heads": 2,
+    "num_attention_heads": 2,
+    "num_key_value_heads": 1,
     "max_position_embeddings": 4096,
-    "rope_parameters": {"rope_type": "default", "rope_theta": 1000000.0, "mrope_section": [2, 3, 3]},
+    "rope_parameters": {"rope_type": "default", "rope_theta": 1000000.0, "mrope_section": [4, 6, 6]},
 }
 VISION_DIMS: dict[str, Any] = {
     "depth": 2,
