@@ -354,6 +354,15 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
         metavar="SECTIONS",
         help="comma-separated subset of sim,overhead,inprocess,server,tokens (default: all)",
     )
+    bench.add_argument(
+        "--server-url",
+        default=None,
+        metavar="URL",
+        help="measure this running OpenAI-compatible server (.../v1) instead of starting transformers serve",
+    )
+    bench.add_argument(
+        "--server-model", default=None, metavar="NAME", help="model to request there (default: the first it lists)"
+    )
     bench.set_defaults(handler=_cmd_bench)
 
 
@@ -361,7 +370,12 @@ def _cmd_bench(args: argparse.Namespace) -> int:
     from plugnav.eval.bench import format_bench, run_bench
 
     result = run_bench(
-        quick=args.quick, json_path=args.json_path, only=args.only, log=lambda line: print(line, file=sys.stderr)
+        quick=args.quick,
+        json_path=args.json_path,
+        only=args.only,
+        server_url=args.server_url,
+        server_model=args.server_model,
+        log=lambda line: print(line, file=sys.stderr),
     )
     print(format_bench(result))
     return 0

@@ -81,3 +81,22 @@ def test_vllm_structured_outputs_rejected_by_transformers_serve_degrades_once(
             assert all(c.completion_tokens for c in completions)
     assert model.structured_output_degraded is True
     assert len([r for r in caplog.records if r.levelno == logging.WARNING]) == 1
+
+
+@pytest.mark.slow
+@pytest.mark.miniworld
+def test_bench_measures_a_running_server_given_by_url(tiny_server) -> None:
+    from plugnav.eval.bench import format_bench, run_bench
+
+    result = run_bench(quick=True, only="server", server_url=tiny_server.base_url)
+    for k in (1, 4, 8):
+        assert result[f"server_steps_per_s_k{k}"] > 0
+        assert result[f"server_model_ms_per_step_k{k}"] > 0
+    assert result["server_speedup_k8"] > 0
+    assert result["server_name"] == f"{tiny_server.base_url} ({tiny_server.model})"  # the model it lists
+    # transformers serve has no running-requests gauge: whether it batched is unknown, and said so.
+    assert result["server_continuous_batching"] is None
+    assert "server_peak_running" not in result
+    assert not any(key.startswith(("inprocess_", "prompt_tokens_", "sim_")) for key in result)
+    line = next(line for line in format_bench(result).splitlines() if "server batched the VLM requests" in line)
+    assert line.split()[-1] == "unknown"

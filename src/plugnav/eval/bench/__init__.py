@@ -9,7 +9,8 @@
   backend's client-side JPEG/base64 encoding of the frames included (the primary number) and once without;
 * ``inprocess`` — end-to-end lockstep steps/s at K = 1, 4, 8 with the tiny Qwen2.5-VL checkpoint in this
   process (transformers backend, one padded ``generate`` per step), speed-ups relative to K = 1;
-* ``server`` — the same against ``transformers serve --continuous-batching`` on loopback (K concurrent requests);
+* ``server`` — the same against ``transformers serve --continuous-batching`` on loopback (K concurrent requests),
+  or against a server already running (``server_url``: vLLM, SGLang, ...);
 * ``tokens`` — prompt tokens per step for one frame, two frames as video, two frames as images at W = 0 and
   W = 5, completion tokens per step, and how much of each prompt the next step shares (prefix caching).
 
@@ -117,6 +118,8 @@ def run_bench(
     json_path: str | Path | None = None,
     only: str | Iterable[str] | None = None,
     checkpoint: str | Path | None = None,
+    server_url: str | None = None,
+    server_model: str | None = None,
     log: Callable[[str], None] | None = None,
 ) -> dict[str, Any]:
     """Measure the sections ``only`` names (default: all) and return one flat dict (also written to ``json_path``).
@@ -126,6 +129,9 @@ def run_bench(
         json_path: where to write the result as JSON.
         only: section names (see :data:`SECTIONS`), as a list or comma-separated.
         checkpoint: a tiny checkpoint folder to use; default: build one in a scratch folder.
+        server_url: the ``server`` section measures this running OpenAI-compatible server (``.../v1``) instead
+            of starting ``transformers serve``.
+        server_model: the model name to request from ``server_url``; default: the first one it lists.
         log: called with a line as each measurement starts.
     """
     sections = parse_sections(only)
@@ -151,7 +157,8 @@ def run_bench(
     if "overhead" in sections:
         say(f"overhead: {settings.overhead_steps} steps around the instant model, with and without JPEG encoding")
         keep("overhead", lambda: _overhead(settings, spec, agent_cfg))
-    model_sections = [s for s in sections if s in ("inprocess", "server", "tokens")]
+    # The sections that need the tiny checkpoint here (a running server brings its own model).
+    model_sections = [s for s in sections if s in ("inprocess", "tokens") or (s == "server" and server_url is None)]
     if model_sections:
         with tempfile.TemporaryDirectory(prefix="plugnav-bench-tiny-") as scratch:
             folder = Path(checkpoint) if checkpoint else _tiny_checkpoint(scratch, say)
@@ -164,9 +171,13 @@ def run_bench(
             if "inprocess" in sections:
                 say(f"inprocess: lockstep K = {', '.join(map(str, BATCH_SIZES))} with the tiny checkpoint")
                 keep("inprocess", lambda: _lockstep("inprocess", hf_model, "video", settings, spec, e2e_cfg))
-            if "server" in sections:
+            if "server" in sections and server_url is None:
                 say("server: starting transformers serve --continuous-batching on loopback")
                 keep("server", lambda: _server(folder, settings, spec, e2e_cfg, say))
+    if "server" in sections and server_url is not None:
+        say(f"server: measuring the running server at {server_url}")
+        e2e_cfg = replace(agent_cfg, max_new_tokens=settings.max_new_tokens)
+        keep("server", lambda: _running_server(server_url, server_model, settings, spec, e2e_cfg))
     return result
 
 
@@ -263,26 +274,50 @@ def _server(
     folder: Path, settings: BenchSettings, spec: AgentSpec, agent_cfg: AgentConfig, say: Callable[[str], None]
 ) -> dict[str, Any]:
     from plugnav.eval.bench.server import serve_checkpoint
-    from plugnav.vlm import make_vlm
 
     with serve_checkpoint(folder) as server:
         say(f"server: up at {server.base_url}")
-        client = make_vlm(
-            VLMConfig(
-                backend="openai",
-                base_url=server.base_url,
-                model=server.model,
-                concurrency=SERVER_CONCURRENCY,
-                timeout_s=600.0,
-                max_retries=0,  # a failure should show, not be retried into the timing
-            )
-        )
-        try:
-            out = _lockstep("server", client, "images", settings, spec, agent_cfg)
-        finally:
-            client.close()
+        out = _server_lockstep(server.base_url, server.model, settings, spec, agent_cfg)
         out["server_continuous_batching"] = server.batches()
+    out["server_name"] = "transformers serve --continuous-batching"
     return out
+
+
+def _running_server(
+    url: str, model: str | None, settings: BenchSettings, spec: AgentSpec, agent_cfg: AgentConfig
+) -> dict[str, Any]:
+    from plugnav.eval.bench.server import RunningPeak, served_model
+
+    name = model or served_model(url)
+    with RunningPeak(url) as peak:
+        out = _server_lockstep(url, name, settings, spec, agent_cfg)
+    out["server_name"] = f"{url} ({name})"
+    # Batched when the server's own gauge saw more than one request running at once; unknown without one.
+    out["server_continuous_batching"] = None if peak.peak is None else peak.peak > 1
+    if peak.peak is not None:
+        out["server_peak_running"] = float(peak.peak)
+    return out
+
+
+def _server_lockstep(
+    url: str, model: str, settings: BenchSettings, spec: AgentSpec, agent_cfg: AgentConfig
+) -> dict[str, Any]:
+    from plugnav.vlm import make_vlm
+
+    client = make_vlm(
+        VLMConfig(
+            backend="openai",
+            base_url=url,
+            model=model,
+            concurrency=SERVER_CONCURRENCY,
+            timeout_s=600.0,
+            max_retries=0,  # a failure should show, not be retried into the timing
+        )
+    )
+    try:
+        return _lockstep("server", client, "images", settings, spec, agent_cfg)
+    finally:
+        client.close()
 
 
 # --- the table ------------------------------------------------------------------------------------------
@@ -303,13 +338,15 @@ _ROWS: tuple[tuple[str, str, str], ...] = (
     ("inprocess_model_ms_per_step_k1", "in-process model time per step, K=1 (ms)", "{:.1f}"),
     ("inprocess_model_ms_per_step_k8", "in-process model time per step, K=8 (ms)", "{:.1f}"),
     ("inprocess_model_speedup_k8", "in-process model time speed-up K=8 / K=1", "{:.2f}x"),
-    ("server_steps_per_s_k1", "transformers serve, K=1 (steps/s)", "{:.2f}"),
-    ("server_steps_per_s_k4", "transformers serve, K=4 (steps/s)", "{:.2f}"),
-    ("server_steps_per_s_k8", "transformers serve, K=8 (steps/s)", "{:.2f}"),
+    ("server_name", "server", "{}"),
+    ("server_steps_per_s_k1", "server, K=1 (steps/s)", "{:.2f}"),
+    ("server_steps_per_s_k4", "server, K=4 (steps/s)", "{:.2f}"),
+    ("server_steps_per_s_k8", "server, K=8 (steps/s)", "{:.2f}"),
     ("server_speedup_k4", "server speed-up K=4 / K=1", "{:.2f}x"),
     ("server_speedup_k8", "server speed-up K=8 / K=1", "{:.2f}x"),
     ("server_model_speedup_k8", "server request time speed-up K=8 / K=1", "{:.2f}x"),
     ("server_continuous_batching", "server batched the VLM requests", "{}"),
+    ("server_peak_running", "requests running at once, most seen (server metrics)", "{:.0f}"),
     ("prompt_tokens_image1_w0", "prompt tokens, 1 frame, W=0", "{:.0f}"),
     ("prompt_tokens_video2_w0", "prompt tokens, 2 frames as video, W=0", "{:.0f}"),
     ("prompt_tokens_images2_w0", "prompt tokens, 2 frames as images, W=0", "{:.0f}"),
@@ -335,7 +372,12 @@ def format_bench(result: dict[str, Any]) -> str:
         if key not in result:
             continue
         value = result[key]
-        text = fmt.format(value) if not (isinstance(value, float) and math.isnan(value)) else "n/a"
+        if value is None:
+            text = "unknown"
+        elif isinstance(value, float) and math.isnan(value):
+            text = "n/a"
+        else:
+            text = fmt.format(value)
         lines.append(f"  {label:<{width}}  {text:>10}  {_verdict(key, value)}".rstrip())
     if "e2e_max_new_tokens" in result and any(k.endswith("_k1") for k in result):
         lines.append(f"  (end to end: max_new_tokens = {result['e2e_max_new_tokens']}, two frames, W = 5)")

@@ -1,14 +1,19 @@
-"""``transformers serve`` as a subprocess on a free loopback port, for the server part of ``plugnav bench``."""
+"""The server part of ``plugnav bench``: ``transformers serve`` as a subprocess on a free loopback port, or a
+server already running (vLLM, SGLang, ...), watched through its Prometheus metrics.
+"""
 
 from __future__ import annotations
 
 import contextlib
+import json
 import os
+import re
 import shutil
 import socket
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 import urllib.error
 import urllib.request
@@ -16,13 +21,17 @@ from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
-from plugnav.errors import MissingDependency, PlugnavError
+from plugnav.errors import ConfigError, MissingDependency, PlugnavError
 
 START_TIMEOUT_S = 180.0  # imports FastAPI + torch and loads the model: ~10-25 s on a busy 2-core machine
 STOP_TIMEOUT_S = 10.0  # after SIGTERM, then SIGKILL
 LOG_TAIL_CHARS = 3000  # of the server log, in error messages
 # What transformers 5 logs when it will not batch a model (only text-only LLMs get continuous batching).
 NO_BATCHING_LINE = "Falling back to sequential generation"
+METRICS_POLL_S = 0.05  # how often /metrics is read while a running server is measured
+# vLLM's gauge of the requests in its running batch (SGLang: sglang:num_running_reqs).
+RUNNING_GAUGES = ("vllm:num_requests_running", "sglang:num_running_reqs")
+_GAUGE_LINE = re.compile(r"^(?P<name>[A-Za-z_:][A-Za-z0-9_:]*)(?:\{[^}]*\})?\s+(?P<value>\S+)")
 
 
 @dataclass(frozen=True)
@@ -95,3 +104,64 @@ def _wait_healthy(url: str, process: subprocess.Popen, log: Path, timeout_s: flo
 
 def _tail(log: Path) -> str:
     return log.read_text(errors="replace")[-LOG_TAIL_CHARS:] if log.exists() else "(no log)"
+
+
+def served_model(base_url: str, *, timeout_s: float = 10.0) -> str:
+    """The first model a running OpenAI-compatible server lists at ``BASE_URL/models``.
+
+    Raises:
+        ConfigError: the server cannot be reached, or lists no model.
+    """
+    url = base_url.rstrip("/") + "/models"
+    try:
+        with urllib.request.urlopen(url, timeout=timeout_s) as response:
+            listed = json.loads(response.read().decode("utf-8")).get("data") or []
+    except (urllib.error.URLError, ConnectionError, TimeoutError, ValueError) as exc:
+        raise ConfigError(f"bench --server-url: cannot list the models at {url} ({exc})") from None
+    if not listed or "id" not in listed[0]:
+        raise ConfigError(f"bench --server-url: {url} lists no model; pass --server-model")
+    return str(listed[0]["id"])
+
+
+def running_requests(metrics_text: str) -> int | None:
+    """Requests in the running batch, from a Prometheus text page; ``None`` when it has no known gauge."""
+    total: float | None = None
+    for line in metrics_text.splitlines():
+        match = _GAUGE_LINE.match(line)
+        if match and match["name"] in RUNNING_GAUGES:
+            total = (total or 0.0) + float(match["value"])  # one sample per engine or label set
+    return None if total is None else round(total)
+
+
+class RunningPeak:
+    """Polls a running server's ``/metrics`` in a thread and keeps the most requests it saw running at once.
+
+    ``peak`` stays ``None`` when the server exposes no known running-requests gauge (or no ``/metrics``).
+    """
+
+    def __init__(self, base_url: str, *, poll_s: float = METRICS_POLL_S) -> None:
+        root = base_url.rstrip("/")
+        self.url = (root[: -len("/v1")] if root.endswith("/v1") else root) + "/metrics"
+        self.poll_s = poll_s
+        self.peak: int | None = None
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._poll, name="plugnav-metrics", daemon=True)
+
+    def __enter__(self) -> RunningPeak:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _poll(self) -> None:
+        while not self._stop.is_set():
+            try:
+                with urllib.request.urlopen(self.url, timeout=2) as response:
+                    running = running_requests(response.read().decode("utf-8", errors="replace"))
+            except (urllib.error.URLError, ConnectionError, TimeoutError):
+                return  # no metrics page: nothing to watch
+            if running is not None:
+                self.peak = running if self.peak is None else max(self.peak, running)
+            self._stop.wait(self.poll_s)
