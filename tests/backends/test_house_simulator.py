@@ -241,6 +241,27 @@ def test_revisited_houses_come_from_the_world_cache_and_evicted_ones_are_rebuilt
         assert np.array_equal(sims[index].step(Action.TURN_LEFT).rgb, expected[index][1]), index
     assert builds == [1, 2, 0, 1]
     assert list(renderer._worlds) == [plans[2], plans[1]]
+    gl = render._modules()["gl"]
+    assert gl.glIsList(renderer._worlds[plans[2]].room_lists[0])
+
+
+def test_a_house_that_fails_to_build_leaves_the_previous_one_drawn() -> None:
+    from dataclasses import replace
+
+    from plugnav.errors import PlugnavError
+
+    plan = replace(two_rooms(), seed=2_000_011)
+    episode = episode_in(plan, (2.0, 2.0), EAST, (7.0, 2.0))
+    sim = simulator(plan)
+    first = sim.reset(episode).rgb
+    turned = sim.step(Action.TURN_LEFT).rgb
+    good, bad = two_rooms().rooms
+    broken = replace(plan, seed=2_000_012, rooms=(good, replace(bad, wall_texture="no_such_texture")))
+    with pytest.raises(PlugnavError, match="no_such_texture"):
+        simulator(broken).reset(episode_in(broken, (2.0, 2.0), EAST, (7.0, 2.0)))
+    # The first room was added before the second failed: none of that may show in the house drawn before.
+    assert np.array_equal(sim.step(Action.TURN_RIGHT).rgb, first)
+    assert np.array_equal(sim.step(Action.TURN_LEFT).rgb, turned)
 
 
 @pytest.mark.parametrize(

@@ -2,12 +2,15 @@
 
 from __future__ import annotations
 
+import pytest
 from runner_doubles import EchoModel, PlaneSimulator, RaisingAgent, ScriptedAgent, make_episode
 
 from plugnav.config import RunConfig
 from plugnav.core import Action, Agent, Message
+from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.batching import Decider, SequentialDecider
-from plugnav.eval.bench.loop import KeepGoing, TimedModel
+from plugnav.eval.bench import run_bench
+from plugnav.eval.bench.loop import KeepGoing, TimedModel, TimedSimulator, _run_timed
 from plugnav.eval.records import EpisodeRecord
 from plugnav.eval.runner import Slot, run_lockstep
 
@@ -56,3 +59,35 @@ def test_timed_model_passes_calls_through_and_adds_up_their_time() -> None:
     assert first > 0.0
     model.generate(batch[:1], max_new_tokens=8, temperature=0.0)
     assert inner.batch_sizes == [2, 1] and model.seconds > first
+
+
+def _timed(agent: Agent, episodes: int, steps: int) -> None:
+    slots = [Slot(TimedSimulator(PlaneSimulator()), agent)]
+    _run_timed(slots, [make_episode(i) for i in range(episodes)], SequentialDecider(), steps=steps, max_steps=10)
+
+
+def test_a_timed_run_whose_model_fails_says_why_instead_of_measuring_less() -> None:
+    with pytest.raises(PlugnavError, match="ConnectionError: model server unreachable"):
+        _timed(RaisingAgent([Action.MOVE_FORWARD], fail_at=2), episodes=3, steps=5)
+
+
+def test_a_timed_run_that_runs_out_of_episodes_says_so() -> None:
+    with pytest.raises(PlugnavError, match="ran out after 2 of 5 lockstep steps"):
+        _timed(ScriptedAgent([Action.STOP]), episodes=2, steps=5)
+    _timed(ScriptedAgent([Action.MOVE_FORWARD]), episodes=1, steps=5)  # enough steps: no error
+
+
+@pytest.mark.parametrize(
+    ("only", "url", "model", "message"),
+    [
+        ("sim", None, "m", "--server-model: only with --server-url"),
+        ("sim,tokens", "http://127.0.0.1:8000/v1", None, "the server section is not measured"),
+        ("server", "http://a:1/v1,http://b:1/v1", None, "expected one http"),
+        ("server", "127.0.0.1:8000/v1", None, "expected one http"),
+    ],
+)
+def test_server_options_that_would_be_ignored_or_cannot_work_are_errors(
+    only: str, url: str | None, model: str | None, message: str
+) -> None:
+    with pytest.raises(ConfigError, match=message):
+        run_bench(quick=True, only=only, server_url=url, server_model=model)

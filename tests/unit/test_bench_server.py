@@ -59,8 +59,9 @@ def test_served_model_is_the_first_listed() -> None:
     models = json.dumps({"object": "list", "data": [{"id": "Qwen/Qwen2.5-VL-7B-Instruct"}, {"id": "other"}]})
     with get_server(lambda path: (200, models) if path == "/v1/models" else (404, "")) as url:
         assert served_model(url) == "Qwen/Qwen2.5-VL-7B-Instruct"
-    with get_server(lambda path: (200, json.dumps({"data": []}))) as url, pytest.raises(ConfigError, match="no model"):
-        served_model(url)
+    for page in (json.dumps({"data": []}), "[1, 2]", json.dumps({"data": ["name"]})):
+        with get_server(lambda path, page=page: (200, page)) as url, pytest.raises(ConfigError, match="no model"):
+            served_model(url)
 
 
 def test_served_model_names_the_url_it_cannot_reach() -> None:
@@ -83,6 +84,24 @@ def test_running_peak_keeps_the_most_requests_seen_at_once() -> None:
         while peak.peak != 8 and time.monotonic() < deadline:
             time.sleep(0.01)
     assert peak.peak == 8
+
+
+def test_running_peak_keeps_polling_through_failed_reads() -> None:
+    replies = iter([(500, "busy"), (200, "vllm:num_requests_running 2\n"), (503, "")])
+
+    def page(path: str) -> tuple[int, str]:
+        return next(replies, (200, "vllm:num_requests_running 6\n"))
+
+    with get_server(page) as url, RunningPeak(url, poll_s=0.01) as peak:
+        deadline = time.monotonic() + 10.0
+        while peak.peak != 6 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    assert peak.peak == 6 and peak.failed_polls == 2
+
+
+def test_running_requests_skips_values_it_cannot_use() -> None:
+    assert running_requests("vllm:num_requests_running NaN\nvllm:num_requests_running 3\n") == 3
+    assert running_requests("vllm:num_requests_running abc\n") is None
 
 
 def test_running_peak_is_none_without_a_metrics_page() -> None:

@@ -20,9 +20,9 @@ from plugnav.report.html import write_report
 
 DEMO_EPISODES = "embedded:val_unseen"
 TINY_DIR = "tiny-qwen"  # under the demo folder; built once
-# The untrained model decodes greedily to the same action at every step, and which action depends on its random
-# weights: with seeds 0 and 1 it is `stop` at the first step, which would check one step per episode. With
-# seed 2 it walks (`move_forward`, now and then `stop`): the row runs episodes to their stop or the step limit.
+# The untrained model decodes greedily, so its replies follow from its random weights: with seeds 0 and 1 the
+# first reply is `stop` in every episode, which would check one step per episode. With seed 2 the replies vary
+# with the prompt (mostly `move_forward`, now and then `stop`): episodes run to their stop or the step limit.
 TINY_SEED = 2
 TINY_LABEL = "untrained tiny Qwen2.5-VL: pipeline check"
 DEMO_BATCH = 4  # the tiny VLM's episodes go in lockstep batches of 4 (greedy: the same records as one at a time)

@@ -135,6 +135,7 @@ def run_bench(
         log: called with a line as each measurement starts.
     """
     sections = parse_sections(only)
+    _check_server_options(sections, server_url, server_model)
     settings = QUICK if quick else FULL
     say = log or (lambda _line: None)
     spec = AgentSpec()  # 256 x 256, HFOV 90
@@ -179,6 +180,18 @@ def run_bench(
         e2e_cfg = replace(agent_cfg, max_new_tokens=settings.max_new_tokens)
         keep("server", lambda: _running_server(server_url, server_model, settings, spec, e2e_cfg))
     return result
+
+
+def _check_server_options(sections: Sequence[str], url: str | None, model: str | None) -> None:
+    """Raises ConfigError for server options that would be ignored or cannot work."""
+    if model is not None and url is None:
+        raise ConfigError("bench --server-model: only with --server-url (transformers serve uses its own checkpoint)")
+    if url is None:
+        return
+    if "server" not in sections:
+        raise ConfigError(f"bench --server-url: the server section is not measured (--only {','.join(sections)})")
+    if "," in url or not url.startswith(("http://", "https://")):
+        raise ConfigError(f"bench --server-url: expected one http(s) URL ending in /v1; got {url!r}")
 
 
 def _timed(section: str, measure: Callable[[], dict[str, Any]]) -> dict[str, Any]:
@@ -262,6 +275,7 @@ def _lockstep(
         )
         out[f"{prefix}_steps_per_s_k{k}"] = measured["steps_per_s"]
         out[f"{prefix}_model_ms_per_step_k{k}"] = measured["model_ms_per_step"]
+        out[f"{prefix}_stops_replaced_k{k}"] = measured["stops_replaced"]  # decisions `stop` carried out as turns
     base = out[f"{prefix}_steps_per_s_k{BATCH_SIZES[0]}"]
     base_model = out[f"{prefix}_model_ms_per_step_k{BATCH_SIZES[0]}"]
     for k in BATCH_SIZES[1:]:
@@ -296,6 +310,8 @@ def _running_server(
     out["server_continuous_batching"] = None if peak.peak is None else peak.peak > 1
     if peak.peak is not None:
         out["server_peak_running"] = float(peak.peak)
+    if peak.failed_polls:
+        out["server_metrics_failed_polls"] = float(peak.failed_polls)
     return out
 
 

@@ -27,6 +27,7 @@ from plugnav.core import (
     Simulator,
     VisionLanguageModel,
 )
+from plugnav.errors import PlugnavError
 from plugnav.eval.batching import BatchedDecider, Decider
 from plugnav.eval.frames import FrameWriter
 from plugnav.eval.records import RecordWriter
@@ -212,11 +213,18 @@ def _run_timed(
         records = run_lockstep(
             slots, list(enumerate(episodes)), run_cfg, decider=decider, frame_sink=frames, on_step=clock
         )
+        errors: list[str] = []
         try:
             for record in records:
                 writer.append(record)
+                if record.error:
+                    errors.append(f"episode {record.episode_id}: {record.error}")
         except _BudgetSpent:
             pass
+    if errors:  # a model or server failure must show, not shorten the measurement
+        raise PlugnavError(f"bench: {len(errors)} episode(s) ended in an error; the first: {errors[0]}")
+    if len(clock.walls_s) < steps:
+        raise PlugnavError(f"bench: the episodes ran out after {len(clock.walls_s)} of {steps} lockstep steps")
     return clock
 
 

@@ -5,7 +5,9 @@ server already running (vLLM, SGLang, ...), watched through its Prometheus metri
 from __future__ import annotations
 
 import contextlib
+import http.client
 import json
+import math
 import os
 import re
 import shutil
@@ -29,6 +31,7 @@ LOG_TAIL_CHARS = 3000  # of the server log, in error messages
 # What transformers 5 logs when it will not batch a model (only text-only LLMs get continuous batching).
 NO_BATCHING_LINE = "Falling back to sequential generation"
 METRICS_POLL_S = 0.05  # how often /metrics is read while a running server is measured
+METRICS_TIMEOUT_S = 5.0  # per read; a CPU-bound server answers slowly while it generates
 # vLLM's gauge of the requests in its running batch (SGLang: sglang:num_running_reqs).
 RUNNING_GAUGES = ("vllm:num_requests_running", "sglang:num_running_reqs")
 _GAUGE_LINE = re.compile(r"^(?P<name>[A-Za-z_:][A-Za-z0-9_:]*)(?:\{[^}]*\})?\s+(?P<value>\S+)")
@@ -115,11 +118,14 @@ def served_model(base_url: str, *, timeout_s: float = 10.0) -> str:
     url = base_url.rstrip("/") + "/models"
     try:
         with urllib.request.urlopen(url, timeout=timeout_s) as response:
-            listed = json.loads(response.read().decode("utf-8")).get("data") or []
+            page = json.loads(response.read().decode("utf-8"))
     except (urllib.error.URLError, ConnectionError, TimeoutError, ValueError) as exc:
-        raise ConfigError(f"bench --server-url: cannot list the models at {url} ({exc})") from None
-    if not listed or "id" not in listed[0]:
-        raise ConfigError(f"bench --server-url: {url} lists no model; pass --server-model")
+        raise ConfigError(
+            f"bench --server-url: cannot list the models at {url} ({exc}); name one with --server-model"
+        ) from None
+    listed = page.get("data") if isinstance(page, dict) else None
+    if not isinstance(listed, list) or not listed or not isinstance(listed[0], dict) or "id" not in listed[0]:
+        raise ConfigError(f"bench --server-url: {url} lists no model; name one with --server-model")
     return str(listed[0]["id"])
 
 
@@ -129,14 +135,20 @@ def running_requests(metrics_text: str) -> int | None:
     for line in metrics_text.splitlines():
         match = _GAUGE_LINE.match(line)
         if match and match["name"] in RUNNING_GAUGES:
-            total = (total or 0.0) + float(match["value"])  # one sample per engine or label set
+            try:
+                value = float(match["value"])
+            except ValueError:
+                continue
+            if math.isfinite(value):
+                total = (total or 0.0) + value  # one sample per engine or label set
     return None if total is None else round(total)
 
 
 class RunningPeak:
     """Polls a running server's ``/metrics`` in a thread and keeps the most requests it saw running at once.
 
-    ``peak`` stays ``None`` when the server exposes no known running-requests gauge (or no ``/metrics``).
+    ``peak`` stays ``None`` when the server exposes no known running-requests gauge (or no ``/metrics``). A
+    failed read (a busy server can be slow to answer) is retried at the next poll; ``failed_polls`` counts them.
     """
 
     def __init__(self, base_url: str, *, poll_s: float = METRICS_POLL_S) -> None:
@@ -144,6 +156,7 @@ class RunningPeak:
         self.url = (root[: -len("/v1")] if root.endswith("/v1") else root) + "/metrics"
         self.poll_s = poll_s
         self.peak: int | None = None
+        self.failed_polls = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._poll, name="plugnav-metrics", daemon=True)
 
@@ -156,12 +169,20 @@ class RunningPeak:
         self._thread.join()
 
     def _poll(self) -> None:
+        answered = False
         while not self._stop.is_set():
             try:
-                with urllib.request.urlopen(self.url, timeout=2) as response:
+                with urllib.request.urlopen(self.url, timeout=METRICS_TIMEOUT_S) as response:
                     running = running_requests(response.read().decode("utf-8", errors="replace"))
-            except (urllib.error.URLError, ConnectionError, TimeoutError):
-                return  # no metrics page: nothing to watch
+                answered = True
+            except urllib.error.HTTPError as exc:
+                if exc.code == 404 and not answered:
+                    return  # no metrics page: nothing to watch
+                self.failed_polls += 1
+                running = None
+            except (urllib.error.URLError, OSError, http.client.HTTPException):
+                self.failed_polls += 1
+                running = None
             if running is not None:
                 self.peak = running if self.peak is None else max(self.peak, running)
             self._stop.wait(self.poll_s)

@@ -544,18 +544,31 @@ class HouseRenderer:
             self._plan = plan
             return
         _start_decoding(plan)
-        with contextlib.redirect_stdout(io.StringIO()):  # MiniWorld prints MSAA fallbacks
-            if self._env is None:
-                self._env = self._create_env(plan)
-            else:
-                self._env.plan = plan
-                self._env.reset()
-        _decoding.clear()  # files named like a texture but not used by MiniWorld (rare): drop them
+        try:
+            with contextlib.redirect_stdout(io.StringIO()):  # MiniWorld prints MSAA fallbacks
+                if self._env is None:
+                    self._env = self._create_env(plan)
+                else:
+                    self._env.plan = plan
+                    self._env.reset()
+        except BaseException:
+            self._undo_failed_build()
+            raise
+        finally:
+            _decoding.clear()  # files named like a texture but not used by MiniWorld (rare): drop them
         self._plan = plan
         self._worlds[plan] = self._env.snapshot()
         while len(self._worlds) > WORLD_CACHE_SIZE:
             _, dropped = self._worlds.popitem(last=False)
             self._modules["gl"].glDeleteLists(*dropped.room_lists)
+
+    def _undo_failed_build(self) -> None:
+        """After a ``reset()`` that raised half-way: the env draws the world it drew before, or none."""
+        world = self._worlds.get(self._plan) if self._plan is not None else None
+        if self._env is not None and world is not None:
+            self._env.restore(self._plan, world)
+        else:
+            self._plan = None  # the next load builds afresh
 
     def _create_env(self, plan: HousePlan) -> Any:
         try:
