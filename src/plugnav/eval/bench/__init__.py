@@ -140,6 +140,7 @@ def run_bench(
     say = log or (lambda _line: None)
     spec = AgentSpec()  # 256 x 256, HFOV 90
     agent_cfg = AgentConfig(frames=2, history_window=5)
+    e2e_cfg = replace(agent_cfg, max_new_tokens=settings.max_new_tokens)  # the end-to-end sections' budget
     result: dict[str, Any] = {
         "machine": machine(),
         "quick": quick,
@@ -163,7 +164,6 @@ def run_bench(
     if model_sections:
         with tempfile.TemporaryDirectory(prefix="plugnav-bench-tiny-") as scratch:
             folder = Path(checkpoint) if checkpoint else _tiny_checkpoint(scratch, say)
-            e2e_cfg = replace(agent_cfg, max_new_tokens=settings.max_new_tokens)
             hf_model = _hf_model(folder) if {"tokens", "inprocess"} & set(model_sections) else None
             if "tokens" in sections:
                 say("tokens: prompt tokens per layout and window, completion tokens")
@@ -177,7 +177,6 @@ def run_bench(
                 keep("server", lambda: _server(folder, settings, spec, e2e_cfg, say))
     if "server" in sections and server_url is not None:
         say(f"server: measuring the running server at {server_url}")
-        e2e_cfg = replace(agent_cfg, max_new_tokens=settings.max_new_tokens)
         keep("server", lambda: _running_server(server_url, server_model, settings, spec, e2e_cfg))
     return result
 
