@@ -9,13 +9,10 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
 
 from plugnav import __version__
 from plugnav.errors import PlugnavError
-
-if TYPE_CHECKING:
-    pass
+from plugnav.tables import AGENTS, SIMULATORS, STRATEGIES, VLM_BACKENDS, describe, names
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -142,15 +139,17 @@ def _add_vlm(sub: argparse._SubParsersAction) -> None:
     tiny.add_argument("--out", required=True, help="folder to write the checkpoint to")
     tiny.add_argument("--seed", type=int, default=0, help="weight initialisation seed (default: 0)")
     tiny.set_defaults(handler=_cmd_vlm_make_tiny)
-    check = cmds.add_parser("check", help="send one two-frame navigation request; print reply, tokens, latency")
-    check.add_argument("--vlm", choices=("hf", "openai"), default=None, help="backend (default: vlm.backend)")
+    check = cmds.add_parser("check", help="one step of the VLM agent on two frames; print reply, tokens, latency")
+    check.add_argument("--vlm", choices=names(VLM_BACKENDS), default=None, help="backend (default: vlm.backend)")
     check.add_argument("--model", default=None, help="hub id, local folder, or the server's model name")
     check.add_argument("--base-url", default=None, help="OpenAI-compatible endpoint(s), comma-separated")
     check.add_argument("--image", action="append", default=[], help="a frame file; give it twice (default: synthetic)")
     check.add_argument("--visual-input", choices=("auto", "video", "images"), default="auto", help="how frames go")
     check.add_argument("--no-structured", action="store_true", help="do not send the reply JSON schema")
-    check.add_argument("--max-new-tokens", type=int, default=None, help="completion budget (default: 96)")
-    check.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (vlm.*)")
+    check.add_argument(
+        "--max-new-tokens", type=int, default=None, help="completion budget (default: agent.max_new_tokens)"
+    )
+    check.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (any key)")
     check.set_defaults(handler=_cmd_vlm_check)
 
 
@@ -162,10 +161,9 @@ def _cmd_vlm_make_tiny(args: argparse.Namespace) -> int:
 
 
 def _cmd_vlm_check(args: argparse.Namespace) -> int:
-    from plugnav.agent.parsing import parse_reply
+    from plugnav.bench.vlm_check import check_vlm, format_check, load_frame
     from plugnav.config import build_config, parse_set_args
     from plugnav.errors import ConfigError
-    from plugnav.vlm.check import check_vlm, format_check, load_frame
 
     flags = {"vlm.backend": args.vlm, "vlm.model": args.model, "vlm.base_url": args.base_url}
     cfg = build_config(overrides={**parse_set_args(args.set), **{k: v for k, v in flags.items() if v is not None}})
@@ -173,18 +171,13 @@ def _cmd_vlm_check(args: argparse.Namespace) -> int:
         raise ConfigError(f"--image: give exactly two frames (before the last action, now); got {len(args.image)}")
     frames = (load_frame(args.image[0]), load_frame(args.image[1])) if args.image else None
     result = check_vlm(
-        cfg.vlm,
+        cfg,
         frames=frames,
         visual_input=args.visual_input,
         structured=not args.no_structured,
         max_new_tokens=args.max_new_tokens,
     )
     print(format_check(result))
-    decision = parse_reply(result.text, fallback=cfg.agent.fallback_action)
-    print(
-        f"parsed:      {decision.action.value}"
-        + (f" (fallback: {decision.parse_error})" if decision.parse_error else "")
-    )
     return 0
 
 
@@ -201,11 +194,14 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
         description="Flags override the configuration: defaults < --preset < --config < --set < flags.",
     )
     ev.add_argument("--episodes", help=f"an R2R VLN-CE file or embedded:SPLIT[:COUNT] (default: {run.episodes})")
-    ev.add_argument("--sim", choices=("house", "habitat", "habitat-lab"), help="simulator backend (default: house)")
     ev.add_argument(
-        "--agent", choices=("vlm", "zero", "random", "forward", "oracle"), help=f"who acts (default: {agent.kind})"
+        "--sim", choices=names(SIMULATORS), help=f"simulator backend: {describe(SIMULATORS)} (default: house)"
     )
-    ev.add_argument("--vlm", choices=("hf", "openai"), help=f"VLM backend (default: {vlm.backend})")
+    ev.add_argument("--agent", choices=names(AGENTS), help=f"who acts: {describe(AGENTS)} (default: {agent.kind})")
+    ev.add_argument(
+        "--strategy", choices=names(STRATEGIES), help=f"how --agent vlm decides: {describe(STRATEGIES)} (default: seed)"
+    )
+    ev.add_argument("--vlm", choices=names(VLM_BACKENDS), help=f"VLM backend: {describe(VLM_BACKENDS)} (default: hf)")
     ev.add_argument("--model", help=f"hub id, local folder or the server's model name (default: {vlm.model})")
     ev.add_argument("--base-url", help=f"OpenAI-compatible endpoint(s), comma-separated (default: {vlm.base_url})")
     ev.add_argument("--limit", type=int, help="evaluate the first N episodes; 0 = all (default: 0; paper: 20)")
@@ -252,13 +248,14 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     from plugnav.config import parse_set_args
     from plugnav.eval.evaluation import resolve_run_config, resume_hint
     from plugnav.eval.executors import evaluate_with_executor
-    from plugnav.eval.table import compare
     from plugnav.report.html import write_report
+    from plugnav.report.table import compare
 
     flags = {
         "run.episodes": args.episodes,
         "sim.backend": args.sim,
         "agent.kind": args.agent,
+        "agent.strategy": args.strategy,
         "vlm.backend": args.vlm,
         "vlm.model": args.model,
         "vlm.base_url": args.base_url,
@@ -298,7 +295,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
-    from plugnav.eval.table import compare
+    from plugnav.report.table import compare
 
     print(compare(args.runs, published=args.published))
     return 0
@@ -332,8 +329,8 @@ def _add_merge(sub: argparse._SubParsersAction) -> None:
 
 def _cmd_merge(args: argparse.Namespace) -> int:
     from plugnav.eval.merge import merge_runs
-    from plugnav.eval.table import compare
     from plugnav.report.html import write_report
+    from plugnav.report.table import compare
 
     merge_runs(args.shards, args.out, command=sys.argv, label=args.label)
     print(compare([args.out]))
@@ -367,7 +364,7 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
-    from plugnav.eval.bench import format_bench, run_bench
+    from plugnav.bench import format_bench, run_bench
 
     result = run_bench(
         quick=args.quick,

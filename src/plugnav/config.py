@@ -19,11 +19,23 @@ from typing import Any, Literal
 
 from plugnav.core import Action, AgentSpec
 from plugnav.errors import ConfigError
+from plugnav.tables import AGENTS, SIMULATORS, STRATEGIES, VLM_BACKENDS, Entry, is_target
+
+
+class _Validated:
+    """Checks every field against ``RANGES`` and ``CHOICES`` at construction, so no invalid config exists."""
+
+    def __post_init__(self) -> None:
+        section = SECTIONS.get(type(self).__name__)
+        if section is None:
+            return
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]
+            _check_value(f"{section}.{f.name}", getattr(self, f.name))
 
 
 @dataclass(frozen=True)
-class SimConfig:
-    backend: Literal["house", "habitat", "habitat-lab"] = "house"  # embedded MiniWorld houses need no GPU
+class SimConfig(_Validated):
+    backend: str = "house"  # a name in plugnav.tables.SIMULATORS; the embedded MiniWorld houses need no GPU
     depth: bool = False  # also render depth (metres) into each observation
     workers: int = 0  # >0: the lockstep simulators live in this many spawned processes, stepped in parallel
     scenes_dir: str = "data/scene_datasets"  # Habitat: folder that scene_id paths are relative to
@@ -36,8 +48,9 @@ class SimConfig:
 
 
 @dataclass(frozen=True)
-class AgentConfig:
-    kind: Literal["vlm", "zero", "random", "forward", "oracle"] = "vlm"  # which agent acts
+class AgentConfig(_Validated):
+    kind: str = "vlm"  # who acts: vlm, zero, random, forward, oracle (plugnav.tables.AGENTS) or module:Class
+    strategy: str = "seed"  # how agent.kind = vlm decides: seed (plugnav.tables.STRATEGIES) or module:Class
     history_window: int = 5  # W: last W (step, action, reflection) entries in the prompt; 0 = none
     frames: int = 2  # frames per step: the last k frames (2 = before the last action + now)
     visual_input: Literal["auto", "video", "images"] = "auto"  # auto: video for transformers, images for servers
@@ -55,8 +68,8 @@ class AgentConfig:
 
 
 @dataclass(frozen=True)
-class VLMConfig:
-    backend: Literal["hf", "openai"] = "hf"  # in-process transformers, or an OpenAI-compatible server
+class VLMConfig(_Validated):
+    backend: str = "hf"  # a name in plugnav.tables.VLM_BACKENDS: in-process transformers, or a server (openai)
     model: str = "Qwen/Qwen2.5-VL-7B-Instruct"  # hub id, local folder, or the server's model name
     device: str = "auto"  # transformers device_map
     dtype: str = "auto"  # transformers dtype: auto, bfloat16, float16, float32
@@ -80,7 +93,7 @@ class VLMConfig:
 
 
 @dataclass(frozen=True)
-class RunConfig:
+class RunConfig(_Validated):
     episodes: str = "embedded:val_unseen"  # an R2R VLN-CE file (.json/.json.gz) or embedded:SPLIT[:COUNT]
     gt_path: str = ""  # the split's *_gt.json.gz for nDTW on dense paths; "" = look beside the file
     limit: int = 0  # evaluate the first N episodes in file order; 0 = all
@@ -131,6 +144,18 @@ PRESETS: dict[str, dict[str, Any]] = {
         "run.limit": 0,
     },
 }
+
+
+SECTIONS: dict[str, str] = {"SimConfig": "sim", "AgentConfig": "agent", "VLMConfig": "vlm", "RunConfig": "run"}
+"""The ``--set`` section of each validated config class."""
+
+CHOICES: dict[str, Mapping[str, Entry]] = {
+    "sim.backend": SIMULATORS,
+    "vlm.backend": VLM_BACKENDS,
+    "agent.kind": AGENTS,
+    "agent.strategy": STRATEGIES,
+}
+"""Keys whose value must be a name in one of the lazy tables."""
 
 
 def valid_keys(cfg: Any = None) -> list[str]:
@@ -190,9 +215,14 @@ def apply_overrides(cfg: Config, overrides: Mapping[str, Any], *, source: str = 
     for key, raw in overrides.items():
         if key not in keys:
             raise ConfigError(f"{source}: unknown key '{key}'. Valid keys: {', '.join(keys)}")
-        cfg = _replace_path(cfg, key.split("."), raw, key, source)
+        try:
+            cfg = _replace_path(cfg, key.split("."), raw, key, source)
+        except ConfigError as exc:
+            message = str(exc)
+            raise ConfigError(message if message.startswith(f"{source}: ") else f"{source}: {message}") from None
     for key in overrides:
-        _check_range(cfg, key, source)
+        if key.startswith("spec."):
+            _check_value(key, _value_at(cfg, key), source=source)
     return cfg
 
 
@@ -233,12 +263,21 @@ RANGES: dict[str, tuple[float | None, float | None]] = {
 }
 
 
-def _check_range(cfg: Config, key: str, source: str) -> None:
-    if key not in RANGES:
-        return
+def _value_at(cfg: Config, key: str) -> Any:
     value: Any = cfg
     for part in key.split("."):
         value = getattr(value, part)
+    return value
+
+
+def _check_value(key: str, value: Any, *, source: str = "") -> None:
+    """Raise ``ConfigError`` naming ``key`` when ``value`` is outside its range or not a known name."""
+    prefix = f"{source}: " if source else ""
+    if key in CHOICES and value not in CHOICES[key] and not is_target(str(value)):
+        known = ", ".join(CHOICES[key])
+        raise ConfigError(f"{prefix}'{key}' must be one of {known}, or a module:Class of your own; got {value!r}")
+    if key not in RANGES:
+        return
     low, high = RANGES[key]
     if (low is not None and value < low) or (high is not None and value > high):
         if high is None:
@@ -247,7 +286,7 @@ def _check_range(cfg: Config, key: str, source: str) -> None:
             expected = f"at most {high:g}"
         else:
             expected = f"between {low:g} and {high:g}"
-        raise ConfigError(f"{source}: '{key}' must be {expected}; got {value!r}")
+        raise ConfigError(f"{prefix}'{key}' must be {expected}; got {value!r}")
 
 
 def _replace_path(obj: Any, parts: list[str], raw: Any, key: str, source: str) -> Any:

@@ -11,11 +11,12 @@ Conventions (Habitat's, used everywhere):
 
 from __future__ import annotations
 
+import json
 import math
-from collections.abc import Sequence
-from dataclasses import dataclass
+from collections.abc import Generator, Mapping, Sequence
+from dataclasses import dataclass, field
 from enum import Enum
-from typing import Literal, Protocol, runtime_checkable
+from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -128,14 +129,39 @@ class ReportsBackendMetrics(Protocol):
         ...
 
 
+@runtime_checkable
+class DrawsTopDownMap(Protocol):
+    """A simulator that can draw the current episode's scene from above, for the report."""
+
+    def top_down_map(self, episode: Episode, size: int) -> TopDownMap:
+        """The scene of ``episode`` seen from above, with the transform from world to pixel coordinates."""
+        ...
+
+
+@dataclass(frozen=True, eq=False)
+class TopDownMap:
+    """A picture of a scene from above and how world positions land on it: ``px = (x - x0) * scale``."""
+
+    image: np.ndarray  # (H, W, 3) uint8
+    scale: float  # pixels per metre
+    origin_x: float  # world x (metres) at pixel column 0
+    origin_z: float  # world z (metres) at pixel row 0
+
+    def to_pixel(self, point: Point) -> tuple[float, float]:
+        """Pixel (column, row) of a world position."""
+        return ((point[0] - self.origin_x) * self.scale, (point[2] - self.origin_z) * self.scale)
+
+
 @dataclass(frozen=True, eq=False)
 class ImagePart:
     image: np.ndarray  # (H, W, 3) uint8
+    frame: int | None = None  # index of the frame in the episode (0 = the start), when it is one of the agent's
 
 
 @dataclass(frozen=True, eq=False)
 class VideoPart:
     frames: tuple[np.ndarray, ...]  # each (H, W, 3) uint8, oldest first
+    frame_ids: tuple[int, ...] = ()  # the frames' indices in the episode, when they are the agent's
 
 
 ContentPart = str | ImagePart | VideoPart
@@ -155,41 +181,164 @@ class Completion:
     completion_tokens: int | None = None
 
 
+@dataclass(frozen=True)
+class GenerationSettings:
+    """How to decode one call. Calls with equal settings can share one ``generate`` batch."""
+
+    max_new_tokens: int  # completion budget, >= 1
+    temperature: float  # 0 = greedy, >= 0
+    json_schema: Mapping[str, Any] | None = None  # constrain the reply to this JSON schema where the backend can
+    seed: int | None = None  # sampling seed when temperature > 0; a backend that cannot seed says so once
+
+    def __post_init__(self) -> None:
+        if self.max_new_tokens < 1:
+            raise ValueError(f"GenerationSettings.max_new_tokens must be >= 1; got {self.max_new_tokens}")
+        if not self.temperature >= 0.0:
+            raise ValueError(f"GenerationSettings.temperature must be >= 0; got {self.temperature}")
+
+    def batch_key(self) -> tuple[int, float, str, int | None]:
+        """A hashable key: calls whose keys are equal go to the model in one batch."""
+        schema = json.dumps(self.json_schema, sort_keys=True) if self.json_schema is not None else ""
+        return (self.max_new_tokens, self.temperature, schema, self.seed)
+
+
 class VisionLanguageModel(Protocol):
     """A chat VLM. ``generate`` takes a batch so that backends which can batch do."""
 
-    def generate(
-        self,
-        batch: Sequence[Sequence[Message]],
-        *,
-        max_new_tokens: int,
-        temperature: float,
-        json_schema: dict | None = None,
-    ) -> list[Completion]:
-        """One completion per conversation, in order. ``json_schema`` asks for constrained output."""
+    def generate(self, batch: Sequence[Sequence[Message]], settings: GenerationSettings) -> list[Completion]:
+        """One completion per conversation, in order."""
+        ...
+
+
+@runtime_checkable
+class PrefersVisualInput(Protocol):
+    """A model backend that says how frames are cheapest for it: ``"video"`` or ``"images"``."""
+
+    @property
+    def prefers_visual_input(self) -> str: ...
+
+
+@runtime_checkable
+class Closeable(Protocol):
+    """A backend that holds resources (a server, a GL context, worker processes) until closed."""
+
+    def close(self) -> None: ...
+
+
+@runtime_checkable
+class ReportsStructuredOutput(Protocol):
+    """A model backend that knows whether its server honoured the JSON schema (some reject or ignore it)."""
+
+    @property
+    def structured_output_degraded(self) -> bool:
+        """True once the server rejected the schema and replies went on unconstrained."""
         ...
 
 
 @dataclass(frozen=True)
-class Decision:
-    """An agent's choice for one step, with what the run log keeps about how it was reached."""
+class ModelCall:
+    """One conversation an agent wants answered, with how to decode it and what it is for."""
 
-    action: Action
-    reflection: str = ""
-    raw_text: str = ""
-    parse_error: str | None = None
-    retries: int = 0
+    messages: tuple[Message, ...]
+    settings: GenerationSettings
+    tag: str  # the call's purpose: "decide", "retry", "verify_stop", "describe", ...
+
+
+@dataclass(frozen=True)
+class CallTrace:
+    """What one model call sent and got back, as a run record keeps it (no pixels: frames by index)."""
+
+    tag: str
+    prompt: str  # every message as text, each image or video part replaced by the episode frames it showed
+    reply: str  # the model's text, untrusted
     prompt_tokens: int | None = None
     completion_tokens: int | None = None
     latency_s: float = 0.0
+    parse_error: str | None = None  # why the reply could not be used, when it could not
+
+
+def trace_call(call: ModelCall, completion: Completion, *, parse_error: str | None = None) -> CallTrace:
+    """The trace of ``call`` answered by ``completion``."""
+    return CallTrace(
+        tag=call.tag,
+        prompt=render_messages(call.messages),
+        reply=completion.text,
+        prompt_tokens=completion.prompt_tokens,
+        completion_tokens=completion.completion_tokens,
+        latency_s=completion.latency_s,
+        parse_error=parse_error,
+    )
+
+
+def render_messages(messages: Sequence[Message]) -> str:
+    """A conversation as plain text; frames become placeholders.
+
+    A part that carries its episode frame indices shows them (``<video frames 3,4>``, ``<image frame 4>``),
+    so a record can be matched with ``frames/<episode>/<index>.jpg``; other parts show their shape
+    (``<video:2 frames>``, ``<image 256x256>``).
+    """
+    blocks: list[str] = []
+    for message in messages:
+        lines = [f"=== {message.role} ==="]
+        for part in message.content:
+            if isinstance(part, str):
+                lines.append(part)
+            elif isinstance(part, VideoPart):
+                if part.frame_ids:
+                    lines.append(f"<video frames {','.join(map(str, part.frame_ids))}>")
+                else:
+                    lines.append(f"<video:{len(part.frames)} frames>")
+            elif part.frame is not None:
+                lines.append(f"<image frame {part.frame}>")
+            else:
+                height, width = part.image.shape[:2]
+                lines.append(f"<image {width}x{height}>")
+        blocks.append("\n".join(lines))
+    return "\n\n".join(blocks) + "\n"
+
+
+JSON = Any
+"""A value that ``json.dumps`` writes as it is: None, bool, int, float, str, lists and str-keyed dicts of them."""
+
+
+@dataclass(frozen=True)
+class Decision:
+    """An agent's choice for one step, with every model call that led to it."""
+
+    action: Action
+    reflection: str = ""
+    calls: tuple[CallTrace, ...] = ()  # in the order they were made; failed replies included
+    extras: Mapping[str, JSON] = field(default_factory=dict)  # what the strategy wants kept (a chosen waypoint, ...)
+
+    @property
+    def parse_error(self) -> str | None:
+        """Why the last reply could not be used (the action is then the fallback); ``None`` otherwise."""
+        return self.calls[-1].parse_error if self.calls else None
+
+
+StepProgram = Generator[list[ModelCall], list[Completion], Decision]
+"""One step of an agent: yields rounds of model calls (0..n rounds, each any number of calls), receives
+each round's completions in the same order, and returns the step's :class:`Decision`."""
+
+
+def decided(decision: Decision) -> StepProgram:
+    """A step program that makes no model call: for baselines and for steps of a plan being played out."""
+    return decision
+    yield []  # unreachable; makes this function a generator
 
 
 class Agent(Protocol):
+    """Decides one step at a time. A step is a :data:`StepProgram`, so one driver serves every agent."""
+
+    requires: frozenset[str]  # what each observation must carry: "rgb", "depth", "panorama"
+
     def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
         """Start an episode; ``max_steps`` is the runner's step budget (the prompt states it)."""
         ...
 
-    def act(self, observation: Observation) -> Decision: ...
+    def plan_step(self, observation: Observation) -> StepProgram:
+        """The program of one step on ``observation``; the driver runs it to its ``Decision``."""
+        ...
 
 
 def yaw_to_quaternion(yaw_rad: float) -> Quaternion:

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from plugnav.eval.bench.server import Server, serve_checkpoint
+from plugnav.bench.server import Server, serve_checkpoint
 
 # Nothing may come from the hub in tests; set before huggingface_hub is imported and reads its constants.
 os.environ["HF_HUB_OFFLINE"] = "1"

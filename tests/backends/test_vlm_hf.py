@@ -9,9 +9,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from plugnav.config import VLMConfig
-from plugnav.core import Action, Completion, ImagePart, Message, VideoPart
+from plugnav.config import Config, VLMConfig
+from plugnav.core import Action, Completion, GenerationSettings, ImagePart, Message, VideoPart
 from plugnav.errors import ConfigError
+from plugnav.testing import check_vlm_backend
 
 pytestmark = pytest.mark.hf
 
@@ -44,8 +45,8 @@ def _check_completion(c: Completion, max_new_tokens: int) -> None:
 
 
 def test_two_frames_as_video_cost_one_frame_of_tokens(hf_model) -> None:
-    (video,) = hf_model.generate([_conversation(1, "video")], max_new_tokens=12, temperature=0.0)
-    (images,) = hf_model.generate([_conversation(1, "images")], max_new_tokens=12, temperature=0.0)
+    (video,) = hf_model.generate([_conversation(1, "video")], GenerationSettings(max_new_tokens=12, temperature=0.0))
+    (images,) = hf_model.generate([_conversation(1, "images")], GenerationSettings(max_new_tokens=12, temperature=0.0))
     _check_completion(video, 12)
     _check_completion(images, 12)
     # Same text; images add one frame of tokens plus one more <|vision_start|><|vision_end|> pair.
@@ -57,8 +58,8 @@ def test_batch_of_four_matches_four_single_calls(hf_model) -> None:
     # Different instruction lengths and a mix of video and image input: rows are left-padded by different amounts
     # and carry different 3D (mrope) positions; greedy decoding in fp32 must not notice the padding.
     batch = [_conversation(i, "video" if i % 2 == 0 else "images") for i in range(4)]
-    together = hf_model.generate(batch, max_new_tokens=16, temperature=0.0)
-    alone = [hf_model.generate([c], max_new_tokens=16, temperature=0.0)[0] for c in batch]
+    together = hf_model.generate(batch, GenerationSettings(max_new_tokens=16, temperature=0.0))
+    alone = [hf_model.generate([c], GenerationSettings(max_new_tokens=16, temperature=0.0))[0] for c in batch]
     assert len(together) == 4
     assert len({c.prompt_tokens for c in together}) == 4  # the rows really differ in length
     for t, a in zip(together, alone, strict=True):
@@ -70,7 +71,7 @@ def test_completion_tokens_stop_at_end_of_sequence(hf_model) -> None:
     # A schema with one short value forces <|im_end|> early, while max_new_tokens leaves room for padding.
     schema = {"type": "object", "properties": {"a": {"enum": ["x"]}}, "required": ["a"], "additionalProperties": False}
     batch = [_conversation(0, "video"), _conversation(1, "video")]
-    for c in hf_model.generate(batch, max_new_tokens=40, temperature=0.0, json_schema=schema):
+    for c in hf_model.generate(batch, GenerationSettings(max_new_tokens=40, temperature=0.0, json_schema=schema)):
         assert json.loads(c.text) == {"a": "x"}
         assert 2 <= c.completion_tokens < 40
 
@@ -97,7 +98,9 @@ def test_structured_output_always_parses(hf_model) -> None:
     for call in range(5):  # 20 replies: 5 calls of 4, greedy and sampled
         batch = [_conversation(4 * call + i, "video" if i % 2 else "images") for i in range(4)]
         temperature = 0.0 if call % 2 == 0 else 1.0
-        for c in hf_model.generate(batch, max_new_tokens=max_new_tokens, temperature=temperature, json_schema=schema):
+        for c in hf_model.generate(
+            batch, GenerationSettings(max_new_tokens=max_new_tokens, temperature=temperature, json_schema=schema)
+        ):
             assert c.completion_tokens < max_new_tokens, c.text
             # Byte-level tokens can put raw control characters inside strings: json needs strict=False.
             reply = json.loads(c.text, strict=False)
@@ -113,7 +116,7 @@ def test_structured_output_always_parses(hf_model) -> None:
 
 
 def test_unconstrained_random_replies_are_not_json(hf_model) -> None:
-    replies = hf_model.generate([_conversation(7, "video")], max_new_tokens=30, temperature=0.0)
+    replies = hf_model.generate([_conversation(7, "video")], GenerationSettings(max_new_tokens=30, temperature=0.0))
     with pytest.raises(ValueError):
         json.loads(replies[0].text, strict=False)
 
@@ -123,8 +126,8 @@ def test_sampling_uses_the_temperature(hf_model) -> None:
 
     batch = [_conversation(3, "video")] * 3
     torch.manual_seed(0)
-    sampled = hf_model.generate(batch, max_new_tokens=16, temperature=1.5)
-    greedy = hf_model.generate(batch, max_new_tokens=16, temperature=0.0)
+    sampled = hf_model.generate(batch, GenerationSettings(max_new_tokens=16, temperature=1.5))
+    greedy = hf_model.generate(batch, GenerationSettings(max_new_tokens=16, temperature=0.0))
     assert len({c.text for c in greedy}) == 1
     assert len({c.text for c in sampled}) > 1  # identical rows diverge only when sampled
 
@@ -151,11 +154,11 @@ def test_make_vlm_picks_the_backend(tiny_checkpoint: Path) -> None:
     from plugnav.vlm import make_vlm
     from plugnav.vlm.hf import HFVisionLanguageModel
 
-    model = make_vlm(VLMConfig(backend="hf", model=str(tiny_checkpoint)))
+    model = make_vlm(Config(vlm=VLMConfig(backend="hf", model=str(tiny_checkpoint))))
     assert isinstance(model, HFVisionLanguageModel)
     assert model.prefers_visual_input == "video"
     with pytest.raises(ConfigError, match=r"vlm\.backend"):
-        make_vlm(VLMConfig(backend="nope"))  # type: ignore[arg-type]
+        make_vlm(Config(vlm=VLMConfig(backend="nope")))
 
 
 def test_cli_check_in_process(tiny_checkpoint: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -183,3 +186,8 @@ def test_cpu_threads_sets_torchs_thread_count(tiny_checkpoint: Path) -> None:
         assert torch.get_num_threads() == 1
     finally:
         torch.set_num_threads(before)
+
+
+@pytest.mark.parametrize("video", [False, True])
+def test_the_transformers_backend_passes_the_conformance_check(hf_model, video: bool) -> None:
+    check_vlm_backend(hf_model, video=video)

@@ -13,10 +13,10 @@ import pytest
 from PIL import Image
 from vlm_stub_server import chat_reply, error_reply, stub_server
 
-from plugnav.config import VLMConfig
-from plugnav.core import ImagePart, Message, VideoPart
+from plugnav.bench.server import free_port
+from plugnav.config import Config, VLMConfig
+from plugnav.core import GenerationSettings, ImagePart, Message, VideoPart
 from plugnav.errors import PlugnavError
-from plugnav.eval.bench.server import free_port
 
 pytestmark = pytest.mark.server
 
@@ -64,7 +64,7 @@ def test_images_request_shape_usage_and_key(monkeypatch: pytest.MonkeyPatch) -> 
     monkeypatch.setenv("PLUGNAV_TEST_KEY", "sk-test-secret")
     with stub_server(lambda body: chat_reply('{"action": "stop"}', 123, 9)) as stub:
         model = _model(stub.base_url, api_key_env="PLUGNAV_TEST_KEY", jpeg_quality=95)
-        (completion,) = model.generate([_conversation()], max_new_tokens=17, temperature=0.0)
+        (completion,) = model.generate([_conversation()], GenerationSettings(max_new_tokens=17, temperature=0.0))
         model.close()
     assert (completion.text, completion.prompt_tokens, completion.completion_tokens) == ('{"action": "stop"}', 123, 9)
     assert completion.latency_s > 0
@@ -89,7 +89,7 @@ def test_missing_key_sends_a_dummy(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("PLUGNAV_TEST_KEY", raising=False)
     with stub_server(lambda body: chat_reply("ok")) as stub:
         _model(stub.base_url, api_key_env="PLUGNAV_TEST_KEY").generate(
-            [_conversation()], max_new_tokens=4, temperature=0.5
+            [_conversation()], GenerationSettings(max_new_tokens=4, temperature=0.5)
         )
     assert stub.recorded.headers[0]["authorization"] == "Bearer EMPTY"
     assert stub.recorded.bodies[0]["temperature"] == 0.5 and stub.recorded.bodies[0]["top_p"] == 1.0
@@ -105,7 +105,7 @@ def test_video_part_is_one_video_url_with_every_frame(monkeypatch: pytest.Monkey
     # Two conversations share their frames (as consecutive steps' history does): each frame is encoded once.
     batch = [_conversation("video", frames), _conversation("images", frames)]
     with stub_server(lambda body: chat_reply("ok")) as stub:
-        _model(stub.base_url).generate(batch, max_new_tokens=4, temperature=0.0)
+        _model(stub.base_url).generate(batch, GenerationSettings(max_new_tokens=4, temperature=0.0))
     assert len(encodes) == 2
     video_body = next(b for b in stub.recorded.bodies if b["messages"][1]["content"][1]["type"] == "video_url")
     parts = video_body["messages"][1]["content"]
@@ -119,12 +119,14 @@ def test_video_part_is_one_video_url_with_every_frame(monkeypatch: pytest.Monkey
 
 def test_structured_output_request_forms() -> None:
     with stub_server(lambda body: chat_reply("{}")) as stub:
-        _model(stub.base_url).generate([_conversation()], max_new_tokens=8, temperature=0.0, json_schema=SCHEMA)
+        _model(stub.base_url).generate(
+            [_conversation()], GenerationSettings(max_new_tokens=8, temperature=0.0, json_schema=SCHEMA)
+        )
         _model(stub.base_url, structured_output_style="vllm").generate(
-            [_conversation()], max_new_tokens=8, temperature=0.0, json_schema=SCHEMA
+            [_conversation()], GenerationSettings(max_new_tokens=8, temperature=0.0, json_schema=SCHEMA)
         )
         _model(stub.base_url, structured_output_style="none").generate(
-            [_conversation()], max_new_tokens=8, temperature=0.0, json_schema=SCHEMA
+            [_conversation()], GenerationSettings(max_new_tokens=8, temperature=0.0, json_schema=SCHEMA)
         )
     openai_style, vllm_style, none_style = stub.recorded.bodies
     assert openai_style["response_format"] == {
@@ -146,8 +148,12 @@ def test_server_rejecting_structured_output_degrades_with_one_warning(
 
     with stub_server(answer) as stub, caplog.at_level(logging.WARNING, logger="plugnav.vlm.openai_compat"):
         model = _model(stub.base_url, concurrency=4)
-        first = model.generate([_conversation()] * 4, max_new_tokens=8, temperature=0.0, json_schema=SCHEMA)
-        second = model.generate([_conversation()] * 2, max_new_tokens=8, temperature=0.0, json_schema=SCHEMA)
+        first = model.generate(
+            [_conversation()] * 4, GenerationSettings(max_new_tokens=8, temperature=0.0, json_schema=SCHEMA)
+        )
+        second = model.generate(
+            [_conversation()] * 2, GenerationSettings(max_new_tokens=8, temperature=0.0, json_schema=SCHEMA)
+        )
     assert [c.text for c in first + second] == ["plain"] * 6
     assert model.structured_output_degraded is True
     warnings = [r for r in caplog.records if r.levelno == logging.WARNING]
@@ -161,7 +167,7 @@ def test_other_4xx_is_not_retried_and_names_url_and_status() -> None:
     with stub_server(lambda body: error_reply(404, "model stub-model not found")) as stub:
         model = _model(stub.base_url, max_retries=3)
         with pytest.raises(PlugnavError) as info:
-            model.generate([_conversation()], max_new_tokens=8, temperature=0.0)
+            model.generate([_conversation()], GenerationSettings(max_new_tokens=8, temperature=0.0))
     assert len(stub.recorded.bodies) == 1
     message = str(info.value)
     assert stub.base_url in message and "404" in message and "not found" in message
@@ -171,7 +177,7 @@ def test_structured_request_failing_for_another_reason_is_reported() -> None:
     with stub_server(lambda body: error_reply(400, "too many images")) as stub:
         model = _model(stub.base_url)
         with pytest.raises(PlugnavError, match="400: too many images"):
-            model.generate([_conversation()], max_new_tokens=8, temperature=0.0, json_schema=SCHEMA)
+            model.generate([_conversation()], GenerationSettings(max_new_tokens=8, temperature=0.0, json_schema=SCHEMA))
     assert len(stub.recorded.bodies) == 2  # with the schema, then without it
     assert model.structured_output_degraded is False
 
@@ -181,7 +187,7 @@ def test_5xx_and_429_are_retried_with_growing_backoff_then_reported(status: int)
     with stub_server(lambda body: error_reply(status, "overloaded")) as stub:
         model = _model(stub.base_url, max_retries=3)
         with pytest.raises(PlugnavError) as info:
-            model.generate([_conversation()], max_new_tokens=8, temperature=0.0)
+            model.generate([_conversation()], GenerationSettings(max_new_tokens=8, temperature=0.0))
     times = stub.recorded.times
     assert len(times) == 4  # 1 try + 3 retries
     gaps = np.diff(times)
@@ -200,7 +206,7 @@ def test_transient_5xx_recovers() -> None:
 
     with stub_server(answer) as stub:
         (completion,) = _model(stub.base_url, max_retries=3).generate(
-            [_conversation()], max_new_tokens=8, temperature=0
+            [_conversation()], GenerationSettings(max_new_tokens=8, temperature=0)
         )
     assert completion.text == "recovered" and len(stub.recorded.bodies) == 3
 
@@ -210,7 +216,7 @@ def test_timeout_is_retried_then_reported() -> None:
     with stub_server(lambda body: chat_reply("late"), delay_s=answer_after_s) as stub:
         model = _model(stub.base_url, timeout_s=0.2, max_retries=2)
         with pytest.raises(PlugnavError) as info:
-            model.generate([_conversation()], max_new_tokens=8, temperature=0.0)
+            model.generate([_conversation()], GenerationSettings(max_new_tokens=8, temperature=0.0))
     assert len(stub.recorded.bodies) == 3  # three tries, each given up after the 0.2 s timeout
     assert "timed out after 0.2 s" in str(info.value) and stub.base_url in str(info.value)
 
@@ -220,7 +226,7 @@ def test_connection_refused_is_retried_then_reported() -> None:
     model = _model(url, max_retries=2)
     start = time.monotonic()
     with pytest.raises(PlugnavError) as info:
-        model.generate([_conversation()], max_new_tokens=8, temperature=0.0)
+        model.generate([_conversation()], GenerationSettings(max_new_tokens=8, temperature=0.0))
     assert time.monotonic() - start >= BACKOFF_S * (1 + 2)
     message = str(info.value)
     assert url in message and "3 tries" in message and "connection failed" in message
@@ -231,18 +237,20 @@ def test_batch_runs_concurrently_up_to_the_limit() -> None:
     with stub_server(lambda body: chat_reply(body["messages"][0]["content"][0]["text"]), delay_s=delay_s) as stub:
         batch = [[Message("user", (f"request {i}", ImagePart(_frames(i)[0])))] for i in range(6)]
         wide = _model(stub.base_url, concurrency=8)
-        completions = wide.generate(batch, max_new_tokens=4, temperature=0.0)
+        completions = wide.generate(batch, GenerationSettings(max_new_tokens=4, temperature=0.0))
         assert [c.text for c in completions] == [f"request {i}" for i in range(6)]  # batch order kept
         assert stub.recorded.max_in_flight == 6  # all six at once, not one after another
         stub.recorded.max_in_flight = 0
-        _model(stub.base_url, concurrency=2).generate(batch, max_new_tokens=4, temperature=0.0)
+        _model(stub.base_url, concurrency=2).generate(batch, GenerationSettings(max_new_tokens=4, temperature=0.0))
         assert stub.recorded.max_in_flight == 2
 
 
 def test_base_url_list_is_round_robin() -> None:
     with stub_server(lambda body: chat_reply("a")) as a, stub_server(lambda body: chat_reply("b")) as b:
         model = _model(f"{a.base_url}, {b.base_url}")
-        texts = [c.text for c in model.generate([_conversation()] * 4, max_new_tokens=4, temperature=0.0)]
+        texts = [
+            c.text for c in model.generate([_conversation()] * 4, GenerationSettings(max_new_tokens=4, temperature=0.0))
+        ]
     assert sorted(texts) == ["a", "a", "b", "b"]
     assert len(a.recorded.bodies) == len(b.recorded.bodies) == 2
 
@@ -251,7 +259,7 @@ def test_make_vlm_builds_the_openai_backend_without_connecting() -> None:
     from plugnav.vlm import make_vlm
     from plugnav.vlm.openai_compat import OpenAIVisionLanguageModel
 
-    model = make_vlm(VLMConfig(backend="openai", base_url="http://127.0.0.1:9/v1"))
+    model = make_vlm(Config(vlm=VLMConfig(backend="openai", base_url="http://127.0.0.1:9/v1")))
     assert isinstance(model, OpenAIVisionLanguageModel)
     assert model.prefers_visual_input == "images"
 

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from plugnav.config import VLMConfig
-from plugnav.core import ImagePart, Message
+from plugnav.core import GenerationSettings, ImagePart, Message
+from plugnav.testing import check_vlm_backend
 
 pytestmark = [pytest.mark.server, pytest.mark.hf]
 
@@ -40,7 +41,7 @@ def test_twenty_two_frame_requests_return_text_and_usage(tiny_server, tiny_check
 
     model = _model(tiny_server, concurrency=4)
     batch = [_conversation(i) for i in range(20)]
-    completions = model.generate(batch, max_new_tokens=4, temperature=0.0)
+    completions = model.generate(batch, GenerationSettings(max_new_tokens=4, temperature=0.0))
     model.close()
     assert len(completions) == 20
     for c in completions:
@@ -51,7 +52,7 @@ def test_twenty_two_frame_requests_return_text_and_usage(tiny_server, tiny_check
     # with the default pixel bounds (the checkpoint's): the same prompt tokens, one- and two-digit step numbers.
     local = HFVisionLanguageModel(VLMConfig(model=str(tiny_checkpoint)))
     for i in (0, 10):
-        (expected,) = local.generate([batch[i]], max_new_tokens=1, temperature=0.0)
+        (expected,) = local.generate([batch[i]], GenerationSettings(max_new_tokens=1, temperature=0.0))
         assert completions[i].prompt_tokens == expected.prompt_tokens
 
 
@@ -60,7 +61,9 @@ def test_response_format_is_accepted(tiny_server, caplog: pytest.LogCaptureFixtu
 
     model = _model(tiny_server)
     with caplog.at_level(logging.WARNING, logger="plugnav.vlm.openai_compat"):
-        (c,) = model.generate([_conversation(0)], max_new_tokens=8, temperature=0.0, json_schema=REPLY_SCHEMA)
+        (c,) = model.generate(
+            [_conversation(0)], GenerationSettings(max_new_tokens=8, temperature=0.0, json_schema=REPLY_SCHEMA)
+        )
     # transformers serve takes response_format but ignores it: the request is well formed, the reply is random.
     assert c.completion_tokens is not None
     assert model.structured_output_degraded is False
@@ -76,7 +79,8 @@ def test_vllm_structured_outputs_rejected_by_transformers_serve_degrades_once(
     with caplog.at_level(logging.WARNING, logger="plugnav.vlm.openai_compat"):
         for _ in range(2):
             completions = model.generate(
-                [_conversation(1), _conversation(2)], max_new_tokens=4, temperature=0.0, json_schema=REPLY_SCHEMA
+                [_conversation(1), _conversation(2)],
+                GenerationSettings(max_new_tokens=4, temperature=0.0, json_schema=REPLY_SCHEMA),
             )
             assert all(c.completion_tokens for c in completions)
     assert model.structured_output_degraded is True
@@ -86,7 +90,7 @@ def test_vllm_structured_outputs_rejected_by_transformers_serve_degrades_once(
 @pytest.mark.slow
 @pytest.mark.miniworld
 def test_bench_measures_a_running_server_given_by_url(tiny_server) -> None:
-    from plugnav.eval.bench import format_bench, run_bench
+    from plugnav.bench import format_bench, run_bench
 
     result = run_bench(quick=True, only="server", server_url=tiny_server.base_url)
     for k in (1, 4, 8):
@@ -100,3 +104,8 @@ def test_bench_measures_a_running_server_given_by_url(tiny_server) -> None:
     assert not any(key.startswith(("inprocess_", "prompt_tokens_", "sim_")) for key in result)
     line = next(line for line in format_bench(result).splitlines() if "server batched the VLM requests" in line)
     assert line.split()[-1] == "unknown"
+
+
+def test_the_openai_backend_against_transformers_serve_passes_the_conformance_check(tiny_server) -> None:
+    # transformers serve accepts a JSON schema and ignores it, so constrained replies are not required to parse.
+    check_vlm_backend(_model(tiny_server), structured_output=False)

@@ -19,7 +19,7 @@ SCRIPT = textwrap.dedent(
     os.environ["HF_HUB_OFFLINE"] = "1"
     import numpy as np
     from plugnav.config import SimConfig, VLMConfig
-    from plugnav.core import AgentSpec, Message, VideoPart
+    from plugnav.core import GenerationSettings, AgentSpec, Message, VideoPart
     from plugnav.sim.factory import make_simulator
     from plugnav.sim.house.episodes import make_episodes
 
@@ -28,7 +28,8 @@ SCRIPT = textwrap.dedent(
     from plugnav.vlm.hf import HFVisionLanguageModel
 
     model = HFVisionLanguageModel(VLMConfig(model=sys.argv[1], min_pixels=50176))
-    (c,) = model.generate([[Message("user", ("go", VideoPart((obs.rgb, obs.rgb))))]], max_new_tokens=4, temperature=0)
+    settings = GenerationSettings(max_new_tokens=4, temperature=0.0)
+    (c,) = model.generate([[Message("user", ("go", VideoPart((obs.rgb, obs.rgb))))]], settings)
     print("generated", c.completion_tokens, "triton blocked:", sys.modules.get("triton", 0) is None)
     sim.close()
     """

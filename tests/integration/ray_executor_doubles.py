@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 
 from plugnav.config import Config
-from plugnav.core import Agent, AgentSpec, Decision, Episode, Observation, Simulator, VisionLanguageModel
+from plugnav.core import Agent, AgentSpec, Episode, Observation, Simulator, StepProgram, VisionLanguageModel
 from plugnav.eval.evaluation import DEFAULT_COMPONENTS
 
 CRASH_STATUS = 3  # exit status of a process killed on purpose
@@ -39,11 +39,15 @@ class CrashingAgent:
             os._exit(CRASH_STATUS)
         self.inner.reset(episode, spec, max_steps)
 
-    def act(self, observation: Observation) -> Decision:
+    @property
+    def requires(self) -> frozenset[str]:
+        return self.inner.requires
+
+    def plan_step(self, observation: Observation) -> StepProgram:
         self.acts += 1
         if self.acts == self.at_act and _claim(self.marker):
             os._exit(CRASH_STATUS)
-        return self.inner.act(observation)
+        return self.inner.plan_step(observation)
 
 
 def crash_once_agent(

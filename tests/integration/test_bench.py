@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
+from plugnav.bench import format_bench, run_bench
 from plugnav.errors import ConfigError
-from plugnav.eval.bench import format_bench, run_bench
 
 SUBSET_KEYS = (
     "sim_steps_per_s",

@@ -17,7 +17,8 @@ import pytest
 from plugnav.config import build_config
 from plugnav.eval.evaluation import evaluate
 from plugnav.eval.metrics import METRIC_KEYS
-from plugnav.eval.records import read_records, read_summary
+from plugnav.eval.run_folder import read_records
+from plugnav.eval.summary import read_summary
 from plugnav.report.html import write_report
 
 pytestmark = pytest.mark.miniworld

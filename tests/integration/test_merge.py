@@ -17,7 +17,7 @@ from plugnav.config import build_config
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.evaluation import evaluate
 from plugnav.eval.merge import TIMING_KEYS, merge_runs, without_timing
-from plugnav.eval.records import CONFIG_FILE, FRAMES_DIR, SUMMARY_FILE, read_config_document, read_records
+from plugnav.eval.run_folder import CONFIG_FILE, FRAMES_DIR, SUMMARY_FILE, read_config_document, read_records
 
 pytestmark = [pytest.mark.miniworld, pytest.mark.slow]
 

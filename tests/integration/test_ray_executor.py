@@ -24,7 +24,7 @@ from tests.integration import ray_executor_doubles as doubles
 from plugnav.config import Config, build_config
 from plugnav.eval.evaluation import DEFAULT_COMPONENTS, Components, RunResult, evaluate
 from plugnav.eval.merge import without_timing
-from plugnav.eval.records import SUMMARY_FILE, read_records
+from plugnav.eval.run_folder import SUMMARY_FILE, read_records
 
 ray = importlib.import_module("ray")
 evaluate_ray = importlib.import_module("plugnav.eval.executors.ray").evaluate_ray
@@ -198,3 +198,53 @@ def test_ctrl_c_kills_every_actor_and_the_run_resumes(local_ray: None, oracle_lo
     resumed = _oracle_on_ray(out)
     assert resumed.skipped >= 1 and resumed.ran + resumed.skipped == 6
     _assert_same_records(oracle_local, out)
+
+
+TWO_CALLS = {
+    "run.episodes": "embedded:val_unseen:4",
+    "agent.kind": "vlm",
+    "agent.strategy": "tests.integration.two_call_strategy:TwoCallStrategy",
+    "vlm.backend": "tests.integration.two_call_strategy:PromptEcho",
+    "run.max_steps": "12",
+    "run.save_frames": "off",
+}
+
+
+def _agent_view(run: Path) -> list[tuple]:
+    return [
+        (
+            r.episode_id,
+            r.end_reason,
+            r.positions,
+            [(d.action, d.reflection, d.calls, dict(d.extras)) for d in r.decisions],
+        )
+        for r in sorted(read_records(run), key=lambda r: r.index)
+    ]
+
+
+def test_a_strategy_with_two_calls_or_none_per_step_runs_alike_everywhere(local_ray: None, tmp_path: Path) -> None:
+    """Single, lockstep K = 4, simulators in 2 worker processes, and Ray: identical records, every call kept."""
+    runs = {
+        "single": {},
+        "lockstep": {"run.batch": "4"},
+        "workers": {"run.batch": "4", "sim.workers": "2"},
+        "ray": RAY_SETTINGS,
+    }
+    views = {}
+    for name, settings in runs.items():
+        config = build_config(overrides={**TWO_CALLS, **settings})
+        run_dir = tmp_path / name
+        if name == "ray":
+            evaluate_ray(config, run_dir, command=["test"], progress=False)
+        else:
+            evaluate(config, run_dir, command=["test"], progress=False)
+        views[name] = _agent_view(run_dir)
+    assert all(view == views["single"] for view in views.values()), "records differ between executors"
+    records = read_records(tmp_path / "single")
+    assert [r.error for r in records if r.error] == []
+    decisions = [d for r in records for d in r.decisions]
+    tags = [[c.tag for c in d.calls] for d in decisions]
+    assert ["describe", "decide"] in tags and ["decide", "check"] in tags
+    planned = [d for d in decisions if d.extras.get("planned")]
+    assert planned and all(d.calls == () for d in planned)  # a committed move costs no call
+    assert all(c.reply and c.prompt for d in decisions for c in d.calls)

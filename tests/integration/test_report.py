@@ -13,14 +13,8 @@ import pytest
 from PIL import Image
 
 from plugnav.config import Config, RunConfig
-from plugnav.eval.records import (
-    EpisodeRecord,
-    RecordWriter,
-    StepDecision,
-    compute_metrics,
-    frames_dir,
-    prepare_run_folder,
-)
+from plugnav.eval.records import EpisodeRecord, StepDecision, compute_metrics
+from plugnav.eval.run_folder import RecordWriter, frames_dir, prepare_run_folder
 from plugnav.report.html import write_report
 
 CHROMIUM = Path("/usr/bin/chromium")

@@ -5,78 +5,21 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-import numpy as np
-
 from plugnav.core import (
     Action,
     AgentSpec,
-    Completion,
+    CallTrace,
     Decision,
     Episode,
-    Message,
     Observation,
     Point,
-    forward_vector,
-    quaternion_to_yaw,
+    StepProgram,
+    decided,
     yaw_to_quaternion,
 )
+from plugnav.testing import PlaneSimulator, ScriptedModel
 
-
-class PlaneSimulator:
-    """An endless floor: forward moves 0.25 m, turns 15 degrees, geodesic = Euclidean.
-
-    ``fail_on_step``: raise on that step of every episode (1-based); ``wall_x``: a wall at this x
-    that blocks forward moves (collided, no motion).
-    """
-
-    def __init__(self, *, fail_on_step: int | None = None, wall_x: float | None = None) -> None:
-        self.spec = AgentSpec(width=8, height=8)
-        self.fail_on_step = fail_on_step
-        self.wall_x = wall_x
-        self.position: Point = (0.0, 0.0, 0.0)
-        self.heading = 0.0
-        self.steps = 0
-        self.closed = False
-
-    def _observe(self, collided: bool = False) -> Observation:
-        shade = int(self.steps * 10 % 256)
-        rgb = np.full((self.spec.height, self.spec.width, 3), shade, dtype=np.uint8)
-        return Observation(rgb=rgb, position=self.position, heading_rad=self.heading, collided=collided)
-
-    def reset(self, episode: Episode) -> Observation:
-        self.position = episode.start_position
-        self.heading = quaternion_to_yaw(episode.start_rotation)
-        self.steps = 0
-        return self._observe()
-
-    def step(self, action: Action) -> Observation:
-        assert action is not Action.STOP, "the runner must never step with STOP"
-        self.steps += 1
-        if self.fail_on_step is not None and self.steps == self.fail_on_step:
-            raise RuntimeError("renderer lost its context")
-        collided = False
-        if action is Action.MOVE_FORWARD:
-            fx, _, fz = forward_vector(self.heading)
-            x, y, z = self.position
-            nx, nz = x + 0.25 * fx, z + 0.25 * fz
-            if self.wall_x is not None and nx > self.wall_x:
-                collided = True
-            else:
-                self.position = (round(nx, 9), y, round(nz, 9))
-        elif action is Action.TURN_LEFT:
-            self.heading += math.radians(15.0)
-        else:
-            self.heading -= math.radians(15.0)
-        return self._observe(collided)
-
-    def geodesic_distance(self, a: Point, b: Point) -> float:
-        return math.dist(a, b)
-
-    def shortest_path(self, a: Point, b: Point) -> list[Point]:
-        return [a, b]
-
-    def close(self) -> None:
-        self.closed = True
+__all__ = ["GoalSeekingAgent", "PlaneSimulator", "RaisingAgent", "ScriptedAgent", "echo_model", "make_episode"]
 
 
 class ScriptedAgent:
@@ -92,10 +35,15 @@ class ScriptedAgent:
         self.i = 0
         self.resets.append((episode.episode_id, max_steps))
 
+    requires = frozenset({"rgb"})
+
+    def plan_step(self, observation: Observation) -> StepProgram:
+        return decided(self.act(observation))
+
     def act(self, observation: Observation) -> Decision:
         action = self.actions[min(self.i, len(self.actions) - 1)]
         self.i += 1
-        return Decision(action=action, reflection=self.reflection, raw_text=f'{{"action": "{action.value}"}}')
+        return Decision(action=action, reflection=self.reflection)
 
 
 class RaisingAgent(ScriptedAgent):
@@ -121,6 +69,11 @@ class GoalSeekingAgent:
     def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
         self.goal = episode.goal_position
 
+    requires = frozenset({"rgb"})
+
+    def plan_step(self, observation: Observation) -> StepProgram:
+        return decided(self.act(observation))
+
     def act(self, observation: Observation) -> Decision:
         x, _, z = observation.position
         gx, _, gz = self.goal
@@ -132,26 +85,12 @@ class GoalSeekingAgent:
             action = Action.MOVE_FORWARD
         else:
             action = Action.TURN_LEFT if error > 0 else Action.TURN_RIGHT
-        return Decision(action=action, reflection="heading for the goal", prompt_tokens=100, completion_tokens=10)
+        return Decision(action=action, reflection="heading for the goal", calls=(CallTrace("decide", "", "", 100, 10),))
 
 
-class EchoModel:
-    """A VisionLanguageModel that answers each conversation with a fixed reply; counts its calls."""
-
-    def __init__(self, reply: str = '{"action": "stop", "reflection": "done"}') -> None:
-        self.reply = reply
-        self.batch_sizes: list[int] = []
-
-    def generate(
-        self,
-        batch: Sequence[Sequence[Message]],
-        *,
-        max_new_tokens: int,
-        temperature: float,
-        json_schema: dict | None = None,
-    ) -> list[Completion]:
-        self.batch_sizes.append(len(batch))
-        return [Completion(text=self.reply, latency_s=0.01, prompt_tokens=50, completion_tokens=5) for _ in batch]
+def echo_model(reply: str = '{"action": "stop", "reflection": "done"}') -> ScriptedModel:
+    """A model that answers every conversation with ``reply``."""
+    return ScriptedModel([reply])
 
 
 def make_episode(i: int, *, goal_x: float = -3.0, goal_z: float = -3.0) -> Episode:

@@ -8,9 +8,8 @@ import math
 import numpy as np
 import pytest
 
-from plugnav.agent import make_agent
 from plugnav.agent.baselines import ForwardAgent, OracleAgent, RandomAgent, ZeroAgent
-from plugnav.config import AgentConfig
+from plugnav.config import AgentConfig, Config
 from plugnav.core import (
     MOVING_ACTIONS,
     Action,
@@ -23,6 +22,7 @@ from plugnav.core import (
     yaw_to_quaternion,
 )
 from plugnav.errors import ConfigError
+from plugnav.eval.evaluation import agent_class
 
 SPEC = AgentSpec()
 
@@ -195,7 +195,12 @@ def test_oracle_stops_when_the_goal_is_unreachable() -> None:
     assert decision.action is Action.STOP and "unreachable" in decision.reflection
 
 
-def test_make_agent_branches() -> None:
+def make_agent(agent: AgentConfig, **deps: object):
+    config = Config(agent=agent)
+    return agent_class(config).from_config(config, **deps)
+
+
+def test_the_agents_table_builds_each_baseline() -> None:
     none = {"model": None, "simulator": None, "visual_input": "video"}
     assert isinstance(make_agent(AgentConfig(kind="zero"), **none), ZeroAgent)
     assert isinstance(make_agent(AgentConfig(kind="forward"), **none), ForwardAgent)

@@ -3,35 +3,34 @@
 from __future__ import annotations
 
 import pytest
-from runner_doubles import EchoModel, PlaneSimulator, RaisingAgent, ScriptedAgent, make_episode
+from runner_doubles import PlaneSimulator, RaisingAgent, ScriptedAgent, echo_model, make_episode
 
+from plugnav.bench import run_bench
+from plugnav.bench.loop import KeepGoing, TimedModel, TimedSimulator, _run_timed
 from plugnav.config import RunConfig
-from plugnav.core import Action, Agent, Message
+from plugnav.core import Action, Agent, GenerationSettings, Message
 from plugnav.errors import ConfigError, PlugnavError
-from plugnav.eval.batching import Decider, SequentialDecider
-from plugnav.eval.bench import run_bench
-from plugnav.eval.bench.loop import KeepGoing, TimedModel, TimedSimulator, _run_timed
 from plugnav.eval.records import EpisodeRecord
-from plugnav.eval.runner import Slot, run_lockstep
+from plugnav.eval.runner import Decide, Slot, model_driver, run_lockstep
 
 
-def _run(decider: Decider, agent: Agent, episodes: int = 2, max_steps: int = 5) -> list[EpisodeRecord]:
+def _run(decide: Decide, agent: Agent, episodes: int = 2, max_steps: int = 5) -> list[EpisodeRecord]:
     slots = [Slot(PlaneSimulator(), agent)]
     return list(
         run_lockstep(
             slots,
             list(enumerate(make_episode(i) for i in range(episodes))),
             RunConfig(max_steps=max_steps),
-            decider=decider,
+            decide=decide,
         )
     )
 
 
 def test_keep_going_turns_stops_into_turns_so_episodes_last_their_budget() -> None:
-    plain = _run(SequentialDecider(), ScriptedAgent([Action.STOP]))
+    plain = _run(model_driver(None), ScriptedAgent([Action.STOP]))
     assert [(r.end_reason, r.steps) for r in plain] == [("stopped", 1), ("stopped", 1)]
 
-    keep = KeepGoing(SequentialDecider())
+    keep = KeepGoing(model_driver(None))
     records = _run(keep, ScriptedAgent([Action.MOVE_FORWARD, Action.STOP]))
     assert [(r.end_reason, r.steps) for r in records] == [("max_steps", 5), ("max_steps", 5)]
     assert keep.stops_replaced == 2 * 4
@@ -41,29 +40,29 @@ def test_keep_going_turns_stops_into_turns_so_episodes_last_their_budget() -> No
 
 
 def test_keep_going_passes_errors_through() -> None:
-    keep = KeepGoing(SequentialDecider())
+    keep = KeepGoing(model_driver(None))
     records = _run(keep, RaisingAgent([Action.STOP], fail_at=2), episodes=1)
     assert records[0].end_reason == "error" and "ConnectionError" in (records[0].error or "")
     assert keep.stops_replaced == 1
 
 
 def test_timed_model_passes_calls_through_and_adds_up_their_time() -> None:
-    inner = EchoModel()
+    inner = echo_model('{"action": "stop"}')
     model = TimedModel(inner)
-    assert model.prefers_visual_input == "video"
+    assert model.prefers_visual_input == "images"
     batch = [[Message("user", ("go",))], [Message("user", ("turn",))]]
-    replies = model.generate(batch, max_new_tokens=8, temperature=0.0)
-    assert [r.text for r in replies] == [inner.reply, inner.reply]
+    replies = model.generate(batch, GenerationSettings(max_new_tokens=8, temperature=0.0))
+    assert [r.text for r in replies] == ['{"action": "stop"}'] * 2
     assert inner.batch_sizes == [2]
     first = model.seconds
     assert first > 0.0
-    model.generate(batch[:1], max_new_tokens=8, temperature=0.0)
+    model.generate(batch[:1], GenerationSettings(max_new_tokens=8, temperature=0.0))
     assert inner.batch_sizes == [2, 1] and model.seconds > first
 
 
 def _timed(agent: Agent, episodes: int, steps: int) -> None:
     slots = [Slot(TimedSimulator(PlaneSimulator()), agent)]
-    _run_timed(slots, [make_episode(i) for i in range(episodes)], SequentialDecider(), steps=steps, max_steps=10)
+    _run_timed(slots, [make_episode(i) for i in range(episodes)], model_driver(None), steps=steps, max_steps=10)
 
 
 def test_a_timed_run_whose_model_fails_says_why_instead_of_measuring_less() -> None:

@@ -11,8 +11,8 @@ from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 
 import pytest
 
+from plugnav.bench.server import RunningPeak, free_port, running_requests, served_model
 from plugnav.errors import ConfigError
-from plugnav.eval.bench.server import RunningPeak, free_port, running_requests, served_model
 
 VLLM_PAGE = """# HELP vllm:num_requests_running Number of requests in model execution batches.
 # TYPE vllm:num_requests_running gauge

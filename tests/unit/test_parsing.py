@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from plugnav.agent.parsing import REPLY_SCHEMA, normalize_action, parse_reply, reply_schema
-from plugnav.core import Action, Decision
+from plugnav.agent.parsing import REPLY_SCHEMA, ParsedReply, normalize_action, parse_reply, reply_schema
+from plugnav.core import Action
 
 F, L, R, S = Action.MOVE_FORWARD, Action.TURN_LEFT, Action.TURN_RIGHT, Action.STOP
 FALLBACK = Action.TURN_LEFT
@@ -77,7 +77,6 @@ def test_realistic_replies_parse(reply: str, action: Action, reflection: str | N
     decision = parse_reply(reply, fallback=FALLBACK)
     assert decision.parse_error is None, decision.parse_error
     assert decision.action is action
-    assert decision.raw_text == reply
     if reflection is not None:
         assert decision.reflection == reflection
 
@@ -87,7 +86,6 @@ def test_unusable_replies_fall_back_with_a_reason(reply: str, why: str) -> None:
     decision = parse_reply(reply, fallback=Action.TURN_RIGHT)
     assert decision.action is Action.TURN_RIGHT
     assert decision.parse_error is not None and why in decision.parse_error
-    assert decision.raw_text == reply
 
 
 def test_the_table_is_big_enough() -> None:
@@ -111,9 +109,8 @@ def test_unknown_spelling_is_none() -> None:
 @given(st.text(max_size=400))
 def test_never_raises_on_arbitrary_text(text: str) -> None:
     decision = parse_reply(text, fallback=FALLBACK)
-    assert isinstance(decision, Decision)
+    assert isinstance(decision, ParsedReply)
     assert decision.action in Action
-    assert decision.raw_text == text
 
 
 @settings(max_examples=100, deadline=None)

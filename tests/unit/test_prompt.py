@@ -12,13 +12,12 @@ from plugnav.agent.history import HistoryEntry
 from plugnav.agent.prompt import (
     PromptBuilder,
     PromptState,
-    describe_messages,
     known_variants,
     load_templates,
     resolve_visual_input,
 )
 from plugnav.config import AgentConfig
-from plugnav.core import Action, AgentSpec, ImagePart, VideoPart
+from plugnav.core import Action, AgentSpec, ImagePart, VideoPart, render_messages
 from plugnav.errors import ConfigError
 
 GOLDEN_DIR = Path(__file__).parent / "golden"
@@ -60,19 +59,19 @@ def _check_golden(name: str, text: str) -> None:
 def test_default_prompt_matches_golden(window: int) -> None:
     builder = PromptBuilder(AgentConfig(history_window=window), SPEC, visual_input="video")
     messages = builder.build(_state(window), [FRAME, FRAME])
-    _check_golden(f"prompt_default_w{window}.txt", describe_messages(messages))
+    _check_golden(f"prompt_default_w{window}.txt", render_messages(messages))
 
 
 def test_first_step_prompt_matches_golden() -> None:
     builder = PromptBuilder(AgentConfig(), SPEC, visual_input="video")
-    _check_golden("prompt_default_step1.txt", describe_messages(builder.build(_state(5, step=1), [FRAME])))
+    _check_golden("prompt_default_step1.txt", render_messages(builder.build(_state(5, step=1), [FRAME])))
 
 
 def test_retry_prompt_matches_golden() -> None:
     builder = PromptBuilder(AgentConfig(history_window=2), SPEC, visual_input="images")
     state = _state(2)
     messages = builder.retry(state, builder.build(state, [FRAME, FRAME]), "I go left.", "the reply is not JSON")
-    _check_golden("prompt_default_retry.txt", describe_messages(messages))
+    _check_golden("prompt_default_retry.txt", render_messages(messages))
 
 
 def test_static_text_comes_before_history_and_frames() -> None:

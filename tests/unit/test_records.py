@@ -4,30 +4,28 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import asdict
 
 import pytest
 from runner_doubles import GoalSeekingAgent, PlaneSimulator, RaisingAgent, make_episode
 
 from plugnav.config import AgentConfig, Config, RunConfig, SimConfig, VLMConfig
-from plugnav.core import Action
+from plugnav.core import Action, CallTrace
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.metrics import METRIC_KEYS
-from plugnav.eval.records import (
+from plugnav.eval.records import EpisodeRecord, StepDecision, compute_metrics
+from plugnav.eval.run_folder import (
     EPISODES_FILE,
-    EpisodeRecord,
     RecordWriter,
-    StepDecision,
-    compute_metrics,
     config_document,
     load_run_config,
     prepare_run_folder,
     read_records,
     safe_name,
     scrub_secrets,
-    summarize,
-    write_summary,
 )
 from plugnav.eval.runner import run_episode
+from plugnav.eval.summary import summarize, write_summary
 
 
 def _record(i: int = 0, **changes) -> EpisodeRecord:
@@ -36,7 +34,9 @@ def _record(i: int = 0, **changes) -> EpisodeRecord:
 
 
 def test_json_round_trip_is_exact() -> None:
-    record = _record(0, decisions=[vars(StepDecision(action="stop", raw_text='"><img src=x onerror=alert(1)> ü'))])
+    reply = '"><img src=x onerror=alert(1)> ü'
+    trace = CallTrace("decide", "=== user ===\n<video frames 0,1>", reply, 10, 2, 0.5, parse_error=None)
+    record = _record(0, decisions=[asdict(StepDecision(action="stop", calls=(trace,), extras={"choice": 2}))])
     line = record.to_json()
     assert "\n" not in line
     again = EpisodeRecord.from_json(line)
@@ -171,7 +171,7 @@ def test_safe_name() -> None:
 
 
 def test_two_writers_never_share_a_run_folder(tmp_path) -> None:
-    from plugnav.eval.records import RecordWriter
+    from plugnav.eval.run_folder import RecordWriter
 
     with RecordWriter(tmp_path) as writer:
         writer.append(_record(0))

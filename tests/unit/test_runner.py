@@ -6,15 +6,14 @@ import json
 from dataclasses import replace
 
 import pytest
-from runner_doubles import EchoModel, GoalSeekingAgent, PlaneSimulator, RaisingAgent, ScriptedAgent, make_episode
+from runner_doubles import GoalSeekingAgent, PlaneSimulator, RaisingAgent, ScriptedAgent, make_episode
 
-from plugnav.agent.vlm_agent import VLMAgent
-from plugnav.config import AgentConfig, Config, RunConfig
-from plugnav.core import Action, Decision
-from plugnav.eval.batching import BatchedDecider
+from plugnav.config import Config, RunConfig
+from plugnav.core import Action
 from plugnav.eval.evaluation import Components, evaluate
-from plugnav.eval.records import read_records, read_summary
+from plugnav.eval.run_folder import read_records
 from plugnav.eval.runner import Slot, run_episode, run_lockstep
+from plugnav.eval.summary import read_summary
 
 F, L, S = Action.MOVE_FORWARD, Action.TURN_LEFT, Action.STOP
 
@@ -140,60 +139,6 @@ def test_lockstep_matches_sequential_and_refills_slots() -> None:
     assert sum(steps) == sum(r.steps for r in sequential)
 
 
-def _vlm_agents(model, n: int) -> list[VLMAgent]:
-    agents = [VLMAgent(model, AgentConfig(parse_retries=1), visual_input="images") for _ in range(n)]
-    for agent in agents:
-        agent.reset(make_episode(0), PlaneSimulator().spec, 10)
-    return agents
-
-
-def test_batched_decider_sends_one_call_per_round() -> None:
-    model = EchoModel(reply="not json at all")
-    observation = PlaneSimulator().reset(make_episode(0))
-    outcomes = BatchedDecider(model).decide(_vlm_agents(model, 4), [observation] * 4)
-    assert model.batch_sizes == [4, 4]  # the four prompts, then the four re-asks, each in one call
-    assert all(isinstance(o, Decision) and o.retries == 1 and o.parse_error for o in outcomes)
-
-
-def test_batched_decider_turns_a_failed_call_into_errors() -> None:
-    class DownModel:
-        def __init__(self) -> None:
-            self.batch_sizes: list[int] = []
-
-        def generate(self, batch, **kwargs):
-            self.batch_sizes.append(len(batch))
-            raise ConnectionError("connection refused")
-
-    model = DownModel()
-    observation = PlaneSimulator().reset(make_episode(0))
-    outcomes = BatchedDecider(model).decide(_vlm_agents(model, 2), [observation] * 2)
-    assert all(isinstance(o, ConnectionError) for o in outcomes)
-    assert model.batch_sizes == [2, 1, 1]  # the batch, then each row alone
-    baselines = BatchedDecider(DownModel()).decide([ScriptedAgent([F])], [observation])
-    assert isinstance(baselines[0], Decision)  # agents without a model are asked directly
-
-
-def test_one_failing_request_costs_only_its_own_slot() -> None:
-    class PickyModel(EchoModel):
-        """Rejects any batch that holds the second agent's (longer) prompt, as a server rejects a long one."""
-
-        def generate(self, batch, **kwargs):
-            if any(len(conversation) > 2 or "too long" in str(conversation[0].content) for conversation in batch):
-                self.batch_sizes.append(len(batch))
-                raise ValueError("400: prompt too long")
-            return super().generate(batch, **kwargs)
-
-    model = PickyModel()
-    agents = _vlm_agents(model, 3)
-    long_episode = replace(make_episode(1), instruction_text="too long " * 50)
-    agents[1].reset(long_episode, PlaneSimulator().spec, 10)
-    observation = PlaneSimulator().reset(make_episode(0))
-    outcomes = BatchedDecider(model).decide(agents, [observation] * 3)
-    assert isinstance(outcomes[1], ValueError)
-    assert isinstance(outcomes[0], Decision) and isinstance(outcomes[2], Decision)
-    assert outcomes[0].action is Action.STOP and outcomes[2].action is Action.STOP
-
-
 def _components(agent_factory, sims: list[PlaneSimulator] | None = None) -> Components:
     def simulator(config):
         sim = PlaneSimulator()
@@ -282,7 +227,7 @@ def test_plain_simulators_record_no_backend_metrics() -> None:
 
 def test_opening_a_run_clears_frames_of_unfinished_episodes_only(tmp_path) -> None:
     from plugnav.eval.evaluation import open_run
-    from plugnav.eval.records import RecordWriter, frames_dir
+    from plugnav.eval.run_folder import RecordWriter, frames_dir
 
     episodes = [make_episode(0), make_episode(1)]
     config = Config(run=RunConfig(max_steps=5))

@@ -10,7 +10,7 @@ from runner_doubles import GoalSeekingAgent, PlaneSimulator, make_episode
 from plugnav.config import Config, RunConfig
 from plugnav.eval.evaluation import Components, evaluate
 from plugnav.eval.progress import Progress
-from plugnav.eval.table import COLUMNS, compare, published_rows, run_protocol
+from plugnav.report.table import COLUMNS, compare, published_rows, run_protocol
 
 
 def test_columns_start_with_the_papers() -> None:

@@ -8,12 +8,25 @@ from dataclasses import dataclass, field
 import numpy as np
 import pytest
 
-from plugnav.agent import make_agent
 from plugnav.agent.parsing import reply_schema
-from plugnav.agent.vlm_agent import ModelRequest, VLMAgent, decide_batch
-from plugnav.config import AgentConfig
-from plugnav.core import Action, AgentSpec, Completion, Episode, ImagePart, Message, Observation, VideoPart
+from plugnav.agent.vlm_agent import VLMAgent
+from plugnav.config import AgentConfig, Config
+from plugnav.core import (
+    Action,
+    AgentSpec,
+    Completion,
+    Decision,
+    Episode,
+    GenerationSettings,
+    ImagePart,
+    Message,
+    Observation,
+    VideoPart,
+)
 from plugnav.errors import ConfigError
+from plugnav.eval.driver import drive, drive_one
+from plugnav.eval.evaluation import agent_class
+from plugnav.eval.records import StepDecision
 
 EPISODE = Episode("ep1", "house/1", "Walk to the kitchen.", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), (3.0, 0.0, 0.0))
 SPEC = AgentSpec()
@@ -37,30 +50,43 @@ class ScriptedModel:
     completion_tokens: int | None = 10
     calls: list[Call] = field(default_factory=list)
 
-    def generate(
-        self,
-        batch: Sequence[Sequence[Message]],
-        *,
-        max_new_tokens: int,
-        temperature: float,
-        json_schema: dict | None = None,
-    ) -> list[Completion]:
-        self.calls.append(Call([list(c) for c in batch], max_new_tokens, temperature, json_schema))
+    def generate(self, batch: Sequence[Sequence[Message]], settings: GenerationSettings) -> list[Completion]:
+        schema = dict(settings.json_schema) if settings.json_schema is not None else None
+        self.calls.append(Call([list(c) for c in batch], settings.max_new_tokens, settings.temperature, schema))
         return [
             Completion(self.replies.pop(0), self.latency_s, self.prompt_tokens, self.completion_tokens) for _ in batch
         ]
 
 
 class FailingModel:
-    def generate(
-        self,
-        batch: Sequence[Sequence[Message]],
-        *,
-        max_new_tokens: int,
-        temperature: float,
-        json_schema: dict | None = None,
-    ) -> list[Completion]:
+    def generate(self, batch: Sequence[Sequence[Message]], settings: GenerationSettings) -> list[Completion]:
         raise ConnectionError("server down")
+
+
+@dataclass(frozen=True)
+class Stepped:
+    """A decision with the per-call figures a run record derives from its traces."""
+
+    decision: Decision
+    view: StepDecision
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.decision if name in ("action", "reflection", "calls", "extras") else self.view, name)
+
+
+class Driven:
+    """A VLMAgent whose steps are run by the driver against ``model``."""
+
+    def __init__(self, agent: VLMAgent, model: object) -> None:
+        self.agent = agent
+        self.model = model
+
+    def act(self, observation: Observation) -> Stepped:
+        decision = drive_one(self.model, self.agent.plan_step(observation))  # type: ignore[arg-type]
+        return Stepped(decision, StepDecision(decision.action.value, decision.reflection, calls=decision.calls))
+
+    def __getattr__(self, name: str) -> object:
+        return getattr(self.agent, name)
 
 
 def _obs(value: int) -> Observation:
@@ -71,10 +97,10 @@ def _reply(action: str, reflection: str = "ok") -> str:
     return f'{{"action": "{action}", "reflection": "{reflection}"}}'
 
 
-def _agent(model: ScriptedModel, visual_input: str = "video", **overrides: object) -> VLMAgent:
-    agent = VLMAgent(model, AgentConfig(**overrides), visual_input=visual_input)  # type: ignore[arg-type]
+def _agent(model: object, visual_input: str = "video", **overrides: object) -> Driven:
+    agent = VLMAgent(AgentConfig(**overrides), visual_input=visual_input)  # type: ignore[arg-type]
     agent.reset(EPISODE, SPEC, max_steps=20)
-    return agent
+    return Driven(agent, model)
 
 
 def _text(messages: Sequence[Message]) -> str:
@@ -193,37 +219,51 @@ def test_json_schema_only_with_structured_output() -> None:
 
 
 def test_model_errors_propagate() -> None:
-    agent = VLMAgent(FailingModel(), AgentConfig(), visual_input="video")
-    agent.reset(EPISODE, SPEC, max_steps=5)
+    agent = _agent(FailingModel())
     with pytest.raises(ConnectionError):
         agent.act(_obs(0))
 
 
-def test_decide_batch_makes_one_call_per_round() -> None:
+def test_a_batch_of_agents_makes_one_call_per_round() -> None:
     # Agent 0 answers well; agent 1 needs one re-ask: round 1 has both prompts, round 2 only agent 1's.
     model = ScriptedModel([_reply("move_forward", "a"), "nonsense", _reply("stop", "b")])
-    agents = [_agent(model), _agent(model)]
-    decisions = decide_batch(model, agents, [_obs(0), _obs(1)])
-    assert [d.action for d in decisions] == [Action.MOVE_FORWARD, Action.STOP]
+    agents = [_agent(model).agent, _agent(model).agent]
+    decisions = drive(model, [agents[0].plan_step(_obs(0)), agents[1].plan_step(_obs(1))])
+    assert [d.action for d in decisions] == [Action.MOVE_FORWARD, Action.STOP]  # type: ignore[union-attr]
     assert [len(c.batch) for c in model.calls] == [2, 1]
-    assert [d.retries for d in decisions] == [0, 1]
+    assert [[c.tag for c in d.calls] for d in decisions] == [["decide"], ["decide", "retry"]]  # type: ignore[union-attr]
 
 
-def test_prepare_and_consume_compose_to_act() -> None:
-    model = ScriptedModel([])
-    agent = _agent(model)
-    request = agent.prepare(_obs(0))
-    assert isinstance(request, ModelRequest) and [m.role for m in request.messages] == ["system", "user"]
-    again = agent.consume(Completion("???", 0.1))
-    assert isinstance(again, ModelRequest) and len(again.messages) == 4
-    decision = agent.consume(Completion(_reply("turn_left"), 0.1))
-    assert not isinstance(decision, ModelRequest) and decision.action is Action.TURN_LEFT
+def test_a_step_is_a_program_of_calls_and_replies() -> None:
+    agent = _agent(ScriptedModel([])).agent
+    program = agent.plan_step(_obs(0))
+    (first,) = next(program)
+    assert first.tag == "decide" and [m.role for m in first.messages] == ["system", "user"]
+    (again,) = program.send([Completion("???", 0.1)])
+    assert again.tag == "retry" and len(again.messages) == 4
+    with pytest.raises(StopIteration) as stop:
+        program.send([Completion(_reply("turn_left"), 0.1)])
+    decision = stop.value.value
+    assert decision.action is Action.TURN_LEFT
+    assert [c.reply for c in decision.calls] == ["???", _reply("turn_left")]
+    assert decision.calls[0].parse_error and decision.calls[1].parse_error is None
+
+
+def test_a_trace_names_the_episode_frames_the_prompt_showed() -> None:
+    model = ScriptedModel([_reply("move_forward")] * 3)
+    agent = _agent(model, frames=2)
+    steps = [agent.act(_obs(i)) for i in range(3)]
+    assert "<video frames 0>" in steps[0].calls[0].prompt
+    assert "<video frames 1,2>" in steps[2].calls[0].prompt
+    images = _agent(ScriptedModel([_reply("stop")] * 2), visual_input="images", frames=2)
+    images.act(_obs(0))
+    assert "<image frame 0>\n<image frame 1>" in images.act(_obs(1)).calls[0].prompt
 
 
 def test_act_before_reset_is_an_error() -> None:
-    agent = VLMAgent(ScriptedModel([]), AgentConfig(), visual_input="video")
+    agent = VLMAgent(AgentConfig(), visual_input="video")
     with pytest.raises(RuntimeError, match="reset"):
-        agent.act(_obs(0))
+        drive_one(ScriptedModel([]), agent.plan_step(_obs(0)))
 
 
 @pytest.mark.parametrize(
@@ -232,11 +272,12 @@ def test_act_before_reset_is_an_error() -> None:
 )
 def test_bad_settings_fail_at_construction(overrides: dict, visual_input: str, message: str) -> None:
     with pytest.raises(ConfigError, match=message):
-        VLMAgent(ScriptedModel([]), AgentConfig(**overrides), visual_input=visual_input)
+        VLMAgent(AgentConfig(**overrides), visual_input=visual_input)
 
 
-def test_make_agent_builds_the_vlm_agent_and_needs_a_model() -> None:
-    agent = make_agent(AgentConfig(kind="vlm"), model=ScriptedModel([]), simulator=None, visual_input="images")
+def test_the_agents_table_builds_the_vlm_agent_and_it_needs_a_model() -> None:
+    config = Config(agent=AgentConfig(kind="vlm"))
+    agent = agent_class(config).from_config(config, model=ScriptedModel([]), simulator=None, visual_input="images")
     assert isinstance(agent, VLMAgent) and agent.visual_input == "images"
     with pytest.raises(ConfigError, match="needs a vision-language model"):
-        make_agent(AgentConfig(kind="vlm"), model=None, simulator=None, visual_input="video")
+        agent_class(config).from_config(config, model=None, simulator=None, visual_input="video")

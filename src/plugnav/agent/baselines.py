@@ -10,7 +10,22 @@ from __future__ import annotations
 import math
 import random
 
-from plugnav.core import MOVING_ACTIONS, Action, AgentSpec, Decision, Episode, Observation, Point, Simulator, wrap_angle
+from plugnav.config import Config
+from plugnav.core import (
+    MOVING_ACTIONS,
+    Action,
+    AgentSpec,
+    Decision,
+    Episode,
+    Observation,
+    Point,
+    Simulator,
+    StepProgram,
+    VisionLanguageModel,
+    decided,
+    wrap_angle,
+)
+from plugnav.errors import ConfigError
 
 WALK_TOLERANCE = 0.75
 """While walking, the oracle turns once its bearing error exceeds this many turn angles."""
@@ -19,27 +34,49 @@ STALL_PROGRESS = 0.2
 """A forward step that brings the oracle less than this fraction of a step closer to the goal (geodesic) stalled."""
 
 
-class ZeroAgent:
-    """Stops at once."""
+class _Baseline:
+    """A model-free agent: each step is one decision made at once (a step program that yields nothing)."""
+
+    requires: frozenset[str] = frozenset()
+
+    @classmethod
+    def from_config(
+        cls,
+        config: Config,
+        *,
+        model: VisionLanguageModel | None = None,
+        simulator: Simulator | None = None,
+        visual_input: str = "",
+    ) -> _Baseline:
+        del config, model, simulator, visual_input
+        return cls()
 
     def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
         del episode, spec, max_steps  # nothing to remember
+
+    def plan_step(self, observation: Observation) -> StepProgram:
+        return decided(self.act(observation))
+
+    def act(self, observation: Observation) -> Decision:
+        """This step's decision."""
+        raise NotImplementedError
+
+
+class ZeroAgent(_Baseline):
+    """Stops at once."""
 
     def act(self, observation: Observation) -> Decision:
         return Decision(Action.STOP)
 
 
-class ForwardAgent:
+class ForwardAgent(_Baseline):
     """Always walks forward (the runner ends the episode at the step limit)."""
-
-    def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
-        del episode, spec, max_steps
 
     def act(self, observation: Observation) -> Decision:
         return Decision(Action.MOVE_FORWARD)
 
 
-class RandomAgent:
+class RandomAgent(_Baseline):
     """Stops with probability ``stop_prob`` at each step, else moves uniformly at random.
 
     The generator is reseeded from ``(seed, episode_id)`` at every reset, so an episode's actions
@@ -53,6 +90,17 @@ class RandomAgent:
         self.stop_prob = stop_prob
         self._rng = random.Random(seed)
 
+    @classmethod
+    def from_config(
+        cls,
+        config: Config,
+        *,
+        model: VisionLanguageModel | None = None,
+        simulator: Simulator | None = None,
+        visual_input: str = "",
+    ) -> RandomAgent:
+        return cls(seed=config.agent.random_seed, stop_prob=config.agent.random_stop_prob)
+
     def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
         # A str seed is hashed with SHA-512 by `random`, so this is stable across processes and runs.
         self._rng = random.Random(f"{self.seed}:{episode.episode_id}")
@@ -63,7 +111,7 @@ class RandomAgent:
         return Decision(self._rng.choice(MOVING_ACTIONS))
 
 
-class OracleAgent:
+class OracleAgent(_Baseline):
     """Follows the simulator's shortest path with the four actions; stops within ``stop_m`` of the goal.
 
     Re-plans from the current position at every step (so drift and slides are corrected) and aims at
@@ -94,6 +142,19 @@ class OracleAgent:
         self._last_heading = 0.0  # heading at the previous observation (rad)
         self._stall_at: Point | None = None  # where the first stalled forward step of the current stall began
         self._failed: list[float] = []  # headings (rad) whose forward step stalled near ``_stall_at``
+
+    @classmethod
+    def from_config(
+        cls,
+        config: Config,
+        *,
+        model: VisionLanguageModel | None = None,
+        simulator: Simulator | None = None,
+        visual_input: str = "",
+    ) -> OracleAgent:
+        if simulator is None:
+            raise ConfigError("agent.kind = oracle needs the simulator (it follows the simulator's shortest path)")
+        return cls(simulator, stop_m=config.agent.oracle_stop_m)
 
     def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
         self._goal = episode.goal_position

@@ -1,4 +1,4 @@
-"""Model text -> ``Decision``. Lenient about form, strict about meaning, and never raises.
+"""Model text -> ``ParsedReply``. Lenient about form, strict about meaning, and never raises.
 
 What is accepted, in the order it is tried:
 
@@ -14,7 +14,7 @@ What is accepted, in the order it is tried:
 
 Action values are matched after lower-casing and dropping everything but letters, so
 ``"Move Forward"``, ``"move-forward"``, ``"TURN_RIGHT"`` and ``"forward"`` all work.
-Anything else becomes ``Decision(action=fallback, parse_error=<why>)``.
+Anything else becomes ``ParsedReply(action=fallback, parse_error=<why>)``.
 """
 
 from __future__ import annotations
@@ -23,9 +23,20 @@ import ast
 import json
 import re
 import warnings
+from dataclasses import dataclass
 from typing import Any
 
-from plugnav.core import Action, Decision
+from plugnav.core import Action
+
+
+@dataclass(frozen=True)
+class ParsedReply:
+    """What a reply says: the action (``fallback`` when nothing usable was found) and the reflection."""
+
+    action: Action
+    reflection: str = ""
+    parse_error: str | None = None  # why the fallback was used; None when the reply named an action
+
 
 DEFAULT_REFLECTION_MAX_CHARS = 300
 """Default schema cap on the reflection; ``AgentConfig.reflection_max_chars`` sets it per run."""
@@ -103,7 +114,7 @@ def normalize_action(value: object) -> Action | None:
     return _ACTION_SPELLINGS.get(re.sub(r"[^a-z]", "", value.lower()))
 
 
-def parse_reply(text: str, *, fallback: Action) -> Decision:
+def parse_reply(text: str, *, fallback: Action) -> ParsedReply:
     """Read the model's reply; never raises on any string.
 
     Args:
@@ -111,18 +122,18 @@ def parse_reply(text: str, *, fallback: Action) -> Decision:
         fallback: the action taken when nothing usable is found.
 
     Returns:
-        A ``Decision`` with ``raw_text`` set; ``parse_error`` says why when ``fallback`` was used.
+        A ``ParsedReply``; its ``parse_error`` says why when ``fallback`` was used.
     """
     try:
         return _parse(text, fallback)
     except Exception as exc:  # a parser bug must not end an episode; say what happened instead
-        return Decision(action=fallback, raw_text=text, parse_error=f"parser failed: {type(exc).__name__}: {exc}")
+        return ParsedReply(action=fallback, parse_error=f"parser failed: {type(exc).__name__}: {exc}")
 
 
-def _parse(text: str, fallback: Action) -> Decision:
+def _parse(text: str, fallback: Action) -> ParsedReply:
     body = _FENCE.sub(" ", text[:MAX_PARSE_CHARS])
     if not body.strip():
-        return Decision(action=fallback, raw_text=text, parse_error="the reply is empty")
+        return ParsedReply(action=fallback, parse_error="the reply is empty")
 
     bad_values: list[str] = []
     for obj in reversed(_objects(body)):
@@ -132,25 +143,24 @@ def _parse(text: str, fallback: Action) -> Decision:
         raw_action, reflection = found
         action = normalize_action(raw_action)
         if action is not None:
-            return Decision(action=action, reflection=_as_text(reflection), raw_text=text)
+            return ParsedReply(action=action, reflection=_as_text(reflection))
         bad_values.append(repr(raw_action))
     if bad_values:
-        return Decision(
+        return ParsedReply(
             action=fallback,
-            raw_text=text,
             parse_error=f"action {bad_values[0]} is not one of {_ACTION_NAMES}",
         )
 
     recovered = _recover(body)
     if recovered is not None:
         action, reflection = recovered
-        return Decision(action=action, reflection=reflection, raw_text=text)
+        return ParsedReply(action=action, reflection=reflection)
 
     action = _bare_action(body)
     if action is not None:
-        return Decision(action=action, raw_text=text)
+        return ParsedReply(action=action)
 
-    return Decision(action=fallback, raw_text=text, parse_error=_explain(body))
+    return ParsedReply(action=fallback, parse_error=_explain(body))
 
 
 def _objects(text: str) -> list[dict[str, Any]]:

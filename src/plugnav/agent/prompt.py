@@ -248,18 +248,27 @@ class PromptBuilder:
         self.visual_input = visual_input
         self.templates = load_templates(config)
 
-    def build(self, state: PromptState, frames: Sequence[np.ndarray]) -> list[Message]:
-        """The system and user messages for one step; ``frames`` are ``(H, W, 3)`` uint8, oldest first."""
+    def build(self, state: PromptState, frames: Sequence[np.ndarray], frame_ids: Sequence[int] = ()) -> list[Message]:
+        """The system and user messages for one step.
+
+        Args:
+            state: the step's text context.
+            frames: ``(H, W, 3)`` uint8, oldest first.
+            frame_ids: the frames' indices in the episode (0 = the start), kept in the parts for the record.
+        """
         if not frames:
             raise ValueError("a prompt needs at least the current frame")
+        if frame_ids and len(frame_ids) != len(frames):
+            raise ValueError(f"{len(frames)} frames but {len(frame_ids)} frame ids")
+        ids = tuple(frame_ids)
         context = _context(self.config, self.spec, self.visual_input, state, len(frames))
         system = Message("system", (_render(self.templates.system, context).strip(),))
         before, marker, after = _render(self.templates.user, context).partition(FRAMES_MARKER)
         parts: list[str | ImagePart | VideoPart] = [before.strip()] if before.strip() else []
         if self.visual_input == "video":
-            parts.append(VideoPart(tuple(frames)))
+            parts.append(VideoPart(tuple(frames), ids))
         else:
-            parts.extend(ImagePart(frame) for frame in frames)
+            parts.extend(ImagePart(frame, ids[k] if ids else None) for k, frame in enumerate(frames))
         if marker and after.strip():
             parts.append(after.strip())
         return [system, Message("user", tuple(parts))]
@@ -269,23 +278,3 @@ class PromptBuilder:
         context = {**_context(self.config, self.spec, self.visual_input, state, 0), "error": error}
         text = _render(self.templates.retry, context).strip()
         return [*messages, Message("assistant", (reply,)), Message("user", (text,))]
-
-
-def describe_messages(messages: Sequence[Message]) -> str:
-    """A conversation as plain text, frames as placeholders (``<video:2 frames>``, ``<image 256x256>``).
-
-    For golden files, logs and ``plugnav vlm check``.
-    """
-    blocks: list[str] = []
-    for message in messages:
-        lines = [f"=== {message.role} ==="]
-        for part in message.content:
-            if isinstance(part, str):
-                lines.append(part)
-            elif isinstance(part, VideoPart):
-                lines.append(f"<video:{len(part.frames)} frames>")
-            else:
-                height, width = part.image.shape[:2]
-                lines.append(f"<image {width}x{height}>")
-        blocks.append("\n".join(lines))
-    return "\n\n".join(blocks) + "\n"

@@ -10,30 +10,30 @@ from __future__ import annotations
 import contextlib
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from plugnav.config import Config, apply_overrides, build_config
-from plugnav.core import Agent, Episode, Simulator, VisionLanguageModel
+from plugnav.core import Agent, Closeable, Episode, PrefersVisualInput, Simulator, VisionLanguageModel
 from plugnav.errors import ConfigError, PlugnavError
-from plugnav.eval.batching import BatchedDecider, Decider, SequentialDecider
 from plugnav.eval.frames import FrameWriter, frames_enabled
 from plugnav.eval.progress import Progress
-from plugnav.eval.records import (
+from plugnav.eval.records import EpisodeRecord
+from plugnav.eval.run_folder import (
     CONFIG_FILE,
-    EpisodeRecord,
     RecordWriter,
     clear_frames,
     drop_error_records,
     load_run_config,
     prepare_run_folder,
     read_records,
-    write_summary,
 )
-from plugnav.eval.runner import Slot, run_lockstep
+from plugnav.eval.runner import Slot, model_driver, run_lockstep
 from plugnav.eval.shards import select_shard
 from plugnav.eval.sources import load_episode_source
+from plugnav.eval.summary import write_summary
+from plugnav.tables import AGENTS, STRATEGIES, resolve
 
 
 @dataclass(frozen=True)
@@ -56,17 +56,39 @@ def _make_model(config: Config) -> VisionLanguageModel | None:
         return None
     from plugnav.vlm import make_vlm
 
-    return make_vlm(config.vlm)
+    return make_vlm(config)
+
+
+def agent_class(config: Config) -> Any:
+    """The class that acts: a strategy's for ``agent.kind = vlm``, else the baseline's (imported, not built)."""
+    if config.agent.kind == "vlm":
+        return resolve(STRATEGIES, config.agent.strategy, key="agent.strategy")
+    return resolve(AGENTS, config.agent.kind, key="agent.kind")
 
 
 def _make_agent(config: Config, simulator: Simulator, model: VisionLanguageModel | None) -> Agent:
-    from plugnav.agent import make_agent
     from plugnav.agent.prompt import resolve_visual_input
 
     # "auto" follows the backend: video for transformers (two frames cost one image), images for servers.
-    preferred = getattr(model, "prefers_visual_input", "video" if config.vlm.backend == "hf" else "images")
+    fallback = "video" if config.vlm.backend == "hf" else "images"
+    preferred = model.prefers_visual_input if isinstance(model, PrefersVisualInput) else fallback
     visual_input = resolve_visual_input(config.agent.visual_input, preferred)
-    return make_agent(config.agent, model=model, simulator=simulator, visual_input=visual_input)
+    return agent_class(config).from_config(config, model=model, simulator=simulator, visual_input=visual_input)
+
+
+def with_agent_requirements(config: Config) -> Config:
+    """``config`` with the simulator settings the agent's ``requires`` implies (depth rendering).
+
+    Raises:
+        ConfigError: the simulator backend cannot provide what the agent requires.
+    """
+    from plugnav.sim.factory import check_provides
+
+    requires = frozenset(agent_class(config).requires)
+    check_provides(config.sim, requires)
+    if "depth" in requires and not config.sim.depth:
+        return replace(config, sim=replace(config.sim, depth=True))
+    return config
 
 
 DEFAULT_COMPONENTS = Components(simulator=_make_simulator, model=_make_model, agent=_make_agent)
@@ -95,6 +117,7 @@ class OpenedRun:
     """A run folder ready to (re)start: what is done, what is left."""
 
     run_dir: Path
+    config: Config  # the configuration the run goes on with (with the agent's requirements applied)
     episodes: list[Episode]  # the whole episode list of the run, in order
     finished: list[EpisodeRecord]  # records already in episodes.jsonl (a cut-short last line dropped)
     todo: list[tuple[int, Episode]]  # (position in the list, episode) still to run
@@ -116,6 +139,7 @@ def open_run(
     from plugnav.sim.factory import check_backend_ready
 
     run_dir = Path(out_dir)
+    config = with_agent_requirements(config)
     episode_list = list(episodes) if episodes is not None else load_run_episodes(config)
     check_backend_ready(config.sim, episode_list)
     prepare_run_folder(run_dir, config, command, label=label)
@@ -126,7 +150,7 @@ def open_run(
     todo = [(i, e) for i, e in enumerate(episode_list) if e.episode_id not in done_ids]
     for _, episode in todo:  # frames of an attempt cut short by a crash
         clear_frames(run_dir, episode.episode_id)
-    return OpenedRun(run_dir, episode_list, finished, todo)
+    return OpenedRun(run_dir, config, episode_list, finished, todo)
 
 
 def evaluate(
@@ -155,6 +179,7 @@ def evaluate(
         KeyboardInterrupt: after the line being written is on disk and the summary is updated.
     """
     opened = open_run(config, out_dir, command=command, label=label, episodes=episodes)
+    config = opened.config
     run_dir, episode_list, finished, todo = opened.run_dir, opened.episodes, opened.finished, opened.todo
     ran = 0
     if todo:
@@ -199,13 +224,12 @@ def _run(
         for _ in range(max(1, min(config.run.batch, len(todo)))):
             simulator = pool.simulator() if pool is not None else components.simulator(config)
             slots.append(Slot(simulator, components.agent(config, simulator, model)))
-        decider: Decider = BatchedDecider(model) if model is not None else SequentialDecider()
         with RecordWriter(run_dir) as writer:
             for record in run_lockstep(
                 slots,
                 todo,
                 config.run,
-                decider=decider,
+                decide=model_driver(model),
                 frame_sink=frames,
                 on_step=progress.step,
                 parallel=pool is not None and len(slots) > 1,
@@ -220,10 +244,9 @@ def _run(
                 slot.simulator.close()
         if pool is not None:
             pool.close()
-        close_model = getattr(model, "close", None)
-        if callable(close_model):
+        if isinstance(model, Closeable):
             with contextlib.suppress(Exception):
-                close_model()
+                model.close()
         if frames is not None:
             frames.close()
     return ran

@@ -13,7 +13,7 @@ from typing import Protocol
 
 import numpy as np
 
-from plugnav.eval.records import frames_dir
+from plugnav.eval.run_folder import frames_dir
 
 JPEG_QUALITY = 85  # report frames: small files, artefacts invisible at 256x256
 QUEUE_FRAMES = 512  # frames waiting to be written before `put` blocks (~100 MB at 256x256)

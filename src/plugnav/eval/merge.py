@@ -21,17 +21,17 @@ from typing import Any
 from plugnav.config import Config, diff_configs, flatten, from_dict
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.evaluation import load_run_episodes
-from plugnav.eval.records import (
+from plugnav.eval.records import EpisodeRecord
+from plugnav.eval.run_folder import (
     CONFIG_FILE,
     EPISODES_FILE,
     EXECUTION_KEYS,
-    EpisodeRecord,
     frames_dir,
     prepare_run_folder,
     read_config_document,
     read_records,
-    write_summary,
 )
+from plugnav.eval.summary import write_summary
 
 # What merge ignores when it compares the shards' configurations: the shard itself and how it was executed.
 MERGE_IGNORED_KEYS = ("run.shard", *EXECUTION_KEYS)

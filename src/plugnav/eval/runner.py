@@ -1,9 +1,9 @@
 """Running episodes: one episode-running state machine shared by every executor.
 
 :class:`EpisodeRun` is one episode in progress (reset, then one :meth:`EpisodeRun.apply` per decision);
-:func:`run_episode` drives one to the end; :func:`run_lockstep` keeps K slots busy, asking a
-:class:`~plugnav.eval.batching.Decider` for the K decisions of a step at once (one batched model call),
-and refills a slot with the next episode as soon as its episode ends. A remote executor (Ray) runs
+:func:`run_episode` drives one to the end; :func:`run_lockstep` keeps K slots busy, running the K step
+programs of a step through :func:`plugnav.eval.driver.drive` (their model calls batched), and refills a
+slot with the next episode as soon as its episode ends. A remote executor (Ray) runs
 :func:`run_episode` inside its workers, so every executor ends episodes for the same reasons and
 writes the same records.
 
@@ -22,8 +22,19 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 from plugnav.config import RunConfig
-from plugnav.core import Action, Agent, Decision, Episode, Observation, Point, ReportsBackendMetrics, Simulator
-from plugnav.eval.batching import Decider, SequentialDecider
+from plugnav.core import (
+    Action,
+    Agent,
+    Decision,
+    Episode,
+    Observation,
+    Point,
+    ReportsBackendMetrics,
+    Simulator,
+    StepProgram,
+    VisionLanguageModel,
+)
+from plugnav.eval.driver import TRANSIENT_ERRORS, Outcome, drive
 from plugnav.eval.frames import FrameSink
 from plugnav.eval.records import (
     END_ERROR,
@@ -34,6 +45,10 @@ from plugnav.eval.records import (
     StepDecision,
     compute_metrics,
 )
+
+SIMULATOR_ERRORS: tuple[type[BaseException], ...] = (*TRANSIENT_ERRORS, RuntimeError, ValueError)
+"""Simulator failures that end one episode as an error and let the run go on: the above, and what a
+backend raises for a scene or a pose it cannot handle (habitat-sim's C++ errors arrive as ``RuntimeError``)."""
 
 
 @dataclass
@@ -83,7 +98,7 @@ class EpisodeRun:
         try:
             observation = slot.simulator.reset(episode)
             slot.agent.reset(episode, slot.simulator.spec, self.max_steps)
-        except Exception as exc:
+        except SIMULATOR_ERRORS as exc:
             self.fail(exc, where="reset")
             return
         if self._observe(observation, step=0):
@@ -106,7 +121,7 @@ class EpisodeRun:
         if action is not Action.STOP:
             try:
                 observation = self.slot.simulator.step(action)
-            except Exception as exc:
+            except SIMULATOR_ERRORS as exc:
                 self.decisions.append(_step_decision(decision, action, collided=False))
                 self.fail(exc, where="simulator step")
                 return
@@ -164,7 +179,7 @@ class EpisodeRun:
         self.headings.append(float(observation.heading_rad))
         try:
             distance = float(self.slot.simulator.geodesic_distance(observation.position, self.episode.goal_position))
-        except Exception as exc:
+        except SIMULATOR_ERRORS as exc:
             self.distances.append(None)
             self.fail(exc, where="geodesic distance")
             return False
@@ -183,7 +198,7 @@ class EpisodeRun:
             try:
                 stopped = reason in (END_STOPPED, END_REACHED_GOAL)
                 self.backend_metrics = dict(simulator.backend_metrics(stopped=stopped))
-            except Exception as exc:  # the backend's own scoring must never cost the episode's record
+            except SIMULATOR_ERRORS as exc:  # the backend's own scoring must never cost the episode's record
                 self.backend_metrics = {"error": f"{type(exc).__name__}: {exc}"}
 
 
@@ -191,18 +206,24 @@ def _step_decision(decision: Decision, action: Action, *, collided: bool) -> Ste
     return StepDecision(
         action=action.value,
         reflection=decision.reflection,
-        raw_text=decision.raw_text,
-        parse_error=decision.parse_error,
-        retries=decision.retries,
-        prompt_tokens=decision.prompt_tokens,
-        completion_tokens=decision.completion_tokens,
-        latency_s=decision.latency_s,
         collided=collided,
+        calls=tuple(decision.calls),
+        extras=dict(decision.extras),
     )
 
 
 def _with_metrics(record: EpisodeRecord) -> EpisodeRecord:
     return replace(record, metrics=compute_metrics(record))
+
+
+Decide = Callable[[Sequence[StepProgram]], list[Outcome]]
+"""Runs the step programs of one lockstep step to their outcomes: :func:`plugnav.eval.driver.drive` with the
+run's model, or a wrapper of it (the benchmark times it)."""
+
+
+def model_driver(model: VisionLanguageModel | None) -> Decide:
+    """The driver of a run whose agents call ``model`` (``None``: no agent calls a model)."""
+    return lambda programs: drive(model, programs)
 
 
 def run_episode(
@@ -211,18 +232,35 @@ def run_episode(
     episode: Episode,
     run_cfg: RunConfig,
     *,
+    model: VisionLanguageModel | None = None,
     index: int = 0,
     frame_sink: FrameSink | None = None,
 ) -> EpisodeRecord:
     """Run one episode to its end and return its record; never raises for simulator or model errors."""
     run = EpisodeRun(Slot(simulator, agent), episode, run_cfg, index=index, frame_sink=frame_sink)
-    decider = SequentialDecider()
+    decide = model_driver(model)
     while not run.done:
-        _carry_out(run, decider.decide([run.slot.agent], [run.observation])[0])  # type: ignore[list-item]
+        _carry_out(run, _decide(decide, [run])[0])
     return run.record()
 
 
-def _carry_out(run: EpisodeRun, outcome: Decision | Exception) -> None:
+def _decide(decide: Decide, runs: Sequence[EpisodeRun]) -> list[Outcome]:
+    """One outcome per running episode: its agent's decision, or why it could not decide."""
+    programs: list[StepProgram] = []
+    for run in runs:
+        try:
+            programs.append(run.slot.agent.plan_step(run.observation))  # type: ignore[arg-type]
+        except TRANSIENT_ERRORS as exc:
+            programs.append(_failed(exc))
+    return decide(programs)
+
+
+def _failed(exc: BaseException) -> StepProgram:
+    raise exc
+    yield []  # unreachable; makes this function a generator
+
+
+def _carry_out(run: EpisodeRun, outcome: Outcome) -> None:
     if isinstance(outcome, Decision):
         run.apply(outcome)
     else:
@@ -234,33 +272,33 @@ def run_lockstep(
     episodes: Iterable[tuple[int, Episode]],
     run_cfg: RunConfig,
     *,
-    decider: Decider | None = None,
+    decide: Decide | None = None,
     frame_sink: FrameSink | None = None,
     on_step: Callable[[int], None] | None = None,
     parallel: bool = False,
 ) -> Iterator[EpisodeRecord]:
     """Run ``(index, episode)`` pairs on ``len(slots)`` slots in lockstep, yielding records as episodes end.
 
-    At every step the decider gets the episodes still running (one batched model call for a VLM
-    agent); a slot whose episode ends takes the next episode before the next step. With one slot
-    this is exactly :func:`run_episode` applied to each episode in turn. ``parallel`` steps the
-    slots' simulators from one thread each: only for simulators in their own processes
-    (``sim.workers``), since an in-process renderer's GL context belongs to one thread.
+    At every step the step programs of the episodes still running go through ``decide`` together (default:
+    the driver without a model), so their model calls share batches; a slot whose episode ends takes the
+    next episode before the next step. With one slot this is exactly :func:`run_episode` applied to each
+    episode in turn. ``parallel`` steps the slots' simulators from one thread each: only for simulators in
+    their own processes (``sim.workers``), since an in-process renderer's GL context belongs to one thread.
     """
     with ThreadPoolExecutor(max_workers=len(slots) if parallel else 1, thread_name_prefix="plugnav-step") as pool:
-        yield from _lockstep(slots, episodes, run_cfg, decider, frame_sink, on_step, pool if parallel else None)
+        yield from _lockstep(slots, episodes, run_cfg, decide, frame_sink, on_step, pool if parallel else None)
 
 
 def _lockstep(
     slots: Sequence[Slot],
     episodes: Iterable[tuple[int, Episode]],
     run_cfg: RunConfig,
-    decider: Decider | None,
+    decide: Decide | None,
     frame_sink: FrameSink | None,
     on_step: Callable[[int], None] | None,
     pool: ThreadPoolExecutor | None,
 ) -> Iterator[EpisodeRecord]:
-    decider = decider if decider is not None else SequentialDecider()
+    decide = decide if decide is not None else model_driver(None)
     pending = iter(episodes)
     running: list[EpisodeRun | None] = [None] * len(slots)
 
@@ -279,7 +317,7 @@ def _lockstep(
         yield from finished
     while any(run is not None for run in running):
         active = [run for run in running if run is not None]
-        outcomes = decider.decide([r.slot.agent for r in active], [r.observation for r in active])  # type: ignore[misc]
+        outcomes = _decide(decide, active)
         if pool is None:
             for run, outcome in zip(active, outcomes, strict=True):
                 _carry_out(run, outcome)

@@ -15,8 +15,8 @@ from pathlib import Path
 
 from plugnav.config import apply_overrides, build_config
 from plugnav.eval.evaluation import evaluate
-from plugnav.eval.table import compare
 from plugnav.report.html import write_report
+from plugnav.report.table import compare
 
 DEMO_EPISODES = "embedded:val_unseen"
 TINY_DIR = "tiny-qwen"  # under the demo folder; built once

@@ -19,16 +19,11 @@ from PIL import Image
 from plugnav.config import flatten
 from plugnav.core import Episode, yaw_to_quaternion
 from plugnav.errors import PlugnavError
-from plugnav.eval.records import (
-    EpisodeRecord,
-    frames_dir,
-    read_config_document,
-    read_records,
-    safe_name,
-    write_summary,
-)
-from plugnav.eval.table import COLUMNS, run_row
+from plugnav.eval.records import EpisodeRecord
+from plugnav.eval.run_folder import frames_dir, read_config_document, read_records, safe_name
+from plugnav.eval.summary import write_summary
 from plugnav.report.plots import distance_chart, histogram_chart, path_plot
+from plugnav.report.table import COLUMNS, run_row
 
 REPORT_FILE = "report.html"
 ASSETS_DIR = "report_files"  # maps drawn for the report, inside the run folder
@@ -94,9 +89,9 @@ def _episode_view(run_dir: Path, record: EpisodeRecord, maps: Path) -> dict[str,
                 "frame": frame.relative_to(run_dir).as_posix() if frame.exists() else None,
                 "action": decision.action,
                 "reflection": decision.reflection,
-                "raw_text": decision.raw_text,
                 "parse_error": decision.parse_error,
                 "retries": decision.retries,
+                "calls": decision.calls,
                 "collided": decision.collided,
                 "distance": distance,
             }

@@ -1,12 +1,14 @@
-"""``make_simulator``: the one place that picks a concrete ``Simulator`` for a ``SimConfig``."""
+"""``make_simulator`` builds the simulator ``sim.backend`` names in :data:`plugnav.tables.SIMULATORS`."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 from plugnav.config import SimConfig
 from plugnav.core import AgentSpec, Episode, Simulator
 from plugnav.errors import ConfigError
+from plugnav.tables import SIMULATORS, resolve
 
 
 def make_simulator(sim_cfg: SimConfig, spec: AgentSpec) -> Simulator:
@@ -14,15 +16,23 @@ def make_simulator(sim_cfg: SimConfig, spec: AgentSpec) -> Simulator:
 
     (``sim.workers`` > 0 puts a run's simulators in worker processes: ``plugnav.sim.process.SimulatorPool``.)
     """
-    if sim_cfg.backend == "house":
-        from plugnav.sim.house.simulator import HouseSimulator
+    return simulator_class(sim_cfg).from_config(sim_cfg, spec)
 
-        return HouseSimulator(spec, depth=sim_cfg.depth)
-    if sim_cfg.backend in ("habitat", "habitat-lab"):
-        from plugnav.sim import habitat
 
-        return habitat.make_habitat_simulator(sim_cfg, spec)
-    raise ConfigError(f"sim.backend: expected 'house', 'habitat' or 'habitat-lab', got {sim_cfg.backend!r}")
+def simulator_class(sim_cfg: SimConfig) -> Any:
+    """The class ``sim.backend`` names (imported, not built)."""
+    return resolve(SIMULATORS, sim_cfg.backend, key="sim.backend")
+
+
+def check_provides(sim_cfg: SimConfig, requires: frozenset[str]) -> None:
+    """Raise ``ConfigError`` unless the backend's observations can carry everything in ``requires``."""
+    provides = simulator_class(sim_cfg).provides
+    missing = sorted(requires - provides)
+    if missing:
+        raise ConfigError(
+            f"sim.backend = {sim_cfg.backend} cannot provide {', '.join(missing)}, which the agent needs "
+            f"(it provides {', '.join(sorted(provides))})"
+        )
 
 
 def check_backend_ready(sim_cfg: SimConfig, episodes: Sequence[Episode]) -> None:

@@ -69,6 +69,12 @@ class HabitatSimulator:
         MissingDependency: habitat-sim is not installed (the message gives the conda command).
     """
 
+    provides = frozenset({"rgb", "depth"})
+
+    @classmethod
+    def from_config(cls, sim_cfg: SimConfig, spec: AgentSpec) -> HabitatSimulator:
+        return cls(spec, sim_cfg)
+
     def __init__(self, spec: AgentSpec, sim_cfg: SimConfig) -> None:
         self.spec = spec
         self._cfg = sim_cfg
@@ -212,6 +218,12 @@ class HabitatLabSimulator:
         MissingDependency: habitat-sim or habitat-lab is not installed.
         ConfigError: the spec cannot be expressed in habitat-lab's config (fractional degrees).
     """
+
+    provides = frozenset({"rgb", "depth"})
+
+    @classmethod
+    def from_config(cls, sim_cfg: SimConfig, spec: AgentSpec) -> HabitatLabSimulator:
+        return cls(spec, sim_cfg)
 
     def __init__(self, spec: AgentSpec, sim_cfg: SimConfig) -> None:
         self.spec = spec

@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 
 from plugnav._optional import require
-from plugnav.config import VLMConfig
-from plugnav.core import Completion, ImagePart, Message, VideoPart
+from plugnav.config import Config, VLMConfig
+from plugnav.core import Completion, GenerationSettings, ImagePart, Message, VideoPart
 from plugnav.errors import ConfigError
 from plugnav.vlm.triton_guard import block_triton_if_mesa_llvm_loaded
 
@@ -48,6 +48,10 @@ class HFVisionLanguageModel:
 
     prefers_visual_input = "video"  # two frames merge into one temporal patch: about one image's tokens
 
+    @classmethod
+    def from_config(cls, config: Config) -> HFVisionLanguageModel:
+        return cls(config.vlm)
+
     def __init__(self, config: VLMConfig) -> None:
         block_triton_if_mesa_llvm_loaded()  # before transformers imports torch._dynamo (and with it triton)
         self._torch = require("torch", feature=FEATURE)
@@ -71,32 +75,27 @@ class HFVisionLanguageModel:
         self._grammar_compiler: Any = None
         self._grammars: dict[str, Any] = {}  # compiled grammar per schema (canonical JSON text)
 
-    def generate(
-        self,
-        batch: Sequence[Sequence[Message]],
-        *,
-        max_new_tokens: int,
-        temperature: float,
-        json_schema: dict | None = None,
-    ) -> list[Completion]:
+    def generate(self, batch: Sequence[Sequence[Message]], settings: GenerationSettings) -> list[Completion]:
         """Generate one completion per conversation in a single padded forward pass per token."""
         if not batch:
             return []
         start = time.perf_counter()
         inputs = self._encode(batch)
         logits_processors = self._transformers.LogitsProcessorList()
-        if json_schema is not None:
+        if settings.json_schema is not None:
             xgrammar_hf = require("xgrammar.contrib.hf", feature="structured output in the transformers backend")
             # A matcher keeps per-row state, so each generate call needs a fresh processor.
-            logits_processors.append(xgrammar_hf.LogitsProcessor(self._compiled_grammar(json_schema)))
+            logits_processors.append(xgrammar_hf.LogitsProcessor(self._compiled_grammar(dict(settings.json_schema))))
+        if settings.seed is not None and settings.temperature > 0.0:
+            self._torch.manual_seed(settings.seed)
         with self._torch.inference_mode():
             output = self.model.generate(
                 **inputs,
-                max_new_tokens=max_new_tokens,
+                max_new_tokens=settings.max_new_tokens,
                 logits_processor=logits_processors,
                 pad_token_id=self._pad_id,
                 eos_token_id=list(self._eos_ids),
-                **self._sampling_kwargs(temperature),
+                **self._sampling_kwargs(settings.temperature),
             )
         new_tokens = output[:, inputs["input_ids"].shape[1] :].cpu().numpy()
         prompt_tokens = inputs["attention_mask"].sum(dim=1).tolist()

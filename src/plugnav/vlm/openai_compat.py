@@ -29,8 +29,8 @@ import numpy as np
 from PIL import Image
 
 from plugnav._optional import require
-from plugnav.config import VLMConfig
-from plugnav.core import Completion, ImagePart, Message, VideoPart
+from plugnav.config import Config, VLMConfig
+from plugnav.core import Completion, GenerationSettings, ImagePart, Message, VideoPart
 from plugnav.errors import ConfigError, PlugnavError
 
 FEATURE = "the OpenAI-compatible VLM backend (vlm.backend = openai)"
@@ -60,6 +60,10 @@ class OpenAIVisionLanguageModel:
 
     prefers_visual_input = "images"  # every OpenAI-compatible server takes image_url; video_url is vLLM's
 
+    @classmethod
+    def from_config(cls, config: Config) -> OpenAIVisionLanguageModel:
+        return cls(config.vlm)
+
     def __init__(self, config: VLMConfig) -> None:
         openai = require("openai", feature=FEATURE)
         self._openai = openai
@@ -85,20 +89,16 @@ class OpenAIVisionLanguageModel:
         self.structured_output_degraded = False
         self._frames = FrameEncoder(config.jpeg_quality)
 
-    def generate(
-        self,
-        batch: Sequence[Sequence[Message]],
-        *,
-        max_new_tokens: int,
-        temperature: float,
-        json_schema: dict | None = None,
-    ) -> list[Completion]:
+    def generate(self, batch: Sequence[Sequence[Message]], settings: GenerationSettings) -> list[Completion]:
         """One request per conversation, run concurrently; completions come back in batch order."""
         payloads = self.encode_batch(batch)
-        params: dict[str, Any] = {"max_tokens": max_new_tokens, "temperature": max(temperature, 0.0)}
-        if temperature > 0.0:
+        params: dict[str, Any] = {"max_tokens": settings.max_new_tokens, "temperature": settings.temperature}
+        if settings.temperature > 0.0:
             params["top_p"] = self.config.top_p
-        futures = [self._pool.submit(self._complete, messages, params, json_schema) for messages in payloads]
+            if settings.seed is not None:
+                params["seed"] = settings.seed
+        schema = dict(settings.json_schema) if settings.json_schema is not None else None
+        futures = [self._pool.submit(self._complete, messages, params, schema) for messages in payloads]
         return [future.result() for future in futures]
 
     def encode_batch(self, batch: Sequence[Sequence[Message]]) -> list[list[dict[str, Any]]]:

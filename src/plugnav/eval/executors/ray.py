@@ -44,15 +44,10 @@ from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.evaluation import DEFAULT_COMPONENTS, Components, RunResult, open_run
 from plugnav.eval.frames import FrameWriter, frames_enabled
 from plugnav.eval.progress import Progress
-from plugnav.eval.records import (
-    END_ERROR,
-    EpisodeRecord,
-    RecordWriter,
-    clear_frames,
-    compute_metrics,
-    write_summary,
-)
+from plugnav.eval.records import END_ERROR, EpisodeRecord, compute_metrics
+from plugnav.eval.run_folder import RecordWriter, clear_frames
 from plugnav.eval.runner import run_episode
+from plugnav.eval.summary import write_summary
 
 log = logging.getLogger(__name__)
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")  # Ray colours actor names in its error texts
@@ -100,7 +95,9 @@ class EpisodeWorker:
             frames = FrameWriter(self.run_dir)
         frames_error = None
         try:
-            record = run_episode(self.simulator, self.agent, episode, self.config.run, index=index, frame_sink=frames)
+            record = run_episode(
+                self.simulator, self.agent, episode, self.config.run, model=self.model, index=index, frame_sink=frames
+            )
         finally:
             if frames is not None:
                 try:
@@ -151,6 +148,7 @@ def evaluate_ray(
     _check_settings(config)
     ray = require("ray", feature=FEATURE)
     opened = open_run(config, out_dir, command=command, label=label, episodes=episodes)
+    config = opened.config
     run_dir, episode_list, finished = opened.run_dir, opened.episodes, opened.finished
     todo = [_Task(i, e) for i, e in opened.todo]
     ran = 0

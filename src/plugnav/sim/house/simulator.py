@@ -12,6 +12,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from plugnav.config import SimConfig
 from plugnav.core import Action, AgentSpec, Episode, Observation, Point, quaternion_to_yaw, wrap_angle
 from plugnav.errors import PlugnavError
 from plugnav.sim.house.motion import Heading, forward_delta, slide_move
@@ -35,6 +36,12 @@ class HouseSimulator:
             uses (oracles, tests) that need no pictures and no OpenGL.
         resolve_plan: ``scene_id`` -> ``HousePlan``; the default reads ``house/<seed>`` ids.
     """
+
+    provides = frozenset({"rgb", "depth"})
+
+    @classmethod
+    def from_config(cls, sim_cfg: SimConfig, spec: AgentSpec) -> HouseSimulator:
+        return cls(spec, depth=sim_cfg.depth)
 
     def __init__(
         self,

@@ -1,7 +1,7 @@
 """Timing the episode loop: per-step overhead around an instant model, and lockstep steps/s with a real one.
 
 Both run the real runner (:func:`plugnav.eval.runner.run_lockstep`), real ``VLMAgent`` s, real house
-simulators, the ``BatchedDecider``, a ``RecordWriter`` and a ``FrameWriter`` into a scratch run folder,
+simulators, the step driver, a ``RecordWriter`` and a ``FrameWriter`` into a scratch run folder,
 so what is measured is what ``plugnav eval`` does per step.
 """
 
@@ -16,22 +16,24 @@ from dataclasses import dataclass, field, replace
 from plugnav.config import AgentConfig, RunConfig
 from plugnav.core import (
     Action,
-    Agent,
     AgentSpec,
     Completion,
     Decision,
     Episode,
+    GenerationSettings,
     Message,
     Observation,
     Point,
+    PrefersVisualInput,
     Simulator,
+    StepProgram,
     VisionLanguageModel,
 )
 from plugnav.errors import PlugnavError
-from plugnav.eval.batching import BatchedDecider, Decider
+from plugnav.eval.driver import Outcome
 from plugnav.eval.frames import FrameWriter
-from plugnav.eval.records import RecordWriter
-from plugnav.eval.runner import Slot, run_lockstep
+from plugnav.eval.run_folder import RecordWriter
+from plugnav.eval.runner import Decide, Slot, model_driver, run_lockstep
 
 BENCH_SPLIT = "val_unseen"  # episodes come from the embedded houses of this split
 
@@ -97,28 +99,19 @@ class TimedModel:
 
     def __init__(self, inner: VisionLanguageModel) -> None:
         self.inner = inner
-        self.prefers_visual_input = getattr(inner, "prefers_visual_input", "video")
+        self.prefers_visual_input = inner.prefers_visual_input if isinstance(inner, PrefersVisualInput) else "video"
         self.seconds = 0.0
 
-    def generate(
-        self,
-        batch: Sequence[Sequence[Message]],
-        *,
-        max_new_tokens: int,
-        temperature: float,
-        json_schema: dict | None = None,
-    ) -> list[Completion]:
+    def generate(self, batch: Sequence[Sequence[Message]], settings: GenerationSettings) -> list[Completion]:
         start = time.perf_counter()
         try:
-            return self.inner.generate(
-                batch, max_new_tokens=max_new_tokens, temperature=temperature, json_schema=json_schema
-            )
+            return self.inner.generate(batch, settings)
         finally:
             self.seconds += time.perf_counter() - start
 
 
 class KeepGoing:
-    """A decider whose ``stop`` decisions are carried out as ``turn_left``, so episodes last their step budget.
+    """A driver whose ``stop`` decisions are carried out as ``turn_left``, so episodes last their step budget.
 
     The tiny random checkpoint (seed 0, the benchmark's) decodes greedily to the same reply for every
     prompt, and that reply says ``stop``: timed as it is, every episode would end at its first step and
@@ -127,13 +120,13 @@ class KeepGoing:
     (prompt, generation, parsing, history) is the agent's own.
     """
 
-    def __init__(self, inner: Decider) -> None:
+    def __init__(self, inner: Decide) -> None:
         self.inner = inner
         self.stops_replaced = 0
 
-    def decide(self, agents: Sequence[Agent], observations: Sequence[Observation]) -> list[Decision | Exception]:
-        outcomes = self.inner.decide(agents, observations)
-        kept: list[Decision | Exception] = []
+    def __call__(self, programs: Sequence[StepProgram]) -> list[Outcome]:
+        outcomes = self.inner(programs)
+        kept: list[Outcome] = []
         for outcome in outcomes:
             if isinstance(outcome, Decision) and outcome.action == Action.STOP:
                 self.stops_replaced += 1
@@ -150,8 +143,7 @@ def make_slots(
     from plugnav.sim.house.simulator import HouseSimulator
 
     return [
-        Slot(TimedSimulator(HouseSimulator(spec)), VLMAgent(model, agent_cfg, visual_input=visual_input))
-        for _ in range(k)
+        Slot(TimedSimulator(HouseSimulator(spec)), VLMAgent(agent_cfg, visual_input=visual_input)) for _ in range(k)
     ]
 
 
@@ -195,7 +187,7 @@ class _BudgetSpent(Exception):
 def _run_timed(
     slots: Sequence[Slot],
     episodes: Sequence[Episode],
-    decider: Decider,
+    decide: Decide,
     steps: int,
     max_steps: int,
     model: TimedModel | None = None,
@@ -211,7 +203,7 @@ def _run_timed(
     ):
         clock.start()
         records = run_lockstep(
-            slots, list(enumerate(episodes)), run_cfg, decider=decider, frame_sink=frames, on_step=clock
+            slots, list(enumerate(episodes)), run_cfg, decide=decide, frame_sink=frames, on_step=clock
         )
         errors: list[str] = []
         try:
@@ -246,9 +238,9 @@ def measure_overhead(
     episodes = bench_episodes(max(1, steps // max(1, episode_steps) + 2))
     slots = make_slots(model, 1, spec, agent_cfg, visual_input)
     try:
-        decider = BatchedDecider(model)
-        _run_timed(slots, episodes[:1], decider, steps=min(5, episode_steps), max_steps=episode_steps)  # warm up
-        clock = _run_timed(slots, episodes, decider, steps=steps, max_steps=episode_steps)
+        decide = model_driver(model)
+        _run_timed(slots, episodes[:1], decide, steps=min(5, episode_steps), max_steps=episode_steps)  # warm up
+        clock = _run_timed(slots, episodes, decide, steps=steps, max_steps=episode_steps)
     finally:
         for slot in slots:
             slot.simulator.close()
@@ -278,7 +270,7 @@ def measure_lockstep(
     """
     timed_model = TimedModel(model)
     slots = make_slots(timed_model, k, spec, agent_cfg, visual_input)
-    decider = KeepGoing(BatchedDecider(timed_model))
+    decider = KeepGoing(model_driver(timed_model))
     try:
         # Timing starts after the first lockstep step: the initial resets and the first call's warm-up are out.
         clock = _run_timed(

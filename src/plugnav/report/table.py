@@ -15,8 +15,9 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from plugnav.eval.records import read_config_document, read_summary
+from plugnav.eval.run_folder import read_config_document
 from plugnav.eval.sources import EMBEDDED_PREFIX
+from plugnav.eval.summary import read_summary
 
 MISSING = "–"  # a value a run or a paper does not have
 
@@ -120,8 +121,8 @@ def run_row(run_dir: str | Path) -> Row:
 
 
 def published_rows() -> list[Row]:
-    """Peers' published R2R-CE val-unseen numbers, kept as package data (``eval/published.json``)."""
-    text = resources.files("plugnav.eval").joinpath("published.json").read_text(encoding="utf-8")
+    """Peers' published R2R-CE val-unseen numbers, kept as package data (``report/published.json``)."""
+    text = resources.files("plugnav.report").joinpath("published.json").read_text(encoding="utf-8")
     rows = []
     for entry in json.loads(text)["rows"]:
         p = entry["protocol"]

@@ -3,8 +3,8 @@
 :func:`run_bench` measures, at 256x256 with two frames and a history window of 5:
 
 * ``sim`` — house simulator steps/s (render + motion), first reset and reset into another house,
-  in a freshly spawned process (``plugnav.sim.house.bench.measure_sim``);
-* ``overhead`` — agent + runner time per step around the :class:`~plugnav.eval.bench.instant.InstantModel`
+  in a freshly spawned process (``plugnav.bench.sim.measure_sim``);
+* ``overhead`` — agent + runner time per step around the :class:`~plugnav.bench.instant.InstantModel`
   (prompt building, parsing, distance to goal, records, frame hand-off), once with the OpenAI-compatible
   backend's client-side JPEG/base64 encoding of the frames included (the primary number) and once without;
 * ``inprocess`` — end-to-end lockstep steps/s at K = 1, 4, 8 with the tiny Qwen2.5-VL checkpoint in this
@@ -29,11 +29,11 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
+from plugnav.bench.instant import InstantModel
+from plugnav.bench.loop import bench_episodes, measure_lockstep, measure_overhead, warm_up_houses
 from plugnav.config import AgentConfig, VLMConfig
 from plugnav.core import AgentSpec
 from plugnav.errors import ConfigError
-from plugnav.eval.bench.instant import InstantModel
-from plugnav.eval.bench.loop import bench_episodes, measure_lockstep, measure_overhead, warm_up_houses
 
 SECTIONS = ("sim", "overhead", "inprocess", "server", "tokens")
 BATCH_SIZES = (1, 4, 8)  # K measured end to end; speed-ups are relative to the first
@@ -201,7 +201,7 @@ def _timed(section: str, measure: Callable[[], dict[str, Any]]) -> dict[str, Any
 
 
 def _sim(settings: BenchSettings) -> dict[str, Any]:
-    from plugnav.sim.house.bench import measure_sim
+    from plugnav.bench.sim import measure_sim
 
     sim = measure_sim(settings.sim_steps)
     return {
@@ -257,7 +257,7 @@ def _hf_model(folder: Path) -> Any:
 
 
 def _tokens(model: Any, agent_cfg: AgentConfig, spec: AgentSpec, instruction: str) -> dict[str, Any]:
-    from plugnav.eval.bench.tokens import measure_tokens
+    from plugnav.bench.tokens import measure_tokens
 
     return measure_tokens(model, agent_cfg=agent_cfg, spec=spec, instruction=instruction)
 
@@ -286,7 +286,7 @@ def _lockstep(
 def _server(
     folder: Path, settings: BenchSettings, spec: AgentSpec, agent_cfg: AgentConfig, say: Callable[[str], None]
 ) -> dict[str, Any]:
-    from plugnav.eval.bench.server import serve_checkpoint
+    from plugnav.bench.server import serve_checkpoint
 
     with serve_checkpoint(folder) as server:
         say(f"server: up at {server.base_url}")
@@ -299,7 +299,7 @@ def _server(
 def _running_server(
     url: str, model: str | None, settings: BenchSettings, spec: AgentSpec, agent_cfg: AgentConfig
 ) -> dict[str, Any]:
-    from plugnav.eval.bench.server import RunningPeak, served_model
+    from plugnav.bench.server import RunningPeak, served_model
 
     name = model or served_model(url)
     with RunningPeak(url) as peak:

@@ -17,10 +17,18 @@ import numpy as np
 
 from plugnav.agent.history import HistoryEntry
 from plugnav.agent.parsing import reply_schema
-from plugnav.agent.prompt import PromptBuilder, PromptState, describe_messages
+from plugnav.agent.prompt import PromptBuilder, PromptState
+from plugnav.bench.instant import SCRIPT
 from plugnav.config import AgentConfig
-from plugnav.core import AgentSpec, ImagePart, Message, VideoPart, VisionLanguageModel
-from plugnav.eval.bench.instant import SCRIPT
+from plugnav.core import (
+    AgentSpec,
+    GenerationSettings,
+    ImagePart,
+    Message,
+    VideoPart,
+    VisionLanguageModel,
+    render_messages,
+)
 
 # (name, frames per step, visual input): one frame; two frames as one video part; two frames as two images.
 LAYOUTS: tuple[tuple[str, int, str], ...] = (("image1", 1, "images"), ("video2", 2, "video"), ("images2", 2, "images"))
@@ -57,7 +65,7 @@ def _without_frames(messages: Sequence[Message]) -> list[Message]:
 
 
 def _prompt_tokens(model: VisionLanguageModel, messages: Sequence[Message]) -> int:
-    completion = model.generate([messages], max_new_tokens=1, temperature=0.0)[0]
+    completion = model.generate([messages], GenerationSettings(max_new_tokens=1, temperature=0.0))[0]
     if completion.prompt_tokens is None:
         raise RuntimeError("the model did not report prompt tokens")
     return completion.prompt_tokens
@@ -87,12 +95,8 @@ def measure_tokens(
     # Completion tokens with the agent's own settings (budget, reply schema) on the default layout.
     messages = step_prompt(agent_cfg, spec, "video", instruction)
     schema = reply_schema(agent_cfg.reflection_max_chars) if agent_cfg.structured_output else None
-    replies = model.generate(
-        [messages] * COMPLETION_ROWS,
-        max_new_tokens=agent_cfg.max_new_tokens,
-        temperature=agent_cfg.temperature,
-        json_schema=schema,
-    )
+    settings = GenerationSettings(agent_cfg.max_new_tokens, agent_cfg.temperature, json_schema=schema)
+    replies = model.generate([messages] * COMPLETION_ROWS, settings)
     counts = [c.completion_tokens for c in replies if c.completion_tokens is not None]
     out["completion_tokens_mean"] = float(np.mean(counts)) if counts else float("nan")
     out["completion_tokens_budget"] = float(agent_cfg.max_new_tokens)
@@ -106,8 +110,8 @@ def prefix_sharing(agent_cfg: AgentConfig, spec: AgentSpec, instruction: str) ->
     Characters of the conversation as text (frames as placeholders); ``instruction_in_shared_prefix``
     is 1.0 when the instruction lies inside the shared prefix, as the layout intends.
     """
-    before = describe_messages(step_prompt(agent_cfg, spec, "video", instruction, STEP))
-    after = describe_messages(step_prompt(agent_cfg, spec, "video", instruction, STEP + 1))
+    before = render_messages(step_prompt(agent_cfg, spec, "video", instruction, STEP))
+    after = render_messages(step_prompt(agent_cfg, spec, "video", instruction, STEP + 1))
     differs = (i for i, (a, b) in enumerate(zip(before, after, strict=False)) if a != b)
     shared = next(differs, min(len(before), len(after)))
     position = after.find(instruction)

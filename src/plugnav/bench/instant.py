@@ -11,7 +11,7 @@ import json
 import time
 from collections.abc import Callable, Sequence
 
-from plugnav.core import Action, Completion, Message
+from plugnav.core import Action, Completion, GenerationSettings, Message
 
 # A moving pattern (never stop: episodes run their whole step budget), with reflections of a typical length.
 SCRIPT: tuple[tuple[Action, str], ...] = (
@@ -43,14 +43,7 @@ class InstantModel:
         self.seconds = 0.0
         self._replies = tuple(json.dumps({"action": a.value, "reflection": r}) for a, r in SCRIPT)
 
-    def generate(
-        self,
-        batch: Sequence[Sequence[Message]],
-        *,
-        max_new_tokens: int,
-        temperature: float,
-        json_schema: dict | None = None,
-    ) -> list[Completion]:
+    def generate(self, batch: Sequence[Sequence[Message]], settings: GenerationSettings) -> list[Completion]:
         start = time.perf_counter()
         if self.on_batch is not None:
             self.on_batch(batch)

@@ -1,0 +1,302 @@
+"""The run folder: ``config.json``, ``episodes.jsonl``, frames, one writer at a time, repair after a crash.
+
+A run folder holds:
+
+* ``config.json`` — the full resolved configuration, the plugnav version and the command line;
+* ``episodes.jsonl`` — one :class:`~plugnav.eval.records.EpisodeRecord` per line, appended, flushed and
+  fsynced per episode;
+* ``summary.json`` — written by :mod:`plugnav.eval.summary` from ``episodes.jsonl`` alone;
+* ``frames/<episode_id>/<step>.jpg`` — the agent's view after every step (step 0 = the start).
+
+Rerunning into the same folder resumes: finished episode ids are skipped, a line cut short by a crash
+is dropped (and its episode run again), and a different configuration is refused with the keys named.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import re
+import shutil
+import signal
+import sys
+import threading
+import time
+from collections import Counter
+from collections.abc import Iterator, Mapping, Sequence
+from pathlib import Path
+from typing import Any, TextIO
+
+from plugnav import __version__
+from plugnav.config import Config, diff_configs, flatten, from_dict, to_dict
+from plugnav.errors import ConfigError, PlugnavError
+from plugnav.eval.records import END_ERROR, EpisodeRecord
+
+CONFIG_FILE = "config.json"
+EPISODES_FILE = "episodes.jsonl"
+LOCK_FILE = "run.lock"  # held while a process appends to episodes.jsonl
+SUMMARY_FILE = "summary.json"
+FRAMES_DIR = "frames"
+
+# Leaf config names that could hold a secret. Matched on the end of the name so that `api_key_env`
+# (the *name* of an environment variable) and `max_new_tokens` (a count) are kept.
+_SECRET_NAME = re.compile(r"(key|token|secret|password)$", re.IGNORECASE)
+_URL_CREDENTIALS = re.compile(r"(?P<scheme>[a-z][a-z0-9+.-]*://)[^/@\s:]+(:[^/@\s]*)?@", re.IGNORECASE)
+_REDACTED = "<redacted>"
+
+
+# --- config.json -----------------------------------------------------------------------------------
+
+
+def scrub_secrets(value: Any) -> Any:
+    """A copy with secret-looking leaves redacted: names ending in key/token/secret/password, URL credentials."""
+    if isinstance(value, Mapping):
+        return {
+            k: (_REDACTED if _SECRET_NAME.search(str(k)) and isinstance(v, str) and v else scrub_secrets(v))
+            for k, v in value.items()
+        }
+    if isinstance(value, list | tuple):
+        return [scrub_secrets(v) for v in value]
+    if isinstance(value, str):
+        return _URL_CREDENTIALS.sub(r"\g<scheme>" + _REDACTED + "@", value)
+    return value
+
+
+def config_document(config: Config, command: Sequence[str] | None, *, label: str = "") -> dict[str, Any]:
+    """What ``config.json`` holds: the resolved config (scrubbed), the version, the command line, a label."""
+    return {
+        "label": label,  # the run's name in tables and reports; "" = the folder's name
+        "plugnav_version": __version__,
+        "command": scrub_secrets(list(command) if command is not None else list(sys.argv)),
+        "created_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "config": scrub_secrets(to_dict(config)),
+    }
+
+
+def read_config_document(run_dir: str | Path) -> dict[str, Any]:
+    path = Path(run_dir) / CONFIG_FILE
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise PlugnavError(f"{path}: cannot read the run's configuration ({exc.strerror}); not a run folder?") from None
+    except ValueError as exc:
+        raise PlugnavError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(data, dict) or not isinstance(data.get("config"), dict):
+        raise PlugnavError(f"{path}: expected an object with a 'config' section")
+    return data
+
+
+def load_run_config(run_dir: str | Path) -> Config:
+    """The ``Config`` a run folder was made with (for ``--resume`` without repeating the flags)."""
+    path = Path(run_dir) / CONFIG_FILE
+    return from_dict(read_config_document(run_dir)["config"], source=str(path))
+
+
+# Keys that say how episodes are executed, not what is evaluated: a run may be resumed (and shards merged)
+# with other values. Lockstep batches and simulator processes give the same records (tested).
+EXECUTION_KEYS: tuple[str, ...] = (
+    "run.executor",
+    "run.ray_address",
+    "run.ray_workers",
+    "run.ray_actor_cpus",
+    "run.ray_actor_gpus",
+    "run.ray_episode_retries",
+    "run.batch",
+    "run.retry_errors",
+    "sim.workers",
+)
+
+
+def prepare_run_folder(
+    run_dir: str | Path, config: Config, command: Sequence[str] | None = None, *, label: str = ""
+) -> None:
+    """Create the folder and ``config.json``, or check that an existing run used the same configuration.
+
+    The check ignores :data:`EXECUTION_KEYS`; ``config.json`` keeps the values of the session that made it.
+    A folder without any finished episode (a start that failed) takes the new configuration.
+
+    Raises:
+        ConfigError: the folder holds a run with a different configuration (the keys are listed).
+    """
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    path = run_dir / CONFIG_FILE
+    document = config_document(config, command, label=label)
+    episodes_file = run_dir / EPISODES_FILE
+    holds_records = episodes_file.exists() and episodes_file.stat().st_size > 0
+    if path.exists() and holds_records:
+        saved = read_config_document(run_dir)["config"]
+        differing = [k for k in diff_configs(saved, document["config"]) if k not in EXECUTION_KEYS]
+        if differing:
+            old, new = flatten(saved), flatten(document["config"])
+            changes = "; ".join(f"{k}: {old.get(k)!r} in the folder, {new.get(k)!r} now" for k in differing)
+            raise ConfigError(
+                f"{path}: this run folder was made with a different configuration, so it cannot be resumed "
+                f"({len(differing)} key(s) differ: {changes}). Use another --out folder, or the folder's settings."
+            )
+        return
+    write_atomic(path, json.dumps(document, indent=2, ensure_ascii=False) + "\n")
+
+
+# --- episodes.jsonl ---------------------------------------------------------------------------------
+
+
+def read_records(run_dir: str | Path, *, repair: bool = False) -> list[EpisodeRecord]:
+    """The finished episodes of a run, in file order.
+
+    A last line that is cut short (no newline, or not valid JSON: a crash in the middle of a write) is
+    ignored; with ``repair`` the file is rewritten without it so that appending can go on.
+
+    Raises:
+        PlugnavError: a line other than the last is not a valid record, or an episode id appears twice.
+    """
+    path = Path(run_dir) / EPISODES_FILE
+    if not path.exists():
+        return []
+    data = path.read_bytes()
+    lines = data.split(b"\n")
+    complete, tail = lines[:-1], lines[-1]  # after the final newline `tail` is b"" for an intact file
+    records: list[EpisodeRecord] = []
+    kept_bytes = 0
+    for number, raw in enumerate(complete, start=1):
+        if not raw.strip():
+            kept_bytes += len(raw) + 1
+            continue
+        try:
+            records.append(EpisodeRecord.from_json(raw.decode("utf-8")))
+        except (ValueError, KeyError, TypeError) as exc:
+            if number == len(complete) and not tail:
+                tail = raw  # the last line is broken even though its newline made it to disk
+                break
+            raise PlugnavError(f"{path}: line {number} is not a valid episode record ({exc})") from None
+        kept_bytes += len(raw) + 1
+    seen: Counter[str] = Counter(r.episode_id for r in records)
+    duplicated = sorted(k for k, n in seen.items() if n > 1)
+    if duplicated:
+        raise PlugnavError(f"{path}: episode id(s) recorded more than once: {', '.join(duplicated[:20])}")
+    if tail.strip() and repair:
+        lock = RunLock(run_dir)
+        try:
+            write_atomic(path, data[:kept_bytes].decode("utf-8"))
+        finally:
+            lock.release()
+    return records
+
+
+def drop_error_records(run_dir: str | Path) -> list[str]:
+    """Rewrite ``episodes.jsonl`` without the episodes that ended in an error; return their ids."""
+    path = Path(run_dir) / EPISODES_FILE
+    records = read_records(run_dir, repair=True)
+    dropped = [r.episode_id for r in records if r.end_reason == END_ERROR]
+    if dropped:
+        lock = RunLock(run_dir)
+        try:
+            write_atomic(path, "".join(r.to_json() + "\n" for r in records if r.end_reason != END_ERROR))
+        finally:
+            lock.release()
+    return dropped
+
+
+class RunLock:
+    """An exclusive lock on a run folder (``run.lock``), so two processes never write one ``episodes.jsonl``.
+
+    POSIX ``flock``; where ``fcntl`` does not exist (Windows) there is no lock.
+
+    Raises:
+        PlugnavError: another process holds the folder (for example a requeued job whose first run still lives).
+    """
+
+    def __init__(self, run_dir: str | Path) -> None:
+        self._fd: int | None = None
+        try:
+            import fcntl
+        except ImportError:
+            return
+        path = Path(run_dir) / LOCK_FILE
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            os.close(fd)
+            raise PlugnavError(
+                f"{Path(run_dir)}: another plugnav process is writing this run folder ({path} is locked); "
+                "wait for it to finish or stop it"
+            ) from None
+        self._fd = fd
+
+    def release(self) -> None:
+        if self._fd is not None:
+            os.close(self._fd)  # closing the descriptor releases the flock
+            self._fd = None
+
+
+class RecordWriter:
+    """Appends records to ``episodes.jsonl``: one line each, flushed and fsynced before returning.
+
+    A Ctrl-C that arrives while a line is written is held back until the line is on disk.
+    """
+
+    def __init__(self, run_dir: str | Path) -> None:
+        self.path = Path(run_dir) / EPISODES_FILE
+        self._lock = RunLock(run_dir)
+        self._file: TextIO = self.path.open("a", encoding="utf-8")
+
+    def append(self, record: EpisodeRecord) -> None:
+        line = record.to_json() + "\n"
+        with _sigint_deferred():
+            self._file.write(line)
+            self._file.flush()
+            os.fsync(self._file.fileno())
+
+    def close(self) -> None:
+        self._file.close()
+        self._lock.release()
+
+    def __enter__(self) -> RecordWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+@contextlib.contextmanager
+def _sigint_deferred() -> Iterator[None]:
+    """Hold SIGINT during the block and raise KeyboardInterrupt after it (main thread only)."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    caught: list[int] = []
+    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    if caught:
+        raise KeyboardInterrupt
+
+
+def write_atomic(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` so that a reader sees the old file or the new one, never half of it."""
+    tmp = path.with_name(path.name + ".tmp")
+    with tmp.open("w", encoding="utf-8") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def frames_dir(run_dir: str | Path, episode_id: str) -> Path:
+    """Where an episode's frames go; the id is made safe for a file name."""
+    return Path(run_dir) / FRAMES_DIR / safe_name(episode_id)
+
+
+def clear_frames(run_dir: str | Path, episode_id: str) -> None:
+    """Remove what an unfinished attempt at an episode left, so a rerun's frames are its own."""
+    shutil.rmtree(frames_dir(run_dir, episode_id), ignore_errors=True)
+
+
+def safe_name(text: str) -> str:
+    """``text`` with anything but letters, digits, ``-``, ``_`` and ``.`` replaced by ``_``."""
+    cleaned = re.sub(r"[^A-Za-z0-9_.-]", "_", text).lstrip(".")
+    return cleaned or "_"

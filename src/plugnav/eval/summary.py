@@ -1,0 +1,110 @@
+"""``summary.json``: the means of the episode metrics and the run's timing and token figures.
+
+Always recomputed from ``episodes.jsonl`` (and ``config.json``), so a summary matches the records it came from.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections import Counter
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+from plugnav.errors import PlugnavError
+from plugnav.eval.metrics import aggregate
+from plugnav.eval.records import EpisodeRecord, finite_json, compute_metrics
+from plugnav.eval.run_folder import (
+    CONFIG_FILE,
+    EPISODES_FILE,
+    SUMMARY_FILE,
+    write_atomic,
+    read_config_document,
+    read_records,
+)
+
+# --- summary.json -----------------------------------------------------------------------------------
+
+
+def summarize(records: Sequence[EpisodeRecord], config: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """The run's summary: metric means (fractions 0-1 and metres), counts, timing and token figures.
+
+    Metrics are recomputed from each record, so a summary always matches the records it came from.
+    ``config`` is the nested config dict of the run (for the protocol and the privileged-stop flag).
+    """
+    ordered = sorted(records, key=lambda r: (r.index, r.episode_id))
+    summary: dict[str, Any] = dict(aggregate([compute_metrics(r) for r in ordered]))
+    summary["episodes"] = len(ordered)
+    summary["end_reasons"] = {reason: n for reason, n in Counter(r.end_reason for r in ordered).items()}
+    summary.update(_timing(ordered))
+    run = dict((config or {}).get("run", {}))
+    summary["stop_on_success"] = bool(run.get("stop_on_success", False))
+    if summary["stop_on_success"]:
+        summary["privileged"] = "stop_on_success: episodes were ended by the runner once within the success distance"
+    summary["protocol"] = {
+        "episodes_source": run.get("episodes"),
+        "episodes": len(ordered),
+        "max_steps": run.get("max_steps"),
+        "scenes": len({r.scene_id for r in ordered}),
+    }
+    return summary
+
+
+def _timing(records: Sequence[EpisodeRecord]) -> dict[str, float | None]:
+    decisions = [d for r in records for d in r.decisions]
+    steps = len(decisions)
+    busy_s = _union_length((r.started_at, r.started_at + r.wall_time_s) for r in records)
+    prompt = [d.prompt_tokens for d in decisions if d.prompt_tokens is not None]
+    completion = [d.completion_tokens for d in decisions if d.completion_tokens is not None]
+    both = [
+        d.prompt_tokens + d.completion_tokens
+        for d in decisions
+        if d.prompt_tokens is not None and d.completion_tokens is not None
+    ]
+    return {
+        "mean_steps": steps / len(records) if records else None,
+        "total_steps": steps,
+        "parse_error_share": sum(d.parse_error is not None for d in decisions) / steps if steps else None,
+        "prompt_tokens_per_step": sum(prompt) / len(prompt) if prompt else None,
+        "completion_tokens_per_step": sum(completion) / len(completion) if completion else None,
+        "tokens_per_step": sum(both) / len(both) if both else None,
+        # Model latency a decision waited for: in a lockstep batch every row waits the batch's time, so this is
+        # not the amortised cost (s_per_step, from the wall clock, is).
+        "model_s_per_step": sum(d.latency_s for d in decisions) / steps if steps else None,
+        # Wall time while episodes ran (overlapping lockstep episodes and resume gaps counted once/not at all).
+        "wall_time_s": busy_s,
+        "s_per_step": busy_s / steps if steps else None,
+        "episodes_per_hour": 3600.0 * len(records) / busy_s if busy_s > 0 else None,
+    }
+
+
+def _union_length(intervals: Iterable[tuple[float, float]]) -> float:
+    total, end = 0.0, -math.inf
+    for lo, hi in sorted(intervals):
+        if hi <= end:
+            continue
+        total += hi - max(lo, end)
+        end = hi
+    return total
+
+
+def write_summary(run_dir: str | Path) -> dict[str, Any]:
+    """Recompute ``summary.json`` from ``episodes.jsonl`` (and ``config.json``) and write it."""
+    run_dir = Path(run_dir)
+    if not (run_dir / CONFIG_FILE).exists() and not (run_dir / EPISODES_FILE).exists():
+        raise PlugnavError(f"{run_dir}: not a run folder (it has neither {CONFIG_FILE} nor {EPISODES_FILE})")
+    config = read_config_document(run_dir)["config"] if (run_dir / CONFIG_FILE).exists() else None
+    summary = summarize(read_records(run_dir), config)
+    write_atomic(run_dir / SUMMARY_FILE, json.dumps(finite_json(summary), indent=2, allow_nan=False) + "\n")
+    return summary
+
+
+def read_summary(run_dir: str | Path) -> dict[str, Any]:
+    path = Path(run_dir) / SUMMARY_FILE
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except OSError:
+        raise PlugnavError(f"{path}: no summary; run `plugnav report {run_dir}` to write it") from None
+    except ValueError as exc:
+        raise PlugnavError(f"{path}: not valid JSON ({exc})") from None
