@@ -7,6 +7,7 @@ stderr and exit status 2, without a traceback.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 
@@ -14,8 +15,16 @@ from plugnav import __version__
 from plugnav.errors import PlugnavError
 from plugnav.tables import AGENTS, SIMULATORS, STRATEGIES, VLM_BACKENDS, describe, names
 
+# Process settings the library never changes itself, read by libraries when they load: no Ray usage reports from
+# evaluation jobs; nothing from the Hugging Face hub for a local checkpoint folder (the bench and the demo build
+# theirs); OpenMP threads that wait passively instead of spinning against the renderer on a small CPU machine
+# (a tiny-model step took 24-40 s spinning and 0.4-1.8 s passive on a loaded 2-core machine). A user's value wins.
+PROCESS_DEFAULTS = {"RAY_USAGE_STATS_ENABLED": "0", "OMP_WAIT_POLICY": "PASSIVE"}
+
 
 def main(argv: Sequence[str] | None = None) -> int:
+    for name, value in PROCESS_DEFAULTS.items():
+        os.environ.setdefault(name, value)
     parser = build_parser()
     args = parser.parse_args(argv)
     if not hasattr(args, "handler"):
@@ -364,6 +373,7 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_bench(args: argparse.Namespace) -> int:
+    os.environ.setdefault("HF_HUB_OFFLINE", "1")  # the bench's checkpoints are local folders
     from plugnav.bench import format_bench, run_bench
 
     result = run_bench(

@@ -146,6 +146,7 @@ class TopDownMap:
     scale: float  # pixels per metre
     origin_x: float  # world x (metres) at pixel column 0
     origin_z: float  # world z (metres) at pixel row 0
+    path_color: tuple[int, int, int] = (255, 140, 0)  # RGB the map's legend gives the agent's path
 
     def to_pixel(self, point: Point) -> tuple[float, float]:
         """Pixel (column, row) of a world position."""

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from plugnav.config import Config, RunConfig, SimConfig
-from plugnav.core import Action, AgentSpec, Decision
+from plugnav.core import Action, AgentSpec, Decision, decided
 from plugnav.errors import ConfigError
 from plugnav.eval.evaluation import resolve_run_config
 from plugnav.eval.runner import Slot, run_lockstep
@@ -74,8 +74,10 @@ class _Scripted:
     def reset(self, episode, spec, max_steps):
         self.todo = list(ACTIONS)
 
-    def act(self, observation):
-        return Decision(self.todo.pop(0) if self.todo else Action.STOP)
+    requires = frozenset({"rgb"})
+
+    def plan_step(self, observation):
+        return decided(Decision(self.todo.pop(0) if self.todo else Action.STOP))
 
 
 def test_parallel_lockstep_in_two_workers_gives_the_same_records_as_in_process():

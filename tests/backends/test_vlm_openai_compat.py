@@ -274,7 +274,9 @@ def test_cli_check_against_a_server(capsys: pytest.CaptureFixture[str]) -> None:
     assert "frames:      2 as images" in out and "prompt 300, completion 12" in out
     assert "parsed:      turn_right" in out
     (body,) = stub.recorded.bodies
-    assert [p["type"] for p in body["messages"][1]["content"]] == ["text", "image_url", "image_url"]
+    types = [p["type"] for p in body["messages"][1]["content"]]
+    assert types[0] == "text" and types.count("image_url") == 2  # the agent's own step prompt, two frames
+    assert "Walk through the doorway ahead" in body["messages"][0]["content"]
     assert body["response_format"]["json_schema"]["name"] == "nav_decision"
 
 

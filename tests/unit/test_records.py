@@ -13,7 +13,7 @@ from plugnav.config import AgentConfig, Config, RunConfig, SimConfig, VLMConfig
 from plugnav.core import Action, CallTrace
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.metrics import METRIC_KEYS
-from plugnav.eval.records import EpisodeRecord, StepDecision, compute_metrics
+from plugnav.eval.records import RECORD_FORMAT, EpisodeRecord, StepDecision, compute_metrics
 from plugnav.eval.run_folder import (
     EPISODES_FILE,
     RecordWriter,
@@ -180,3 +180,32 @@ def test_two_writers_never_share_a_run_folder(tmp_path) -> None:
     with RecordWriter(tmp_path) as writer:  # released on close
         writer.append(_record(1))
     assert [r.episode_id for r in read_records(tmp_path)] == [_record(0).episode_id, _record(1).episode_id]
+
+
+def test_a_format_1_record_is_read_as_one_trace_per_decision() -> None:
+    current = _record(0).to_dict()
+    old_decision = {
+        "action": "turn_left",
+        "reflection": "a wall",
+        "raw_text": "no json",
+        "parse_error": "the reply is not a JSON object",
+        "retries": 1,
+        "prompt_tokens": 900,
+        "completion_tokens": 30,
+        "latency_s": 0.4,
+        "collided": False,
+    }
+    old = {**current, "format": 1, "decisions": [old_decision, {"action": "stop", "collided": False}]}
+    record = EpisodeRecord.from_json(json.dumps(old))
+    assert record.format == RECORD_FORMAT
+    first, second = record.decisions
+    assert (first.raw_text, first.parse_error, first.retries) == ("no json", "the reply is not a JSON object", 1)
+    assert (first.prompt_tokens, first.completion_tokens, first.latency_s) == (900, 30, 0.4)
+    assert [c.tag for c in first.calls] == ["decide"]
+    assert second.calls == () and second.prompt_tokens is None and second.retries == 0
+    assert EpisodeRecord.from_json(record.to_json()) == record  # written again in the current format
+
+
+def test_a_record_of_an_unknown_format_is_refused() -> None:
+    with pytest.raises(ValueError, match="record format 9"):
+        EpisodeRecord.from_dict({**_record(0).to_dict(), "format": 9})

@@ -31,7 +31,7 @@ from typing import Any
 
 from plugnav.bench.instant import InstantModel
 from plugnav.bench.loop import bench_episodes, measure_lockstep, measure_overhead, warm_up_houses
-from plugnav.config import AgentConfig, VLMConfig
+from plugnav.config import AgentConfig, Config, VLMConfig
 from plugnav.core import AgentSpec
 from plugnav.errors import ConfigError
 
@@ -39,7 +39,7 @@ SECTIONS = ("sim", "overhead", "inprocess", "server", "tokens")
 BATCH_SIZES = (1, 4, 8)  # K measured end to end; speed-ups are relative to the first
 SERVER_CONCURRENCY = 8  # concurrent requests the OpenAI-compatible client may have in flight (= the largest K)
 
-# Targets of issue 7; checked in the table, never in tests.
+# Throughput targets; checked in the bench's table, never in tests (this machine is too noisy for that).
 TARGETS: dict[str, tuple[str, float]] = {
     "overhead_ms_median": ("<=", 5.0),
     "inprocess_speedup_k8": (">=", 3.0),
@@ -226,7 +226,7 @@ def _overhead(settings: BenchSettings, spec: AgentSpec, agent_cfg: AgentConfig) 
         )
 
     # The OpenAI-compatible backend's own payload encoding (JPEG + base64 per frame); no server is contacted.
-    client = make_vlm(VLMConfig(backend="openai"))
+    client = make_vlm(Config(vlm=VLMConfig(backend="openai")))
     try:
         encoded = overhead(InstantModel(on_batch=client.encode_batch, prefers_visual_input="images"), "images")
     finally:
@@ -251,9 +251,8 @@ def _tiny_checkpoint(scratch: str, say: Callable[[str], None]) -> Path:
 def _hf_model(folder: Path) -> Any:
     from plugnav.vlm import make_vlm
 
-    os.environ.setdefault("HF_HUB_OFFLINE", "1")  # a local folder: nothing may come from the hub
     # VLMConfig's min/max pixels are Qwen2.5-VL-7B's: the visual token counts are the 7B's.
-    return make_vlm(VLMConfig(backend="hf", model=str(folder)))
+    return make_vlm(Config(vlm=VLMConfig(backend="hf", model=str(folder))))
 
 
 def _tokens(model: Any, agent_cfg: AgentConfig, spec: AgentSpec, instruction: str) -> dict[str, Any]:
@@ -320,13 +319,15 @@ def _server_lockstep(
     from plugnav.vlm import make_vlm
 
     client = make_vlm(
-        VLMConfig(
-            backend="openai",
-            base_url=url,
-            model=model,
-            concurrency=SERVER_CONCURRENCY,
-            timeout_s=600.0,
-            max_retries=0,  # a failure should show, not be retried into the timing
+        Config(
+            vlm=VLMConfig(
+                backend="openai",
+                base_url=url,
+                model=model,
+                concurrency=SERVER_CONCURRENCY,
+                timeout_s=600.0,
+                max_retries=0,  # a failure should show, not be retried into the timing
+            )
         )
     )
     try:

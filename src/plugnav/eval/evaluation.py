@@ -8,6 +8,7 @@ the rest in lockstep slots, appends one record per finished episode and writes `
 from __future__ import annotations
 
 import contextlib
+import functools
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -28,6 +29,7 @@ from plugnav.eval.run_folder import (
     load_run_config,
     prepare_run_folder,
     read_records,
+    save_episode_map,
 )
 from plugnav.eval.runner import Slot, model_driver, run_lockstep
 from plugnav.eval.shards import select_shard
@@ -230,6 +232,7 @@ def _run(
                 todo,
                 config.run,
                 decide=model_driver(model),
+                map_sink=functools.partial(save_episode_map, run_dir),
                 frame_sink=frames,
                 on_step=progress.step,
                 parallel=pool is not None and len(slots) > 1,

@@ -71,7 +71,7 @@ class FrameWriter:
                     folder.mkdir(parents=True, exist_ok=True)
                     self._made.add(episode_id)
                 Image.fromarray(rgb).save(folder / f"{step}.jpg", quality=self.quality)
-            except Exception as exc:  # a full disk must not stop the run; close() reports it
+            except (OSError, ValueError) as exc:  # a full disk must not stop the run; close() reports it
                 self._error = exc
 
     def close(self) -> None:

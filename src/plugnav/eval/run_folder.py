@@ -28,8 +28,12 @@ from collections.abc import Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any, TextIO
 
+import numpy as np
+from PIL import Image
+
 from plugnav import __version__
 from plugnav.config import Config, diff_configs, flatten, from_dict, to_dict
+from plugnav.core import TopDownMap
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.records import END_ERROR, EpisodeRecord
 
@@ -38,6 +42,7 @@ EPISODES_FILE = "episodes.jsonl"
 LOCK_FILE = "run.lock"  # held while a process appends to episodes.jsonl
 SUMMARY_FILE = "summary.json"
 FRAMES_DIR = "frames"
+MAPS_DIR = "maps"  # the simulator's top-down map of each episode: <id>.png and <id>.json (the transform)
 
 # Leaf config names that could hold a secret. Matched on the end of the name so that `api_key_env`
 # (the *name* of an environment variable) and `max_new_tokens` (a count) are kept.
@@ -300,3 +305,34 @@ def safe_name(text: str) -> str:
     """``text`` with anything but letters, digits, ``-``, ``_`` and ``.`` replaced by ``_``."""
     cleaned = re.sub(r"[^A-Za-z0-9_.-]", "_", text).lstrip(".")
     return cleaned or "_"
+
+
+def save_episode_map(run_dir: str | Path, episode_id: str, top_down: TopDownMap) -> None:
+    """Write an episode's top-down map and its world-to-pixel transform into the run folder."""
+    folder = Path(run_dir) / MAPS_DIR
+    folder.mkdir(parents=True, exist_ok=True)
+    name = safe_name(episode_id)
+    Image.fromarray(np.ascontiguousarray(top_down.image)).save(folder / f"{name}.png", optimize=True)
+    transform = {
+        "scale": top_down.scale,
+        "origin_x": top_down.origin_x,
+        "origin_z": top_down.origin_z,
+        "path_color": list(top_down.path_color),
+    }
+    write_atomic(folder / f"{name}.json", json.dumps(transform) + "\n")
+
+
+def load_episode_map(run_dir: str | Path, episode_id: str) -> TopDownMap | None:
+    """The map :func:`save_episode_map` wrote for an episode, or ``None`` when there is none (or it is unreadable)."""
+    folder = Path(run_dir) / MAPS_DIR
+    name = safe_name(episode_id)
+    try:
+        transform = json.loads((folder / f"{name}.json").read_text(encoding="utf-8"))
+        with Image.open(folder / f"{name}.png") as image:
+            pixels = np.asarray(image.convert("RGB"))
+        color = tuple(int(c) for c in transform.get("path_color", TopDownMap.path_color))
+        return TopDownMap(
+            pixels, float(transform["scale"]), float(transform["origin_x"]), float(transform["origin_z"]), color
+        )  # type: ignore[arg-type]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None

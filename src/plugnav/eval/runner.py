@@ -15,6 +15,7 @@ which uses privileged information).
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -26,12 +27,14 @@ from plugnav.core import (
     Action,
     Agent,
     Decision,
+    DrawsTopDownMap,
     Episode,
     Observation,
     Point,
     ReportsBackendMetrics,
     Simulator,
     StepProgram,
+    TopDownMap,
     VisionLanguageModel,
 )
 from plugnav.eval.driver import TRANSIENT_ERRORS, Outcome, drive
@@ -45,6 +48,12 @@ from plugnav.eval.records import (
     StepDecision,
     compute_metrics,
 )
+
+MapSink = Callable[[str, TopDownMap], None]
+"""Takes an episode's top-down map (episode id, map) for the run folder."""
+
+MAP_PX = 560  # longer side of the top-down map of an episode, pixels
+log = logging.getLogger(__name__)
 
 SIMULATOR_ERRORS: tuple[type[BaseException], ...] = (*TRANSIENT_ERRORS, RuntimeError, ValueError)
 """Simulator failures that end one episode as an error and let the run go on: the above, and what a
@@ -75,6 +84,7 @@ class EpisodeRun:
         *,
         index: int = 0,
         frame_sink: FrameSink | None = None,
+        map_sink: MapSink | None = None,
     ) -> None:
         self.slot = slot
         self.episode = episode
@@ -103,6 +113,11 @@ class EpisodeRun:
             return
         if self._observe(observation, step=0):
             self.shortest_distance = self.distances[0]
+        if map_sink is not None and isinstance(slot.simulator, DrawsTopDownMap):
+            try:
+                map_sink(episode.episode_id, slot.simulator.top_down_map(episode, MAP_PX))
+            except SIMULATOR_ERRORS as exc:  # a missing picture must not cost the episode
+                log.warning("no top-down map for episode %s: %s", episode.episode_id, exc)
 
     @property
     def steps(self) -> int:
@@ -235,9 +250,10 @@ def run_episode(
     model: VisionLanguageModel | None = None,
     index: int = 0,
     frame_sink: FrameSink | None = None,
+    map_sink: MapSink | None = None,
 ) -> EpisodeRecord:
     """Run one episode to its end and return its record; never raises for simulator or model errors."""
-    run = EpisodeRun(Slot(simulator, agent), episode, run_cfg, index=index, frame_sink=frame_sink)
+    run = EpisodeRun(Slot(simulator, agent), episode, run_cfg, index=index, frame_sink=frame_sink, map_sink=map_sink)
     decide = model_driver(model)
     while not run.done:
         _carry_out(run, _decide(decide, [run])[0])
@@ -274,6 +290,7 @@ def run_lockstep(
     *,
     decide: Decide | None = None,
     frame_sink: FrameSink | None = None,
+    map_sink: MapSink | None = None,
     on_step: Callable[[int], None] | None = None,
     parallel: bool = False,
 ) -> Iterator[EpisodeRecord]:
@@ -286,7 +303,8 @@ def run_lockstep(
     their own processes (``sim.workers``), since an in-process renderer's GL context belongs to one thread.
     """
     with ThreadPoolExecutor(max_workers=len(slots) if parallel else 1, thread_name_prefix="plugnav-step") as pool:
-        yield from _lockstep(slots, episodes, run_cfg, decide, frame_sink, on_step, pool if parallel else None)
+        pool_or_none = pool if parallel else None
+        yield from _lockstep(slots, episodes, run_cfg, decide, frame_sink, map_sink, on_step, pool_or_none)
 
 
 def _lockstep(
@@ -295,6 +313,7 @@ def _lockstep(
     run_cfg: RunConfig,
     decide: Decide | None,
     frame_sink: FrameSink | None,
+    map_sink: MapSink | None,
     on_step: Callable[[int], None] | None,
     pool: ThreadPoolExecutor | None,
 ) -> Iterator[EpisodeRecord]:
@@ -306,7 +325,7 @@ def _lockstep(
         # Episodes that fail at reset end at once; keep starting until one runs or none are left.
         failed: list[EpisodeRecord] = []
         for index, episode in pending:
-            run = EpisodeRun(slot, episode, run_cfg, index=index, frame_sink=frame_sink)
+            run = EpisodeRun(slot, episode, run_cfg, index=index, frame_sink=frame_sink, map_sink=map_sink)
             if not run.done:
                 return run, failed
             failed.append(run.record())

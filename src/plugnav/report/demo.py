@@ -9,7 +9,6 @@ skill). The demo lives here, not in ``eval``, because it writes reports, and ``r
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 
@@ -39,10 +38,6 @@ TABLE_ORDER = ("zero", "oracle", "vlm")  # the comparison table: baselines first
 # `make demo` well under 10 minutes on 2 cores. The protocol (episodes, steps, camera) is the paper's; a real
 # model runs with the defaults (128 new tokens, 300-character reflections).
 TINY_OVERRIDES = {"agent.max_new_tokens": 64, "agent.reflection_max_chars": 120, "run.batch": DEMO_BATCH}
-# OpenMP threads that spin while waiting fight the renderer and any other process for the two cores: a
-# tiny-model step took 24-40 s spinning and 0.4-1.8 s passive on a loaded 2-core machine. Read once, when
-# torch loads its OpenMP runtime, so it is set before the checkpoint is built (the user's value wins).
-OMP_WAIT_POLICY = "PASSIVE"
 
 
 def run_demo(out_dir: str | Path, *, progress: bool | None = None) -> str:
@@ -51,7 +46,6 @@ def run_demo(out_dir: str | Path, *, progress: bool | None = None) -> str:
     Returns:
         The Markdown comparison table (with the published rows), the report paths and the wall time.
     """
-    os.environ.setdefault("OMP_WAIT_POLICY", OMP_WAIT_POLICY)
     from plugnav.vlm.tiny import make_tiny_checkpoint
 
     out = Path(out_dir)

@@ -14,13 +14,11 @@ from pathlib import Path
 from typing import Any
 
 import jinja2
-from PIL import Image
+from PIL import Image, ImageDraw
 
 from plugnav.config import flatten
-from plugnav.core import Episode, yaw_to_quaternion
-from plugnav.errors import PlugnavError
 from plugnav.eval.records import EpisodeRecord
-from plugnav.eval.run_folder import frames_dir, read_config_document, read_records, safe_name
+from plugnav.eval.run_folder import frames_dir, load_episode_map, read_config_document, read_records, safe_name
 from plugnav.eval.summary import write_summary
 from plugnav.report.plots import distance_chart, histogram_chart, path_plot
 from plugnav.report.table import COLUMNS, run_row
@@ -28,7 +26,6 @@ from plugnav.report.table import COLUMNS, run_row
 REPORT_FILE = "report.html"
 ASSETS_DIR = "report_files"  # maps drawn for the report, inside the run folder
 MAP_PX = 560  # longer side of an episode map (the legend strip needs this width)
-HOUSE_PREFIX = "house/"  # embedded scenes have a plan the simulator can draw
 
 
 @functools.cache
@@ -76,7 +73,7 @@ def write_report(run_dir: str | Path) -> Path:
 def _episode_view(run_dir: Path, record: EpisodeRecord, maps: Path) -> dict[str, Any]:
     name = safe_name(record.episode_id)
     map_path = maps / f"{name}.png"
-    episode_map(record).save(map_path, optimize=True)
+    episode_map(run_dir, record).save(map_path, optimize=True)
     frames = frames_dir(run_dir, record.episode_id)
     strip = []
     for step, decision in enumerate(record.decisions, start=1):
@@ -114,36 +111,16 @@ def _episode_view(run_dir: Path, record: EpisodeRecord, maps: Path) -> dict[str,
     }
 
 
-def episode_map(record: EpisodeRecord) -> Image.Image:
-    """The episode seen from above: the house plan for embedded scenes, a plain path plot otherwise."""
-    if record.scene_id.startswith(HOUSE_PREFIX):
-        try:
-            return _house_map(record)
-        except PlugnavError:
-            pass  # not a plan plugnav can rebuild: fall back to the plain plot
-    reference = record.gt_locations or record.reference_path
-    return path_plot(record.positions, reference, record.goal_position, record.success_distance, size=MAP_PX)
-
-
-def _house_map(record: EpisodeRecord) -> Image.Image:
-    from plugnav.sim.house.drawing import MapPath, draw_map
-
-    episode = Episode(
-        episode_id=record.episode_id,
-        scene_id=record.scene_id,
-        instruction_text=record.instruction,
-        start_position=record.positions[0],
-        start_rotation=yaw_to_quaternion(record.headings[0] if record.headings else 0.0),
-        goal_position=record.goal_position,
-        success_distance=record.success_distance,
-        reference_path=record.reference_path,
-    )
-    path = MapPath(points=tuple(record.positions), color=(255, 140, 0), label="agent")
-    return draw_map(_plan(record.scene_id), episode=episode, paths=[path], size=MAP_PX)
-
-
-@functools.lru_cache(maxsize=64)
-def _plan(scene_id: str) -> Any:
-    from plugnav.sim.house.plan import plan_from_scene_id
-
-    return plan_from_scene_id(scene_id)
+def episode_map(run_dir: Path, record: EpisodeRecord) -> Image.Image:
+    """The episode seen from above: the simulator's map from the run folder with the agent's path drawn over it,
+    or a plain plot of the path, the reference path and the goal where the simulator drew none."""
+    top_down = load_episode_map(run_dir, record.episode_id)
+    if top_down is None:
+        reference = record.gt_locations or record.reference_path
+        return path_plot(record.positions, reference, record.goal_position, record.success_distance, size=MAP_PX)
+    image = Image.fromarray(top_down.image)
+    points = [top_down.to_pixel(p) for p in record.positions]
+    if len(points) > 1:
+        width = max(2, round(0.06 * top_down.scale))
+        ImageDraw.Draw(image).line(points, fill=top_down.path_color, width=width, joint="curve")
+    return image

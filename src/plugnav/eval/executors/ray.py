@@ -25,6 +25,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import dataclasses
+import functools
 import logging
 import math
 import os
@@ -45,7 +46,7 @@ from plugnav.eval.evaluation import DEFAULT_COMPONENTS, Components, RunResult, o
 from plugnav.eval.frames import FrameWriter, frames_enabled
 from plugnav.eval.progress import Progress
 from plugnav.eval.records import END_ERROR, EpisodeRecord, compute_metrics
-from plugnav.eval.run_folder import RecordWriter, clear_frames
+from plugnav.eval.run_folder import RecordWriter, clear_frames, save_episode_map
 from plugnav.eval.runner import run_episode
 from plugnav.eval.summary import write_summary
 
@@ -96,7 +97,14 @@ class EpisodeWorker:
         frames_error = None
         try:
             record = run_episode(
-                self.simulator, self.agent, episode, self.config.run, model=self.model, index=index, frame_sink=frames
+                self.simulator,
+                self.agent,
+                episode,
+                self.config.run,
+                model=self.model,
+                index=index,
+                frame_sink=frames,
+                map_sink=functools.partial(save_episode_map, self.run_dir),
             )
         finally:
             if frames is not None:
@@ -188,7 +196,6 @@ def _init_ray(ray: Any, address: str) -> bool:
     """Connect to (or start) Ray unless this process already did; True when it is ours to shut down."""
     if ray.is_initialized():
         return False
-    os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")  # no usage reports from evaluation jobs
     start = time.perf_counter()
     try:
         ray.init(address=address or None, include_dashboard=False, log_to_driver=LOG_TO_DRIVER, logging_level="WARNING")

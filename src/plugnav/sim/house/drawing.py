@@ -97,6 +97,7 @@ def draw_map(
     episode: Episode | None = None,
     paths: Sequence[MapPath] = (),
     size: int = 768,
+    legend: Sequence[tuple[str, Color]] = (),
 ) -> Image.Image:
     """Draw ``plan`` from above, with an episode's start, goal and reference path, and extra paths.
 
@@ -106,14 +107,13 @@ def draw_map(
             (``episode.success_distance`` around the goal) and the reference path.
         paths: further polylines (agent trajectories), drawn last.
         size: length in pixels of the map's longer side (the legend strip adds ``LEGEND_PX``).
+        legend: more legend entries, for what will be drawn over the map later (an agent's path).
     """
-    min_x = min(r.min_x for r in plan.rooms) - MARGIN_M
+    frame = map_frame(plan, size)
     max_x = max(r.max_x for r in plan.rooms) + MARGIN_M
-    min_z = min(r.min_z for r in plan.rooms) - MARGIN_M
     max_z = max(r.max_z for r in plan.rooms) + MARGIN_M
-    scale = size / max(max_x - min_x, max_z - min_z)
-    frame = _Frame(min_x, min_z, scale)
-    width, height = round((max_x - min_x) * scale), round((max_z - min_z) * scale)
+    scale = frame.scale
+    width, height = round((max_x - frame.min_x) * scale), round((max_z - frame.min_z) * scale)
     image = Image.new("RGB", (width, height + LEGEND_PX), BACKGROUND)
     draw = ImageDraw.Draw(image)
     wall_px = max(2, round(0.08 * scale))
@@ -121,17 +121,26 @@ def draw_map(
     _draw_rooms(draw, plan, frame, wall_px)
     _draw_landmarks(draw, plan, frame)
     _draw_room_labels(draw, plan, frame)
-    legend: list[tuple[str, Color]] = []
+    entries: list[tuple[str, Color]] = []
     if episode is not None:
         _draw_episode(draw, episode, frame)
-        legend += [("start", START), ("goal + success radius", GOAL), ("reference path", REFERENCE)]
+        entries += [("start", START), ("goal + success radius", GOAL), ("reference path", REFERENCE)]
     for index, path in enumerate(paths):
         color = path.color or PATH_COLORS[index % len(PATH_COLORS)]
         _polyline(draw, frame, path.points, color, path.width_px)
         if path.label:
-            legend.append((path.label, color))
-    _draw_legend(draw, legend, height, width)
+            entries.append((path.label, color))
+    _draw_legend(draw, [*entries, *legend], height, width)
     return image
+
+
+def map_frame(plan: HousePlan, size: int) -> _Frame:
+    """How :func:`draw_map` places the world on its image: ``px = ((x - min_x) * scale, (z - min_z) * scale)``."""
+    min_x = min(r.min_x for r in plan.rooms) - MARGIN_M
+    max_x = max(r.max_x for r in plan.rooms) + MARGIN_M
+    min_z = min(r.min_z for r in plan.rooms) - MARGIN_M
+    max_z = max(r.max_z for r in plan.rooms) + MARGIN_M
+    return _Frame(min_x, min_z, size / max(max_x - min_x, max_z - min_z))
 
 
 def _draw_rooms(draw: ImageDraw.ImageDraw, plan: HousePlan, frame: _Frame, wall_px: int) -> None:

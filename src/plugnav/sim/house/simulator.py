@@ -13,7 +13,7 @@ from collections.abc import Callable
 import numpy as np
 
 from plugnav.config import SimConfig
-from plugnav.core import Action, AgentSpec, Episode, Observation, Point, quaternion_to_yaw, wrap_angle
+from plugnav.core import Action, AgentSpec, Episode, Observation, Point, TopDownMap, quaternion_to_yaw, wrap_angle
 from plugnav.errors import PlugnavError
 from plugnav.sim.house.motion import Heading, forward_delta, slide_move
 from plugnav.sim.house.navgrid import NavGrid
@@ -134,6 +134,16 @@ class HouseSimulator:
 
     def shortest_path(self, a: Point, b: Point) -> list[Point]:
         return self.navgrid.shortest_path(a, b)
+
+    def top_down_map(self, episode: Episode, size: int) -> TopDownMap:
+        """The episode's house from above, with its start, goal and reference path, and a legend entry for the agent."""
+        from plugnav.sim.house.drawing import draw_map, map_frame
+
+        plan = self._resolve_plan(episode.scene_id)
+        color = TopDownMap.path_color
+        image = draw_map(plan, episode=episode, size=size, legend=[("agent", color)])
+        frame = map_frame(plan, size)
+        return TopDownMap(np.asarray(image), frame.scale, frame.min_x, frame.min_z, color)
 
     def close(self) -> None:
         """Release this simulator's nav grids; the process's renderer stays for the next simulator."""
