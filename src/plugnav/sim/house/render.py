@@ -26,6 +26,7 @@ import io
 import math
 import os
 from collections import OrderedDict
+from collections.abc import Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from types import ModuleType
@@ -86,7 +87,7 @@ def _check_egl() -> None:
 
 
 def _modules() -> dict[str, Any]:
-    """Import pyglet (headless) and miniworld once, patch texture loading, build the env class."""
+    """Import pyglet (headless) and miniworld once, build the env class."""
     if _miniworld:
         return _miniworld
     _check_egl()
@@ -101,11 +102,6 @@ def _modules() -> dict[str, Any]:
             f"the embedded simulator could not load MiniWorld/pyglet with EGL ({exc}). "
             f"Install the Debian packages {EGL_PACKAGES} and reinstall plugnav (miniworld, pyglet<2)."
         ) from exc
-    # MiniWorld's own loaders are kept for the tests that compare them with ours.
-    original_load = opengl.Texture.__dict__["load"].__func__
-    opengl.Texture.load = classmethod(lambda cls, path: _load_texture(gl, path))
-    original_mesh_init = objmesh.ObjMesh.__init__
-    objmesh.ObjMesh.__init__ = lambda mesh, path: _init_mesh(pyglet, opengl, mesh, path)
     _miniworld.update(
         gl=gl,
         pyglet=pyglet,
@@ -114,12 +110,34 @@ def _modules() -> dict[str, Any]:
         objmesh=objmesh,
         opengl=opengl,
         params=params,
-        original_texture_load=original_load,
-        original_mesh_init=original_mesh_init,
+        original_texture_load=opengl.Texture.__dict__["load"].__func__,
+        original_mesh_init=objmesh.ObjMesh.__init__,
     )
     _miniworld["env_class"] = _make_env_class(miniworld.MiniWorldEnv)
     _miniworld["static_box"] = _make_static_box_class(entity.Box)
     return _miniworld
+
+
+@contextlib.contextmanager
+def fast_loaders() -> Iterator[None]:
+    """MiniWorld's texture and mesh loaders replaced by this module's, for the duration of the block.
+
+    MiniWorld loads every texture and mesh of a world while it builds it (``reset``), through
+    ``Texture.load`` and ``ObjMesh.__init__``; inside this block those are :func:`_load_texture` (PIL
+    decoding) and :func:`_init_mesh` (vectorised OBJ reading), with the same results. Outside it, MiniWorld
+    is as shipped.
+    """
+    mods = _modules()
+    texture, mesh = mods["opengl"].Texture, mods["objmesh"].ObjMesh
+    saved_load, saved_init = texture.__dict__["load"], mesh.__init__
+    gl, pyglet, opengl = mods["gl"], mods["pyglet"], mods["opengl"]
+    texture.load = classmethod(lambda cls, path: _load_texture(gl, path))
+    mesh.__init__ = lambda obj, path: _init_mesh(pyglet, opengl, obj, path)
+    try:
+        yield
+    finally:
+        texture.load = saved_load
+        mesh.__init__ = saved_init
 
 
 def texture_rgb(path: str) -> np.ndarray:
@@ -229,7 +247,8 @@ def load_mesh_with_miniworld(path: str) -> Any:
 def load_mesh(path: str) -> Any:
     """A mesh read the way this module makes MiniWorld read it."""
     HouseRenderer.shared()
-    return _modules()["objmesh"].ObjMesh(path)
+    with fast_loaders():
+        return _modules()["objmesh"].ObjMesh(path)
 
 
 def read_texture_rgb(texture: Any) -> np.ndarray:
@@ -545,7 +564,7 @@ class HouseRenderer:
             return
         _start_decoding(plan)
         try:
-            with contextlib.redirect_stdout(io.StringIO()):  # MiniWorld prints MSAA fallbacks
+            with contextlib.redirect_stdout(io.StringIO()), fast_loaders():  # MiniWorld prints MSAA fallbacks
                 if self._env is None:
                     self._env = self._create_env(plan)
                 else:
