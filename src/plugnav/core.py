@@ -328,6 +328,15 @@ def decided(decision: Decision) -> StepProgram:
     yield []  # unreachable; makes this function a generator
 
 
+@dataclass(frozen=True)
+class AgentContext:
+    """What a run hands an agent class's ``from_config`` besides the configuration."""
+
+    model: VisionLanguageModel | None = None  # the run's VLM; None when the agent kind needs none
+    simulator: Simulator | None = None  # the slot's simulator (the oracles read its shortest paths)
+    visual_input: str = "images"  # "video" or "images": how frames reach this model, resolved from "auto"
+
+
 class Agent(Protocol):
     """Decides one step at a time. A step is a :data:`StepProgram`, so one driver serves every agent."""
 

@@ -13,7 +13,7 @@ Every class named in a table builds itself with a ``from_config`` classmethod:
 * simulators: ``from_config(sim_cfg, spec)``; the class attribute ``provides`` lists what its
   observations can carry (``"rgb"``, ``"depth"``, ``"panorama"``);
 * VLM backends: ``from_config(config)`` with the whole :class:`~plugnav.config.Config`;
-* agents and VLM strategies: ``from_config(config, model=..., simulator=..., visual_input=...)``; the
+* agents and VLM strategies: ``from_config(config, context)`` with a :class:`~plugnav.core.AgentContext`; the
   class attribute ``requires`` lists what the agent needs in each observation.
 """
 

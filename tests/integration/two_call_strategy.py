@@ -15,6 +15,7 @@ from collections.abc import Sequence
 from plugnav.config import Config
 from plugnav.core import (
     Action,
+    AgentContext,
     AgentSpec,
     CallTrace,
     Completion,
@@ -24,9 +25,7 @@ from plugnav.core import (
     Message,
     ModelCall,
     Observation,
-    Simulator,
     StepProgram,
-    VisionLanguageModel,
     render_messages,
     trace_call,
 )
@@ -65,14 +64,7 @@ class TwoCallStrategy:
     requires = frozenset({"rgb"})
 
     @classmethod
-    def from_config(
-        cls,
-        config: Config,
-        *,
-        model: VisionLanguageModel | None = None,
-        simulator: Simulator | None = None,
-        visual_input: str = "",
-    ) -> TwoCallStrategy:
+    def from_config(cls, config: Config, context: AgentContext) -> TwoCallStrategy:
         return cls()
 
     def __init__(self) -> None:

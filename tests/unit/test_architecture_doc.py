@@ -9,6 +9,7 @@ from pathlib import Path
 from runner_doubles import make_episode
 
 from plugnav.config import RunConfig
+from plugnav.core import AgentContext
 from plugnav.eval.runner import run_episode
 from plugnav.testing import PlaneSimulator, ScriptedModel
 
@@ -26,7 +27,7 @@ def test_the_documented_strategy_is_short_and_runs() -> None:
     assert len(source.strip().splitlines()) <= 40
     namespace: dict = {}
     exec(compile(source, str(DOC), "exec"), namespace)
-    agent = namespace["DescribeThenAct"].from_config(None)
+    agent = namespace["DescribeThenAct"].from_config(None, AgentContext())
 
     def reply(conversation) -> str:
         text = str(conversation[0].content[0])

@@ -13,6 +13,7 @@ from plugnav.config import AgentConfig, Config
 from plugnav.core import (
     MOVING_ACTIONS,
     Action,
+    AgentContext,
     AgentSpec,
     Episode,
     Observation,
@@ -197,7 +198,7 @@ def test_oracle_stops_when_the_goal_is_unreachable() -> None:
 
 def make_agent(agent: AgentConfig, **deps: object):
     config = Config(agent=agent)
-    return agent_class(config).from_config(config, **deps)
+    return agent_class(config).from_config(config, AgentContext(**deps))  # type: ignore[arg-type]
 
 
 def test_the_agents_table_builds_each_baseline() -> None:

@@ -13,6 +13,7 @@ from plugnav.agent.vlm_agent import VLMAgent
 from plugnav.config import AgentConfig, Config
 from plugnav.core import (
     Action,
+    AgentContext,
     AgentSpec,
     Completion,
     Decision,
@@ -277,7 +278,7 @@ def test_bad_settings_fail_at_construction(overrides: dict, visual_input: str, m
 
 def test_the_agents_table_builds_the_vlm_agent_and_it_needs_a_model() -> None:
     config = Config(agent=AgentConfig(kind="vlm"))
-    agent = agent_class(config).from_config(config, model=ScriptedModel([]), simulator=None, visual_input="images")
+    agent = agent_class(config).from_config(config, AgentContext(model=ScriptedModel([]), visual_input="images"))
     assert isinstance(agent, VLMAgent) and agent.visual_input == "images"
     with pytest.raises(ConfigError, match="needs a vision-language model"):
-        agent_class(config).from_config(config, model=None, simulator=None, visual_input="video")
+        agent_class(config).from_config(config, AgentContext(visual_input="video"))

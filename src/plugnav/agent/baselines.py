@@ -14,6 +14,7 @@ from plugnav.config import Config
 from plugnav.core import (
     MOVING_ACTIONS,
     Action,
+    AgentContext,
     AgentSpec,
     Decision,
     Episode,
@@ -21,7 +22,6 @@ from plugnav.core import (
     Point,
     Simulator,
     StepProgram,
-    VisionLanguageModel,
     decided,
     wrap_angle,
 )
@@ -40,15 +40,8 @@ class _Baseline:
     requires: frozenset[str] = frozenset()
 
     @classmethod
-    def from_config(
-        cls,
-        config: Config,
-        *,
-        model: VisionLanguageModel | None = None,
-        simulator: Simulator | None = None,
-        visual_input: str = "",
-    ) -> _Baseline:
-        del config, model, simulator, visual_input
+    def from_config(cls, config: Config, context: AgentContext) -> _Baseline:
+        del config, context
         return cls()
 
     def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
@@ -91,14 +84,7 @@ class RandomAgent(_Baseline):
         self._rng = random.Random(seed)
 
     @classmethod
-    def from_config(
-        cls,
-        config: Config,
-        *,
-        model: VisionLanguageModel | None = None,
-        simulator: Simulator | None = None,
-        visual_input: str = "",
-    ) -> RandomAgent:
+    def from_config(cls, config: Config, context: AgentContext) -> RandomAgent:
         return cls(seed=config.agent.random_seed, stop_prob=config.agent.random_stop_prob)
 
     def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
@@ -144,17 +130,10 @@ class OracleAgent(_Baseline):
         self._failed: list[float] = []  # headings (rad) whose forward step stalled near ``_stall_at``
 
     @classmethod
-    def from_config(
-        cls,
-        config: Config,
-        *,
-        model: VisionLanguageModel | None = None,
-        simulator: Simulator | None = None,
-        visual_input: str = "",
-    ) -> OracleAgent:
-        if simulator is None:
+    def from_config(cls, config: Config, context: AgentContext) -> OracleAgent:
+        if context.simulator is None:
             raise ConfigError("agent.kind = oracle needs the simulator (it follows the simulator's shortest path)")
-        return cls(simulator, stop_m=config.agent.oracle_stop_m)
+        return cls(context.simulator, stop_m=config.agent.oracle_stop_m)
 
     def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
         self._goal = episode.goal_position

@@ -17,6 +17,7 @@ from plugnav.agent.parsing import parse_reply, reply_schema
 from plugnav.agent.prompt import VISUAL_INPUTS, PromptBuilder, PromptState, load_templates
 from plugnav.config import AgentConfig, Config
 from plugnav.core import (
+    AgentContext,
     AgentSpec,
     CallTrace,
     Decision,
@@ -24,9 +25,7 @@ from plugnav.core import (
     GenerationSettings,
     ModelCall,
     Observation,
-    Simulator,
     StepProgram,
-    VisionLanguageModel,
     trace_call,
 )
 from plugnav.errors import ConfigError
@@ -47,17 +46,10 @@ class VLMAgent:
     requires = frozenset({"rgb"})
 
     @classmethod
-    def from_config(
-        cls,
-        config: Config,
-        *,
-        model: VisionLanguageModel | None = None,
-        simulator: Simulator | None = None,
-        visual_input: str = "",
-    ) -> VLMAgent:
-        if model is None:
+    def from_config(cls, config: Config, context: AgentContext) -> VLMAgent:
+        if context.model is None:
             raise ConfigError("agent.kind = vlm needs a vision-language model (configure the vlm section)")
-        return cls(config.agent, visual_input=visual_input)
+        return cls(config.agent, visual_input=context.visual_input)
 
     def __init__(self, config: AgentConfig, *, visual_input: str) -> None:
         if visual_input not in VISUAL_INPUTS:

@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from plugnav.config import Config, apply_overrides, build_config
-from plugnav.core import Agent, Closeable, Episode, PrefersVisualInput, Simulator, VisionLanguageModel
+from plugnav.core import Agent, AgentContext, Closeable, Episode, PrefersVisualInput, Simulator, VisionLanguageModel
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.frames import FrameWriter, frames_enabled
 from plugnav.eval.progress import Progress
@@ -75,7 +75,7 @@ def _make_agent(config: Config, simulator: Simulator, model: VisionLanguageModel
     fallback = "video" if config.vlm.backend == "hf" else "images"
     preferred = model.prefers_visual_input if isinstance(model, PrefersVisualInput) else fallback
     visual_input = resolve_visual_input(config.agent.visual_input, preferred)
-    return agent_class(config).from_config(config, model=model, simulator=simulator, visual_input=visual_input)
+    return agent_class(config).from_config(config, AgentContext(model, simulator, visual_input))
 
 
 def with_agent_requirements(config: Config) -> Config:
