@@ -13,8 +13,9 @@ import pytest
 from PIL import Image
 
 from plugnav.config import Config, RunConfig
+from plugnav.core import CallTrace, TopDownMap
 from plugnav.eval.records import EpisodeRecord, StepDecision, compute_metrics
-from plugnav.eval.run_folder import RecordWriter, frames_dir, prepare_run_folder
+from plugnav.eval.run_folder import RecordWriter, frames_dir, prepare_run_folder, save_episode_map
 from plugnav.report.html import write_report
 
 CHROMIUM = Path("/usr/bin/chromium")
@@ -28,9 +29,15 @@ IMG_REPLY = '"><img src=x onerror=alert(1)>'
 def _record(i: int, *, raw: str, reflection: str) -> EpisodeRecord:
     # A walk along -Z toward a goal 4 m ahead: one turn, four moves, then stop.
     positions = [(0.0, 0.0, 0.0), (0.0, 0.0, 0.0), *((0.0, 0.0, -0.25 * k) for k in range(1, 5))]
-    decisions = [StepDecision("turn_left", reflection=reflection, raw_text=raw, parse_error="no JSON object")]
-    decisions += [StepDecision("move_forward", reflection=f"step {k}", raw_text=raw) for k in range(4)]
-    decisions += [StepDecision("stop", reflection="I am at the door", raw_text=raw)]
+
+    def calls(*parse_errors: str | None) -> tuple[CallTrace, ...]:
+        tags = ["decide", *["retry"] * (len(parse_errors) - 1)]
+        prompt = f"=== user ===\nGo to the door {raw}\n<video frames 0,1>"
+        return tuple(CallTrace(t, prompt, raw, 900, 30, 0.5, e) for t, e in zip(tags, parse_errors, strict=True))
+
+    decisions = [StepDecision("turn_left", reflection=reflection, calls=calls("no JSON object", "no JSON object"))]
+    decisions += [StepDecision("move_forward", reflection=f"step {k}", calls=calls(None)) for k in range(4)]
+    decisions += [StepDecision("stop", reflection="I am at the door", calls=calls(None))]
     record = EpisodeRecord(
         episode_id=f"ep{i}",
         scene_id="mp3d/test/test.glb",  # not an embedded house: the plain path plot
@@ -79,6 +86,24 @@ def test_model_text_is_escaped(run_dir: Path) -> None:
     assert (run_dir / "summary.json").exists()
     assert (run_dir / "report_files" / "maps" / "ep0.png").exists()
     assert 'src="frames/ep0/0.jpg"' in page
+    assert page.count('<span class="tag">retry</span>') == 2  # both episodes' re-asked first step
+    assert page.count("<summary>prompt</summary>") == 2 * (2 + 5)  # every call's prompt, one click away
+    assert "Go to the door &lt;script&gt;" in page
+
+
+def test_a_map_the_simulator_drew_is_the_background_of_the_episode_map(run_dir: Path) -> None:
+    background = np.full((100, 200, 3), 230, dtype=np.uint8)
+    save_episode_map(run_dir, "ep1", TopDownMap(background, scale=20.0, origin_x=-5.0, origin_z=-5.0))
+    write_report(run_dir)
+    with Image.open(run_dir / "report_files" / "maps" / "ep1.png") as drawn:
+        pixels = np.asarray(drawn.convert("RGB"))
+    assert pixels.shape == background.shape
+    path_pixels = np.all(pixels == TopDownMap.path_color, axis=-1)
+    column = round((0.0 + 5.0) * 20.0)  # the walk along -Z from z = 0 to z = -1 at x = 0
+    assert path_pixels[round((-0.5 + 5.0) * 20.0), column]
+    assert not path_pixels[90, 10] and (pixels[90, 10] == 230).all()  # away from the path: the simulator's map
+    with Image.open(run_dir / "report_files" / "maps" / "ep0.png") as plain:
+        assert plain.size != (200, 100)  # no map saved for ep0: the plain path plot
 
 
 @pytest.mark.skipif(not CHROMIUM.exists(), reason="Debian chromium is not installed at /usr/bin/chromium")
