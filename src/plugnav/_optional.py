@@ -14,6 +14,8 @@ EXTRA_OF_MODULE = {
     "xgrammar": "hf",
     "openai": "serve",
     "ray": "ray",
+    "quaternion": "habitat",
+    "fastdtw": "habitat",
     "miniworld": "core",
     "pyglet": "core",
     "skfmm": "core",

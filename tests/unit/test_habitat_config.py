@@ -23,6 +23,7 @@ from plugnav.sim.habitat_config import (
     habitat_settings,
     lab_episode_fields,
     mp3d_scene_id,
+    navmesh_path,
     path_from,
     resolve_scene,
     scene_path,
@@ -71,6 +72,7 @@ def test_vlnce_defaults_become_habitat_sim_values():
         "gpu_device_id": 0,
         "allow_sliding": True,
         "enable_physics": False,
+        "load_semantic_mesh": False,  # habitat-sim's default is on, and it finds MP3D's semantic mesh itself
     }
     agent = settings.agent
     assert (agent.height, agent.radius) == (1.5, 0.1)
@@ -263,6 +265,7 @@ def test_check_scenes_lists_every_missing_scene_at_once(tmp_path):
     present = tmp_path / "mp3d" / "ok" / "ok.glb"
     present.parent.mkdir(parents=True)
     present.write_bytes(b"glTF")
+    navmesh_path(present).write_bytes(b"navmesh")
     episodes = [
         _episode("1", "mp3d/gone1/gone1.glb"),
         _episode("2", "mp3d/ok/ok.glb"),
@@ -304,7 +307,10 @@ def test_pathfinder_failures_become_inf_and_empty():
 
 
 def test_habitat_lab_overrides_carry_the_spec_and_vlnce_settings():
-    cfg = apply_overrides(build_config(preset="paper"), {"sim.backend": "habitat-lab", "sim.gpu_device_id": "2"})
+    cfg = apply_overrides(
+        build_config(preset="paper"),
+        {"sim.backend": "habitat-lab", "sim.gpu_device_id": "2", "sim.depth": "true", "sim.scene_dataset": "mp3d.json"},
+    )
     overrides = habitat_lab_overrides(cfg.spec, cfg.sim)
     assert len(overrides) == len({o.split("=")[0] for o in overrides})  # each key once
     values = dict(o.split("=", 1) for o in overrides)
@@ -316,6 +322,7 @@ def test_habitat_lab_overrides_carry_the_spec_and_vlnce_settings():
     assert values["habitat.simulator.habitat_sim_v0.gpu_device_id"] == "2"
     assert values["habitat.simulator.habitat_sim_v0.allow_sliding"] == "True"
     assert values["habitat.simulator.default_agent_navmesh"] == "False"
+    assert values["habitat.simulator.scene_dataset"] == "mp3d.json"
     assert values["habitat.simulator.agents.main_agent.height"] == "1.5"
     assert values["habitat.simulator.agents.main_agent.radius"] == "0.1"
     for sensor in ("rgb_sensor", "depth_sensor"):
@@ -324,6 +331,15 @@ def test_habitat_lab_overrides_carry_the_spec_and_vlnce_settings():
         assert values[f"{sensors}.{sensor}.hfov"] == "120"
         assert values[f"{sensors}.{sensor}.position"] == "[0.0,1.25,0.0]"
     assert values[f"{sensors}.depth_sensor.normalize_depth"] == "False"
+
+
+def test_habitat_lab_renders_no_depth_unless_asked():
+    overrides = habitat_lab_overrides(AgentSpec(), SimConfig(backend="habitat-lab"))
+    sensors = "habitat.simulator.agents.main_agent.sim_sensors"
+    assert f"~{sensors}.depth_sensor" in overrides  # deleted from the benchmark's rgbd_agent
+    assert not [o for o in overrides if o.startswith(f"{sensors}.depth_sensor")]
+    assert f"{sensors}.rgb_sensor.width=256" in overrides
+    assert "habitat.simulator.scene_dataset=default" in overrides
 
 
 def test_habitat_lab_success_distance_is_configurable():

@@ -29,7 +29,8 @@ def check_backend_ready(sim_cfg: SimConfig, episodes: Sequence[Episode]) -> None
     """Fail before a run starts, not at its first episode, when the backend cannot run ``episodes``.
 
     Habitat: habitat-sim must be importable (else ``MissingDependency`` with the install command) and
-    every scene file must exist under ``sim.scenes_dir`` (one ``ConfigError`` listing all missing ones).
+    every scene file, and the ``.navmesh`` beside it, must exist under ``sim.scenes_dir`` (one
+    ``ConfigError`` listing all missing ones).
     """
     if sim_cfg.backend not in ("habitat", "habitat-lab"):
         return

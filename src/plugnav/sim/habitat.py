@@ -6,7 +6,12 @@ given to Habitat comes from :mod:`plugnav.sim.habitat_config` (pure and unit-tes
 turns those values into Habitat objects and Habitat's answers into plugnav's types.
 
 * :class:`HabitatSimulator` — R2R VLN-CE directly on habitat-sim (no Hydra configs): one
-  ``habitat_sim.Simulator`` per process, ``reconfigure``-d only when the episode's scene changes.
+  ``habitat_sim.Simulator`` per process, closed (``destroy=False``, as habitat-lab does) and
+  ``reconfigure``-d only when the episode's scene changes.
+
+One simulator per process: habitat-sim gives a second ``Simulator`` in a process the first one's GL
+context, and closing the first destroys it (habitat-sim issues #1292, #1784, #1741). A lockstep batch
+of K Habitat simulators therefore runs in K worker processes (``plugnav.sim.process.worker_count``).
 * :class:`HabitatLabSimulator` — the cross-check: the same episodes through habitat-lab's
   ``habitat.Env`` and its R2R VLN task, with habitat-lab's own ``distance_to_goal``, ``success`` and
   ``spl`` available from :meth:`HabitatLabSimulator.backend_metrics`.
@@ -23,7 +28,6 @@ among N EGL devices" when libglvnd does not find NVIDIA's EGL vendor file; point
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import Any
 
@@ -43,6 +47,7 @@ from plugnav.sim.habitat_config import (
     habitat_lab_overrides,
     habitat_settings,
     lab_episode_fields,
+    navmesh_path,
     path_from,
     resolve_scene,
     wxyz_to_xyzw,
@@ -67,6 +72,7 @@ class HabitatSimulator:
 
     Raises:
         MissingDependency: habitat-sim is not installed (the message gives the conda command).
+        ConfigError: (at :meth:`reset`) the scene loaded without its navigation mesh.
     """
 
     def __init__(self, spec: AgentSpec, sim_cfg: SimConfig) -> None:
@@ -80,6 +86,7 @@ class HabitatSimulator:
     def reset(self, episode: Episode) -> Observation:
         scene = str(resolve_scene(episode.scene_id, self._cfg.scenes_dir))
         if scene != self._scene:
+            self._scene = None  # until the new scene has loaded
             self._load(habitat_settings(self.spec, self._cfg, scene))
             self._scene = scene
         state = self._hs.AgentState()
@@ -96,11 +103,11 @@ class HabitatSimulator:
 
     def geodesic_distance(self, a: Point, b: Point) -> float:
         found, path = self._find_path(a, b)
-        return geodesic_from(found, path.geodesic_distance) if path is not None else math.inf
+        return geodesic_from(found, path.geodesic_distance)
 
     def shortest_path(self, a: Point, b: Point) -> list[Point]:
         found, path = self._find_path(a, b)
-        return path_from(found, path.geodesic_distance, path.points) if path is not None else []
+        return path_from(found, path.geodesic_distance, path.points)
 
     def close(self) -> None:
         if self._sim is not None:
@@ -115,21 +122,16 @@ class HabitatSimulator:
         if self._sim is None:
             self._sim = self._hs.Simulator(configuration)
         else:
+            # As habitat-lab does on a new scene: free the old scene's assets before loading the next one.
+            self._sim.close(destroy=False)
             self._sim.reconfigure(configuration)
+        _check_navmesh(self._sim, settings.backend.scene_id)
         _check_camera(self._sim, self.spec)
 
     def _find_path(self, a: Point, b: Point) -> tuple[bool, Any]:
-        # Metrics must never raise: no scene yet, no navmesh or a pathfinder error all mean "unreachable".
-        if self._sim is None:
-            return False, None
-        try:
-            path = self._hs.ShortestPath()
-            path.requested_start = np.asarray(a, dtype=np.float32)
-            path.requested_end = np.asarray(b, dtype=np.float32)
-            found = bool(self._sim.pathfinder.is_loaded and self._sim.pathfinder.find_path(path))
-        except Exception:
-            return False, None
-        return found, path
+        if self._sim is None or self._scene is None:
+            raise PlugnavError("HabitatSimulator: call reset(episode) before asking for distances or paths")
+        return _find_path(self._hs, self._sim.pathfinder, a, b)
 
     def _observation(self, observations: Mapping[str, Any], *, collided: bool) -> Observation:
         state = self._sim.get_agent(0).get_state()
@@ -145,6 +147,7 @@ def _configuration(hs: Any, settings: HabitatSettings) -> Any:
     backend.gpu_device_id = settings.backend.gpu_device_id
     backend.allow_sliding = settings.backend.allow_sliding
     backend.enable_physics = settings.backend.enable_physics
+    backend.load_semantic_mesh = settings.backend.load_semantic_mesh
     sensors = []
     for sensor in settings.agent.sensors:
         camera = hs.CameraSensorSpec()
@@ -162,6 +165,28 @@ def _configuration(hs: Any, settings: HabitatSettings) -> Any:
         a.name: hs.ActionSpec(a.name, hs.ActuationSpec(amount=a.amount)) for a in settings.agent.actions
     }
     return hs.Configuration(backend, [agent])
+
+
+def _find_path(hs: Any, pathfinder: Any, a: Point, b: Point) -> tuple[bool, Any]:
+    """``pathfinder.find_path`` from ``a`` to ``b``: whether a path was found, and the filled ``ShortestPath``."""
+    path = hs.ShortestPath()
+    path.requested_start = np.asarray(a, dtype=np.float32)
+    path.requested_end = np.asarray(b, dtype=np.float32)
+    return bool(pathfinder.find_path(path)), path
+
+
+def _check_navmesh(sim: Any, scene: str) -> None:
+    """Raise unless the scene came with its navigation mesh; habitat-sim only logs its absence.
+
+    Without one there is no collision checking (the agent walks through walls) and no path, so every
+    geodesic would be wrong. The preflight (``check_scenes``) looks for the file; this catches a file
+    that is there but did not load.
+    """
+    if not sim.pathfinder.is_loaded:
+        raise ConfigError(
+            f"habitat-sim loaded the scene {scene} without a navigation mesh: expected {navmesh_path(scene)} "
+            "(habitat-sim only logs 'Navmesh not loaded or computed' and then lets the agent walk through walls)"
+        )
 
 
 def _check_camera(sim: Any, spec: AgentSpec) -> None:
@@ -237,6 +262,7 @@ class HabitatLabSimulator:
             self._env = self._lab.Env(config=config, dataset=self._dataset)
         self._env.current_episode = lab_episode
         observations = self._env.reset()
+        _check_navmesh(self._env.sim, lab_episode.scene_id)
         _check_camera(self._env.sim, self.spec)
         self._final = None
         return self._observation(observations, collided=False)
@@ -252,34 +278,37 @@ class HabitatLabSimulator:
 
         Call once the runner has ended the episode. ``stopped``: the agent called stop; habitat-lab
         counts success only after its STOP action, so it is taken here (plugnav never steps with STOP).
-        Later calls return the same numbers. Never raises: a failure gives ``{}``.
+        Later calls return the same numbers.
+
+        Raises:
+            PlugnavError: no episode was run, or habitat-lab's measures lack one of ``LAB_METRICS``.
         """
         if self._final is not None:
             return dict(self._final)
-        try:
-            if stopped and not self._env.episode_over:
-                self._env.step(Action.STOP.value)  # habitat-lab's task action, not a habitat-sim control
-            metrics = self._env.get_metrics()
-            self._final = {name: float(metrics[name]) for name in LAB_METRICS if name in metrics}
-        except Exception:
-            return {}
+        env = self._require_env("backend_metrics")
+        if stopped and not env.episode_over:
+            env.step(Action.STOP.value)  # habitat-lab's task action, not a habitat-sim control
+        metrics = env.get_metrics()
+        absent = [name for name in LAB_METRICS if name not in metrics]
+        if absent:
+            raise PlugnavError(
+                f"habitat-lab's task config {self._cfg.habitat_lab_config} does not measure {', '.join(absent)}"
+            )
+        self._final = {name: float(metrics[name]) for name in LAB_METRICS}
         return dict(self._final)
 
     def geodesic_distance(self, a: Point, b: Point) -> float:
-        try:
-            return geodesic_from(True, self._env.sim.geodesic_distance(list(a), list(b)))
-        except Exception:
-            return math.inf
+        found, path = _find_path(self._hs, self._require_env("geodesic_distance").sim.pathfinder, a, b)
+        return geodesic_from(found, path.geodesic_distance)
 
     def shortest_path(self, a: Point, b: Point) -> list[Point]:
-        try:
-            path = self._hs.ShortestPath()
-            path.requested_start = np.asarray(a, dtype=np.float32)
-            path.requested_end = np.asarray(b, dtype=np.float32)
-            found = bool(self._env.sim.pathfinder.find_path(path))
-        except Exception:
-            return []
+        found, path = _find_path(self._hs, self._require_env("shortest_path").sim.pathfinder, a, b)
         return path_from(found, path.geodesic_distance, path.points)
+
+    def _require_env(self, method: str) -> Any:
+        if self._env is None:
+            raise PlugnavError(f"HabitatLabSimulator: call reset(episode) before {method}()")
+        return self._env
 
     def close(self) -> None:
         if self._env is not None:

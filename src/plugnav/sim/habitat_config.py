@@ -8,8 +8,8 @@ check every number the simulator will be given without habitat-sim installed:
 * :func:`action_key` / :func:`action_from_habitat` — plugnav actions and Habitat's names and ids;
 * :func:`xyzw_to_wxyz` / :func:`wxyz_to_xyzw` — episode files (and ``core``) store quaternions as
   ``[x, y, z, w]``; numpy-quaternion, which habitat-sim's ``AgentState`` uses, takes ``(w, x, y, z)``;
-* :func:`scene_path` / :func:`resolve_scene` / :func:`check_scenes` — where an episode's scene file is,
-  and one error listing every missing scene before any episode runs;
+* :func:`scene_path` / :func:`resolve_scene` / :func:`navmesh_path` / :func:`check_scenes` — where an episode's
+  scene file and its ``.navmesh`` are, and one error listing every missing file before any episode runs;
 * :func:`habitat_lab_overrides` / :func:`lab_episode_fields` — the habitat-lab cross-check's config
   overrides and episode fields.
 """
@@ -81,6 +81,9 @@ class BackendSettings:
     gpu_device_id: int  # CUDA device index the EGL context is created on
     allow_sliding: bool  # VLN-CE: a blocked step slides along the wall
     enable_physics: bool  # VLN-CE needs no physics (no "withbullet" build)
+    # habitat-sim loads <scene>_semantic.ply when it finds one (MP3D ships them) unless this is off: GPU memory
+    # for a mesh no RGB/depth agent reads.
+    load_semantic_mesh: bool
 
 
 @dataclass(frozen=True)
@@ -106,6 +109,7 @@ def habitat_settings(spec: AgentSpec, sim_cfg: SimConfig, scene: str | Path) -> 
             gpu_device_id=int(sim_cfg.gpu_device_id),
             allow_sliding=True,
             enable_physics=False,
+            load_semantic_mesh=False,
         ),
         agent=AgentSettings(
             height=float(spec.agent_height_m),
@@ -200,13 +204,25 @@ def resolve_scene(scene_id: str, scenes_dir: str | Path) -> Path:
     return path
 
 
+def navmesh_path(scene: str | Path) -> Path:
+    """Where habitat-sim looks for ``scene``'s navigation mesh: the scene path with its last extension replaced.
+
+    (habitat-sim's ``StageAttributesManager`` for plain ``.glb`` scenes: ``mp3d/X/X.glb`` -> ``mp3d/X/X.navmesh``.)
+    """
+    return Path(scene).with_suffix(".navmesh")
+
+
 def check_scenes(episodes: Iterable[Episode], scenes_dir: str | Path) -> list[Path]:
-    """Check, before any episode runs, that every episode's scene file exists; return them in first-use order.
+    """Check, before any episode runs, that every episode's scene file and its ``.navmesh`` exist.
+
+    Returns:
+        the scene files in first-use order.
 
     Raises:
-        ConfigError: one message listing every missing scene file with how many episodes need it. This is
-            a setup error (``sim.scenes_dir`` or the downloaded scenes), not a malformed episode file, so
-            it is a ``ConfigError`` rather than an ``EpisodeFormatError``.
+        ConfigError: one message listing every missing scene file (or, when all scenes are there, every
+            missing ``.navmesh``) with how many episodes need it. Without its navmesh habitat-sim only logs
+            a warning and lets the agent walk through walls. This is a setup error (``sim.scenes_dir`` or the
+            downloaded scenes), not a malformed episode file, so it is a ``ConfigError``.
     """
     uses = Counter(episode.scene_id for episode in episodes)
     found: list[Path] = []
@@ -218,20 +234,36 @@ def check_scenes(episodes: Iterable[Episode], scenes_dir: str | Path) -> list[Pa
         else:
             missing.append((scene_id, path, count))
     if missing:
-        lines = [
-            f"  {path}  ({count} episode{'s' if count != 1 else ''}, scene_id '{sid}')" for sid, path, count in missing
-        ]
-        if len(lines) > MISSING_SCENES_LISTED:
-            lines = [*lines[:MISSING_SCENES_LISTED], f"  ... and {len(lines) - MISSING_SCENES_LISTED} more"]
         needed = sum(count for _, _, count in missing)
         raise ConfigError(
             f"{len(missing)} of {len(uses)} scenes needed by the episodes are missing "
             f"({needed} episodes cannot run). Expected these files:\n"
-            + "\n".join(lines)
+            + _missing_lines(missing)
             + "\n"
             + _scenes_advice(scenes_dir, [sid for sid, _, _ in missing])
         )
+    no_navmesh = [
+        (sid, navmesh_path(path), count)
+        for (sid, count), path in zip(uses.items(), found, strict=True)
+        if not navmesh_path(path).is_file()
+    ]
+    if no_navmesh:
+        needed = sum(count for _, _, count in no_navmesh)
+        raise ConfigError(
+            f"{len(no_navmesh)} of {len(uses)} scenes have no navigation mesh beside them ({needed} episodes "
+            "cannot run: habitat-sim would only log 'Navmesh not loaded' and let the agent walk through walls). "
+            "Expected these files:\n"
+            + _missing_lines(no_navmesh)
+            + "\nR2R VLN-CE's Matterport3D download (the habitat task data) has a .navmesh next to each .glb."
+        )
     return found
+
+
+def _missing_lines(missing: list[tuple[str, Path, int]]) -> str:
+    lines = [f"  {path}  ({n} episode{'s' if n != 1 else ''}, scene_id '{sid}')" for sid, path, n in missing]
+    if len(lines) > MISSING_SCENES_LISTED:
+        lines = [*lines[:MISSING_SCENES_LISTED], f"  ... and {len(lines) - MISSING_SCENES_LISTED} more"]
+    return "\n".join(lines)
 
 
 def _scenes_advice(scenes_dir: str | Path, scene_ids: Iterable[str]) -> str:
@@ -280,9 +312,10 @@ def habitat_lab_overrides(spec: AgentSpec, sim_cfg: SimConfig) -> list[str]:
     """Hydra overrides that make habitat-lab's R2R VLN task (``sim_cfg.habitat_lab_config``) match ``spec``.
 
     Besides the embodiment they turn episode shuffling off, set the success distance to
-    ``sim_cfg.habitat_lab_success_distance`` (habitat-lab's default is 0.2 m), give depth in metres,
-    and keep the scene's own navmesh (habitat-lab would otherwise rebuild it from the agent size,
-    and the two backends would no longer walk the same mesh).
+    ``sim_cfg.habitat_lab_success_distance`` (habitat-lab's default is 0.2 m), pass the scene dataset
+    config (``sim_cfg.scene_dataset``), keep the scene's own navmesh (habitat-lab would otherwise rebuild
+    it from the agent size, and the two backends would no longer walk the same mesh), and either give
+    depth in metres (``sim_cfg.depth``) or delete the benchmark config's depth sensor, so it is not rendered.
 
     Raises:
         ConfigError: habitat-lab declares ``turn_angle`` and ``hfov`` as integers; a fractional value
@@ -299,20 +332,22 @@ def habitat_lab_overrides(spec: AgentSpec, sim_cfg: SimConfig) -> list[str]:
         f"habitat.simulator.forward_step_size={float(spec.forward_step_m)!r}",
         f"habitat.simulator.turn_angle={turn}",
         f"habitat.simulator.habitat_sim_v0.gpu_device_id={int(sim_cfg.gpu_device_id)}",
+        f"habitat.simulator.scene_dataset={sim_cfg.scene_dataset}",
         "habitat.simulator.habitat_sim_v0.allow_sliding=True",
         "habitat.simulator.habitat_sim_v0.enable_physics=False",
         "habitat.simulator.default_agent_navmesh=False",
         f"habitat.simulator.agents.main_agent.height={float(spec.agent_height_m)!r}",
         f"habitat.simulator.agents.main_agent.radius={float(spec.radius_m)!r}",
     ]
-    for sensor in ("rgb_sensor", "depth_sensor"):  # the benchmark config always has both; depth is dropped if off
+    # The benchmark config (rgbd_agent) has both sensors: depth is set up when asked for, deleted otherwise.
+    for sensor in ("rgb_sensor", "depth_sensor") if sim_cfg.depth else ("rgb_sensor",):
         out += [
             f"{sensors}.{sensor}.width={int(spec.width)}",
             f"{sensors}.{sensor}.height={int(spec.height)}",
             f"{sensors}.{sensor}.hfov={hfov}",
             f"{sensors}.{sensor}.position={position}",
         ]
-    out.append(f"{sensors}.depth_sensor.normalize_depth=False")
+    out.append(f"{sensors}.depth_sensor.normalize_depth=False" if sim_cfg.depth else f"~{sensors}.depth_sensor")
     return out
 
 

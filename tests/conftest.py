@@ -1,0 +1,33 @@
+"""Fixtures shared by every test folder."""
+
+from __future__ import annotations
+
+import importlib
+import sys
+from collections.abc import Iterator
+from types import ModuleType
+
+import pytest
+
+from tests.habitat_fake import FAKES_DIR, forget_fake_modules, pythonpath_with_fakes
+
+
+@pytest.fixture
+def fake_habitat_sim(monkeypatch: pytest.MonkeyPatch) -> Iterator[ModuleType]:
+    """The habitat-sim stand-in on ``sys.path`` (and ``PYTHONPATH``, for spawned workers) for one test.
+
+    Never skipped: the stand-in needs numpy-quaternion (the ``dev`` extra), and its absence is a failure.
+    """
+    forget_fake_modules()
+    monkeypatch.syspath_prepend(str(FAKES_DIR))
+    monkeypatch.setenv("PYTHONPATH", pythonpath_with_fakes())
+    module = importlib.import_module("habitat_sim")
+    assert str(FAKES_DIR) in str(module.__file__), f"habitat_sim came from {module.__file__}, not the stand-in"
+    try:
+        yield module
+    finally:
+        for simulator in list(getattr(module, "_alive", [])):
+            simulator.close()
+        forget_fake_modules()
+        if str(FAKES_DIR) in sys.path:
+            sys.path.remove(str(FAKES_DIR))
