@@ -25,7 +25,9 @@ from plugnav.errors import ConfigError
 class SimConfig:
     backend: Literal["house", "habitat", "habitat-lab"] = "house"  # embedded MiniWorld houses need no GPU
     depth: bool = False  # also render depth (metres) into each observation
-    workers: int = 0  # >0: the lockstep simulators live in this many spawned processes, stepped in parallel
+    # >0: the lockstep simulators live in this many spawned processes, stepped in parallel. Habitat: one
+    # simulator per process, so 0 means run.batch processes when run.batch > 1, and fewer is an error.
+    workers: int = 0
     scenes_dir: str = "data/scene_datasets"  # Habitat: folder that scene_id paths are relative to
     gpu_device_id: int = 0  # Habitat: CUDA/EGL device used for rendering
     habitat_lab_config: str = "benchmark/nav/vln_r2r.yaml"  # habitat-lab cross-check: task config path
@@ -83,7 +85,7 @@ class VLMConfig:
 class RunConfig:
     episodes: str = "embedded:val_unseen"  # an R2R VLN-CE file (.json/.json.gz) or embedded:SPLIT[:COUNT]
     gt_path: str = ""  # the split's *_gt.json.gz for nDTW on dense paths; "" = look beside the file
-    limit: int = 0  # evaluate the first N episodes in file order; 0 = all
+    limit: int = 0  # evaluate the first N episodes in run.order; 0 = all
     max_steps: int = 500  # VLN-CE's step limit; the seed paper used 50
     stop_on_success: bool = False  # end an episode once within success distance (privileged!)
     save_frames: Literal["auto", "on", "off"] = "auto"  # JPEG per step; auto = on for runs up to 200 episodes
@@ -100,6 +102,17 @@ class RunConfig:
     ray_actor_cpus: float = 1.0  # Ray executor: CPUs reserved per actor (fractions let more actors share a core)
     ray_actor_gpus: float = 0.0  # Ray executor: GPUs per actor; 1 for an in-process transformers model
     ray_episode_retries: int = 1  # Ray executor: re-runs of an episode whose actor died before it is an error
+    # Episode order: "file" as the source lists them; "habitat" grouped by scene, scenes in order of first
+    # appearance (habitat-lab's EpisodeIterator default, which VLN-CE's evaluation keeps). Before run.limit.
+    order: Literal["file", "habitat"] = "file"
+
+
+@dataclass(frozen=True)
+class MetricsConfig:
+    # DTW inside nDTW/sDTW: "exact", or "fastdtw" (PyPI fastdtw, radius 1, as VLN-CE computes it by default).
+    # fastdtw's distance is never below the exact one, so its nDTW/sDTW are never above: use it to compare
+    # with published VLN-CE numbers. summary.json says which was used.
+    dtw: Literal["exact", "fastdtw"] = "exact"
 
 
 @dataclass(frozen=True)
@@ -109,6 +122,7 @@ class Config:
     agent: AgentConfig = field(default_factory=AgentConfig)
     vlm: VLMConfig = field(default_factory=VLMConfig)
     run: RunConfig = field(default_factory=RunConfig)
+    metrics: MetricsConfig = field(default_factory=MetricsConfig)
 
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -122,13 +136,18 @@ PRESETS: dict[str, dict[str, Any]] = {
         "run.max_steps": 50,
         "run.limit": 20,
     },
-    # VLN-CE's standard evaluation: every episode, 500 steps, HFOV 90.
+    # VLN-CE's standard evaluation: every episode, 500 steps, RGB 224x224 at HFOV 90, episodes grouped by scene.
+    # Differs from VLN-CE in depth: it is rendered at the RGB size (224x224), not VLN-CE's 256x256, and nDTW
+    # uses exact DTW unless metrics.dtw = fastdtw.
     "vlnce": {
+        "spec.width": 224,
+        "spec.height": 224,
         "spec.hfov_deg": 90.0,
         "spec.forward_step_m": 0.25,
         "spec.turn_deg": 15.0,
         "run.max_steps": 500,
         "run.limit": 0,
+        "run.order": "habitat",
     },
 }
 

@@ -17,6 +17,8 @@ from plugnav.eval.executors import ray as ray_executor
         ({"run.ray_workers": "-1"}, "run.ray_workers"),
         ({"run.ray_actor_cpus": "-0.5"}, "run.ray_actor_cpus"),
         ({"run.ray_episode_retries": "-1"}, "run.ray_episode_retries"),
+        ({"sim.backend": "habitat"}, "run.ray_actor_gpus = 0: --sim habitat renders on a GPU"),
+        ({"sim.backend": "habitat-lab", "run.ray_actor_gpus": "0"}, "run.ray_actor_gpus"),
     ],
 )
 def test_bad_ray_settings_are_refused_before_anything_runs(overrides: dict[str, str], message: str, tmp_path) -> None:

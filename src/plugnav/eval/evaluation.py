@@ -19,6 +19,7 @@ from plugnav.core import Agent, Episode, Simulator, VisionLanguageModel
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.batching import BatchedDecider, Decider, SequentialDecider
 from plugnav.eval.frames import FrameWriter, frames_enabled
+from plugnav.eval.order import order_episodes
 from plugnav.eval.progress import Progress
 from plugnav.eval.records import (
     CONFIG_FILE,
@@ -81,9 +82,16 @@ class RunResult:
 
 
 def load_run_episodes(config: Config) -> list[Episode]:
-    """The run's episode list, in order (only shard ``run.shard`` when set); ids must be unique (resume is by id)."""
+    """The run's episode list in ``run.order``, its first ``run.limit`` (only shard ``run.shard`` when set).
+
+    Episode ids must be unique (resume is by id).
+    """
     run = config.run
-    episodes = load_episode_source(run.episodes, gt_path=run.gt_path or None, limit=run.limit or None)
+    limit = run.limit or None
+    if run.order == "file":
+        episodes = load_episode_source(run.episodes, gt_path=run.gt_path or None, limit=limit)
+    else:  # the limit applies to the reordered list, as VLN-CE's "first N" do
+        episodes = order_episodes(load_episode_source(run.episodes, gt_path=run.gt_path or None), run.order)[:limit]
     repeated = sorted(k for k, n in Counter(e.episode_id for e in episodes).items() if n > 1)
     if repeated:
         raise PlugnavError(f"{run.episodes}: episode id(s) appear more than once: {', '.join(repeated[:20])}")
@@ -114,10 +122,12 @@ def open_run(
     pin its configuration on the folder.
     """
     from plugnav.sim.factory import check_backend_ready
+    from plugnav.sim.process import worker_count
 
     run_dir = Path(out_dir)
     episode_list = list(episodes) if episodes is not None else load_run_episodes(config)
     check_backend_ready(config.sim, episode_list)
+    worker_count(config.sim, config.run.batch)  # refuses a batch the backend cannot host (Habitat: one per process)
     prepare_run_folder(run_dir, config, command, label=label)
     if config.run.retry_errors:
         drop_error_records(run_dir)
@@ -180,7 +190,7 @@ def _run(
 ) -> int:
     slots: list[Slot] = []
     model: VisionLanguageModel | None = None
-    pool = None  # sim.workers > 0: the simulators live in spawned worker processes
+    pool = None  # worker processes (sim.workers; Habitat batches: one per simulator) host the simulators
     frames = FrameWriter(run_dir) if frames_enabled(config.run.save_frames, total) else None
     progress = Progress(
         len(todo),
@@ -192,10 +202,11 @@ def _run(
     ran = 0
     try:
         model = components.model(config)
-        if config.sim.workers > 0:
-            from plugnav.sim.process import SimulatorPool
+        from plugnav.sim.process import SimulatorPool, worker_count
 
-            pool = SimulatorPool(config.sim, config.spec, config.sim.workers)
+        workers = worker_count(config.sim, config.run.batch)
+        if workers > 0:
+            pool = SimulatorPool(config.sim, config.spec, workers)
         for _ in range(max(1, min(config.run.batch, len(todo)))):
             simulator = pool.simulator() if pool is not None else components.simulator(config)
             slots.append(Slot(simulator, components.agent(config, simulator, model)))

@@ -7,9 +7,10 @@ Definitions (VLN-CE's, checked against ``shared/metric_vectors.json``):
 * success (SR): STOP was called and distance_to_goal < success_distance (strictly).
 * spl: success * shortest / max(shortest, path_length).
 * oracle_success (OS): some position on the path, the start included, is within success_distance.
-* ndtw: exp(-DTW(path, reference) / (len(reference) * d_th)) with exact DTW on Euclidean point
-  distances, d_th = 3.0, consecutive duplicate positions dropped from the path first
-  (VLN-CE's fastdtw can only over-estimate DTW); sdtw = success * ndtw.
+* ndtw: exp(-DTW(path, reference) / (len(reference) * d_th)) on Euclidean point distances, d_th = 3.0,
+  consecutive duplicate positions dropped from the path first; sdtw = success * ndtw. DTW is exact by
+  default; ``dtw="fastdtw"`` computes it as VLN-CE does by default (PyPI ``fastdtw``, radius 1), which
+  is never below the exact distance, so its nDTW is never above the exact one.
 
 A goal that cannot be reached (``distance`` returns ``inf`` or NaN) never makes a record non-finite:
 success, oracle success and spl count it as a failure, and distance_to_goal falls back to the
@@ -21,15 +22,21 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from itertools import pairwise
+from typing import Literal
 
 import numpy as np
 
+from plugnav._optional import require
 from plugnav.core import Point
 
 DistanceFn = Callable[[Point, Point], float]
 """Distance in metres between two positions; the simulator's geodesic, or Euclidean."""
 
 NDTW_THRESHOLD_M = 3.0  # d_th of nDTW, VLN-CE's success distance
+FASTDTW_RADIUS = 1  # fastdtw's default, which VLN-CE's NDTW measure keeps (it passes only dist=)
+DTW_METHODS = ("exact", "fastdtw")  # metrics.dtw
+
+DtwMethod = Literal["exact", "fastdtw"]
 DEFAULT_SUCCESS_DISTANCE = 3.0  # metres; VLN-CE and the seed paper (habitat-lab's own default is 0.2)
 WILSON_Z = 1.959963984540054  # standard normal quantile for a two-sided 95% interval
 
@@ -92,15 +99,44 @@ def dtw_distance(a: Sequence[Point], b: Sequence[Point]) -> float:
     return float(last[n])
 
 
-def ndtw(path: Sequence[Point], reference: Sequence[Point], *, threshold: float = NDTW_THRESHOLD_M) -> float:
+def fastdtw_distance(a: Sequence[Point], b: Sequence[Point], *, radius: int = FASTDTW_RADIUS) -> float:
+    """DTW distance as VLN-CE computes it by default: ``fastdtw(a, b, radius=1, dist=euclidean)`` (PyPI ``fastdtw``).
+
+    An approximation from above: never below :func:`dtw_distance`.
+
+    Raises:
+        MissingDependency: the ``fastdtw`` package is not installed.
+    """
+    fastdtw = require("fastdtw", feature="metrics.dtw = fastdtw", hint="pip install fastdtw  (or 'plugnav[habitat]')")
+    pa = [tuple(float(v) for v in p) for p in a]
+    pb = [tuple(float(v) for v in p) for p in b]
+    if not pa or not pb:
+        raise ValueError(f"DTW needs two non-empty sequences, got lengths {len(pa)} and {len(pb)}")
+    distance, _ = fastdtw.fastdtw(pa, pb, radius=radius, dist=euclidean)
+    return float(distance)
+
+
+def ndtw(
+    path: Sequence[Point],
+    reference: Sequence[Point],
+    *,
+    threshold: float = NDTW_THRESHOLD_M,
+    dtw: DtwMethod = "exact",
+) -> float:
     """Normalised DTW in (0, 1]: exp(-DTW(path, reference) / (len(reference) * threshold)).
 
     Consecutive duplicates are dropped from ``path`` (not from ``reference``: its length is the
-    normaliser, as in VLN-CE).
+    normaliser, as in VLN-CE). ``dtw``: ``"exact"`` or ``"fastdtw"`` (VLN-CE's default).
     """
     if len(reference) == 0:
         raise ValueError("nDTW needs a non-empty reference path")
-    distance = dtw_distance(drop_consecutive_duplicates(path), reference)
+    positions = drop_consecutive_duplicates(path)
+    if dtw == "exact":
+        distance = dtw_distance(positions, reference)
+    elif dtw == "fastdtw":
+        distance = fastdtw_distance(positions, reference)
+    else:
+        raise ValueError(f"dtw: expected one of {', '.join(DTW_METHODS)}, got {dtw!r}")
     return math.exp(-distance / (len(reference) * threshold))
 
 
@@ -124,6 +160,7 @@ def episode_metrics(
     distance: DistanceFn | None = None,
     shortest_distance: float | None = None,
     success_distance: float = DEFAULT_SUCCESS_DISTANCE,
+    dtw: DtwMethod = "exact",
 ) -> dict[str, float]:
     """VLN-CE's metrics of one episode.
 
@@ -137,6 +174,7 @@ def episode_metrics(
         shortest_distance: start -> goal geodesic for SPL (recomputed at reset, not the file's
             ``info.geodesic_distance``); computed with ``distance`` when ``None``.
         success_distance: metres; success needs distance_to_goal strictly below it.
+        dtw: how nDTW's DTW is computed: ``"exact"`` or ``"fastdtw"`` (VLN-CE's default, see :func:`ndtw`).
 
     Returns:
         exactly the keys of ``METRIC_KEYS``, each a finite float.
@@ -151,7 +189,7 @@ def episode_metrics(
     oracle = any(_within(float(measure(p, goal)), success_distance) for p in positions)
     shortest = float(measure(positions[0], goal)) if shortest_distance is None else float(shortest_distance)
     length = path_length(positions)
-    trajectory_ndtw = ndtw(positions, reference)
+    trajectory_ndtw = ndtw(positions, reference, dtw=dtw)
     return {
         "path_length": length,
         "distance_to_goal": final_distance if math.isfinite(final_distance) else euclidean(positions[-1], goal),

@@ -34,7 +34,7 @@ from plugnav import __version__
 from plugnav.config import Config, diff_configs, flatten, from_dict, to_dict
 from plugnav.core import Point
 from plugnav.errors import ConfigError, PlugnavError
-from plugnav.eval.metrics import DistanceFn, aggregate, episode_metrics, euclidean
+from plugnav.eval.metrics import DistanceFn, DtwMethod, aggregate, episode_metrics, euclidean
 
 CONFIG_FILE = "config.json"
 EPISODES_FILE = "episodes.jsonl"
@@ -158,8 +158,11 @@ def _finite(value: Any) -> Any:
 # --- metrics of a record ---------------------------------------------------------------------------
 
 
-def compute_metrics(record: EpisodeRecord) -> dict[str, float]:
-    """``episode_metrics`` of a recorded episode: a pure function of the record's fields."""
+def compute_metrics(record: EpisodeRecord, *, dtw: DtwMethod = "exact") -> dict[str, float]:
+    """``episode_metrics`` of a recorded episode: a pure function of the record's fields (and ``dtw``).
+
+    A record's own ``metrics`` use exact DTW; ``summary.json`` recomputes them with the run's ``metrics.dtw``.
+    """
     reference = record.gt_locations or record.reference_path or (record.goal_position,)
     return episode_metrics(
         list(record.positions),
@@ -169,6 +172,7 @@ def compute_metrics(record: EpisodeRecord) -> dict[str, float]:
         distance=recorded_distance(record),
         shortest_distance=record.shortest_distance,
         success_distance=record.success_distance,
+        dtw=dtw,
     )
 
 
@@ -444,7 +448,8 @@ def summarize(records: Sequence[EpisodeRecord], config: Mapping[str, Any] | None
     ``config`` is the nested config dict of the run (for the protocol and the privileged-stop flag).
     """
     ordered = sorted(records, key=lambda r: (r.index, r.episode_id))
-    summary: dict[str, Any] = dict(aggregate([compute_metrics(r) for r in ordered]))
+    dtw = dict((config or {}).get("metrics", {})).get("dtw", "exact")
+    summary: dict[str, Any] = dict(aggregate([compute_metrics(r, dtw=dtw) for r in ordered]))
     summary["episodes"] = len(ordered)
     summary["end_reasons"] = {reason: n for reason, n in Counter(r.end_reason for r in ordered).items()}
     summary.update(_timing(ordered))
@@ -457,6 +462,8 @@ def summarize(records: Sequence[EpisodeRecord], config: Mapping[str, Any] | None
         "episodes": len(ordered),
         "max_steps": run.get("max_steps"),
         "scenes": len({r.scene_id for r in ordered}),
+        "order": run.get("order", "file"),
+        "dtw": dtw,  # nDTW/sDTW above: "exact", or "fastdtw" as VLN-CE (never above the exact values)
     }
     return summary
 

@@ -23,7 +23,38 @@ from plugnav.core import Action, AgentSpec, Episode, Observation, Point
 from plugnav.errors import ConfigError, PlugnavError
 
 START_METHOD = "spawn"  # never fork: GL state inherited from the parent hangs the child
+ONE_PER_PROCESS = ("habitat", "habitat-lab")  # backends whose simulators must not share a process (GL contexts)
 CLOSE_TIMEOUT_S = 10.0  # how long closing waits for a worker before terminating it
+
+
+def worker_count(sim_cfg: SimConfig, batch: int) -> int:
+    """How many worker processes host a run's ``batch`` lockstep simulators (0: they live in this process).
+
+    The house backend takes ``sim.workers`` as it is. habitat-sim supports one ``Simulator`` per process
+    (a second one borrows the first one's GL context, and closing the first destroys it), so a Habitat
+    batch of K > 1 needs K processes: ``sim.workers = 0`` means K, and 0 < ``sim.workers`` < K is refused.
+    habitat-lab's envs stay in this process (their own scores, ``backend_metrics``, do not cross a pipe),
+    so ``habitat-lab`` runs one episode at a time.
+
+    Raises:
+        ConfigError: the numbers cannot keep one Habitat simulator per process (the key is named).
+    """
+    if sim_cfg.backend == "habitat-lab" and batch > 1:
+        raise ConfigError(
+            f"run.batch = {batch}: --sim habitat-lab runs one episode at a time (habitat-sim allows one simulator per "
+            "process, and habitat-lab's own scores are read in this process); set run.batch = 1, or use --sim habitat "
+            "for lockstep batches"
+        )
+    if sim_cfg.backend not in ONE_PER_PROCESS or batch <= 1:
+        return sim_cfg.workers
+    if sim_cfg.workers == 0:
+        return batch
+    if sim_cfg.workers < batch:
+        raise ConfigError(
+            f"sim.workers = {sim_cfg.workers} with run.batch = {batch}: habitat-sim allows one simulator per process, "
+            f"so a batch of {batch} needs {batch} worker processes; set sim.workers = 0 (one per simulator) or {batch}"
+        )
+    return sim_cfg.workers
 
 
 class SimulatorProcessError(PlugnavError):

@@ -184,6 +184,13 @@ def _check_settings(config: Config) -> None:
         )
     if run.ray_episode_retries < 0:
         raise ConfigError(f"run.ray_episode_retries: expected >= 0; got {run.ray_episode_retries}")
+    if config.sim.backend in ("habitat", "habitat-lab") and run.ray_actor_gpus <= 0:
+        # Ray sets CUDA_VISIBLE_DEVICES="" for an actor without GPUs, so habitat-sim finds no CUDA device for EGL.
+        raise ConfigError(
+            f"run.ray_actor_gpus = {run.ray_actor_gpus:g}: --sim {config.sim.backend} renders on a GPU, and Ray hides "
+            "every GPU from an actor that reserves none; set run.ray_actor_gpus to the share of a GPU each actor "
+            "gets (e.g. 0.25 for four actors per GPU)"
+        )
 
 
 def _init_ray(ray: Any, address: str) -> bool:
