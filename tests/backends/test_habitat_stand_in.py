@@ -20,7 +20,7 @@ from plugnav.core import Action, AgentSpec
 from plugnav.errors import ConfigError
 from plugnav.sim.check import check_simulator
 from plugnav.sim.factory import check_backend_ready
-from plugnav.sim.habitat import HabitatSimulator
+from plugnav.sim.habitat import HabitatLabSimulator, HabitatSimulator
 from plugnav.sim.habitat_config import DEPTH_UUID, RGB_UUID, navmesh_path
 from plugnav.sim.house.episodes import make_episodes
 from plugnav.sim.house.simulator import HouseSimulator
@@ -167,3 +167,73 @@ def test_the_stand_in_rejects_what_habitat_sim_rejects(fake_habitat_sim, episode
         assert sim.pathfinder.find_path(path) and math.isfinite(path.geodesic_distance)
     finally:
         sim.close()
+
+
+# --- the habitat-lab cross-check, on the habitat-lab stand-in (tests/fakes/habitat) -----------------------
+
+
+def _lab(scenes: Path, **changes) -> HabitatLabSimulator:
+    return HabitatLabSimulator(SPEC, SimConfig(backend="habitat-lab", scenes_dir=str(scenes), **changes))
+
+
+@pytest.mark.parametrize("depth", [False, True])
+def test_the_habitat_lab_cross_check_passes_check_simulator(fake_habitat_sim, episodes, tmp_path, depth):
+    write_scenes(tmp_path, [e.scene_id for e in episodes])
+    sim = _lab(tmp_path, depth=depth)
+    try:
+        check_simulator(sim, episodes[0])
+        obs = sim.reset(episodes[1])  # another scene: habitat-lab closes and reconfigures its simulator
+        assert (obs.depth is not None) == depth
+        assert set(sim._env.sim.get_agent(0).scene_node.subtree_sensors) == (
+            {RGB_UUID, DEPTH_UUID} if depth else {RGB_UUID}
+        )
+        assert sim._env.sim.fake_loaded_scenes == [str(tmp_path / episodes[1].scene_id)]
+    finally:
+        sim.close()
+
+
+def test_habitat_lab_scores_the_episode_plugnav_runs(fake_habitat_sim, episodes, tmp_path):
+    write_scenes(tmp_path, [e.scene_id for e in episodes])
+    sim, house = _lab(tmp_path), HouseSimulator(SPEC, render=False)
+    try:
+        for episode in episodes:
+            sim.reset(episode)
+            house.reset(episode)
+            for action in ACTIONS:
+                ours, theirs = sim.step(action), house.step(action)
+                assert np.allclose(ours.position, theirs.position, atol=POSITION_TOL_M)
+                assert ours.collided == theirs.collided
+            scores = sim.backend_metrics(stopped=True)
+            distance = house.geodesic_distance(theirs.position, episode.goal_position)
+            assert scores["distance_to_goal"] == pytest.approx(distance, abs=1e-3)
+            assert scores["success"] == float(distance < episode.success_distance)  # 3 m, not habitat-lab's 0.2
+            assert sim.backend_metrics(stopped=True) == scores  # read once, then kept
+    finally:
+        sim.close()
+
+
+def test_habitat_lab_gets_the_scene_dataset_config(fake_habitat_sim, episodes, tmp_path):
+    write_scenes(tmp_path, [episodes[0].scene_id])
+    dataset = tmp_path / "mp3d.scene_dataset_config.json"
+    dataset.write_text("{}")
+    sim = _lab(tmp_path, scene_dataset=str(dataset))
+    try:
+        sim.reset(episodes[0])
+        assert sim._env.sim.config.sim_cfg.scene_dataset_config_file == str(dataset)
+    finally:
+        sim.close()
+
+
+def test_the_habitat_lab_stand_in_refuses_what_hydra_refuses(fake_habitat_sim):
+    from habitat.config.default import ConfigCompositionException, get_config
+
+    base = "benchmark/nav/vln_r2r.yaml"
+    assert get_config(base, ["habitat.simulator.turn_angle=30"]).habitat.simulator.turn_angle == 30
+    for bad in (
+        "habitat.simulator.turn_angel=30",  # misspelt
+        "habitat.simulator.turn_angle=15.5",  # an int in habitat-lab's structured config
+        "~habitat.simulator.agents.main_agent.sim_sensors.semantic_sensor",  # nothing to delete
+        "+habitat.simulator.habitat_sim_v0.load_semantic_mesh=False",  # habitat-lab 0.3.3 has no such key
+    ):
+        with pytest.raises(ConfigCompositionException):
+            get_config(base, [bad])

@@ -103,3 +103,15 @@ def test_habitat_order_groups_episodes_by_scene_before_the_limit(fake_habitat_si
     assert [r.episode_id for r in sorted(records, key=lambda r: r.index)] == ["0", "11", "22"]  # file order: 0, 1, 2
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert summary["protocol"]["order"] == "habitat" and summary["protocol"]["dtw"] == "exact"
+
+
+def test_habitat_lab_cross_check_agrees_with_plugnav_and_the_house_backend(fake_habitat_sim, scenes, tmp_path):
+    run = ["--episodes", "embedded:val_unseen:5", "--agent", "oracle", "--max-steps", "150"]
+    assert _eval(tmp_path / "house", *run, "--sim", "house") == 0
+    assert _eval(tmp_path / "lab", *run, "--sim", "habitat-lab", "--set", f"sim.scenes_dir={scenes}") == 0
+    _assert_same_metrics(tmp_path / "lab", tmp_path / "house", 5)
+    for record in read_records(tmp_path / "lab"):
+        lab = record.backend_metrics  # habitat-lab's own measures, at VLN-CE's 3 m success distance
+        assert lab["success"] == record.metrics["success"]
+        assert lab["spl"] == pytest.approx(record.metrics["spl"], abs=1e-3)
+        assert lab["distance_to_goal"] == pytest.approx(record.metrics["distance_to_goal"], abs=1e-3)

@@ -356,9 +356,10 @@ def test_habitat_lab_rejects_fractional_degrees():
 
 def test_lab_episode_fields_keep_habitat_lab_conventions():
     episode = _episode("42", "mp3d/abc/abc.glb", yaw=math.pi / 2)
-    fields = lab_episode_fields(episode, "/data/mp3d/abc/abc.glb")
+    fields = lab_episode_fields(episode, "/data/mp3d/abc/abc.glb", "mp3d.scene_dataset_config.json")
     assert fields["episode_id"] == "42"
     assert fields["scene_id"] == "/data/mp3d/abc/abc.glb"
+    assert fields["scene_dataset_config"] == "mp3d.scene_dataset_config.json"  # Env takes it over the config's
     assert fields["start_rotation"] == pytest.approx([0.0, math.sqrt(0.5), 0.0, math.sqrt(0.5)])  # x, y, z, w
     assert fields["start_position"] == [1.0, 0.1, -2.0]
     assert fields["goals"] == [{"position": [4.0, 0.1, -6.0], "radius": 3.0}]

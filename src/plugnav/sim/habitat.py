@@ -319,7 +319,7 @@ class HabitatLabSimulator:
         key = str(episode.episode_id)
         if key not in self._episodes:
             scene = resolve_scene(episode.scene_id, self._cfg.scenes_dir)
-            fields = lab_episode_fields(episode, scene)
+            fields = lab_episode_fields(episode, scene, self._cfg.scene_dataset)
             lab_episode = self._lab_vln.VLNEpisode(
                 **{k: v for k, v in fields.items() if k not in ("goals", "instruction")},
                 goals=[self._lab_nav.NavigationGoal(**goal) for goal in fields["goals"]],

@@ -360,16 +360,19 @@ def _whole_degrees(value: float, key: str) -> int:
     return int(value)
 
 
-def lab_episode_fields(episode: Episode, scene: str | Path) -> dict[str, Any]:
+def lab_episode_fields(episode: Episode, scene: str | Path, scene_dataset: str = "default") -> dict[str, Any]:
     """Keyword arguments of habitat-lab's ``VLNEpisode`` for ``episode``, in habitat-lab's own conventions.
 
     ``goals`` and ``instruction`` are plain dicts here (``NavigationGoal`` and ``InstructionData``
     keyword arguments); the rotation stays ``[x, y, z, w]``, which is what habitat-lab reads from files.
+    ``scene_dataset``: the episode's ``scene_dataset_config``; habitat-lab's ``Env`` copies the first
+    episode's into ``habitat.simulator.scene_dataset``, over whatever the config says.
     """
     info = {} if episode.geodesic_distance is None else {"geodesic_distance": float(episode.geodesic_distance)}
     return {
         "episode_id": str(episode.episode_id),
         "scene_id": str(scene),
+        "scene_dataset_config": str(scene_dataset),
         "start_position": [float(v) for v in episode.start_position],
         "start_rotation": [float(v) for v in episode.start_rotation],
         "goals": [{"position": [float(v) for v in episode.goal_position], "radius": float(episode.success_distance)}],

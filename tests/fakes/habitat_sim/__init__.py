@@ -405,6 +405,16 @@ class ShortestPath(_Binding):
     geodesic_distance = _Field(_as_float, 0.0)
 
 
+class MultiGoalShortestPath(_Binding):
+    """``habitat_sim.MultiGoalShortestPath``: the path from ``requested_start`` to the nearest ``requested_ends``."""
+
+    requested_start = _Field(_as_vector3, lambda: np.zeros(3, dtype=np.float32))
+    requested_ends = _Field(lambda cls, name, value: [_as_vector3(cls, name, p) for p in value], list)
+    points = _Field(lambda cls, name, value: [_as_vector3(cls, name, p) for p in value], list)
+    geodesic_distance = _Field(_as_float, 0.0)
+    closest_end_point_index = _Field(_as_int, -1)
+
+
 class PathFinder:
     """``habitat_sim.PathFinder`` over a house's free space; loaded from a fake ``.navmesh`` file."""
 
@@ -450,22 +460,22 @@ class PathFinder:
         point = _as_vector3("PathFinder", "is_navigable", pt)
         return self.is_loaded and bool(self._grid.is_free(float(point[0]), float(point[2])))
 
-    def find_path(self, path: ShortestPath) -> bool:
-        if not isinstance(path, ShortestPath):
-            raise _type_error("PathFinder", "find_path", path, "habitat_sim.ShortestPath")
-        if self._grid is None:
-            path.geodesic_distance = math.inf
-            path.points = []
+    def find_path(self, path: ShortestPath | MultiGoalShortestPath) -> bool:
+        if not isinstance(path, ShortestPath | MultiGoalShortestPath):
+            raise _type_error("PathFinder", "find_path", path, "habitat_sim.ShortestPath or MultiGoalShortestPath")
+        ends = [path.requested_end] if isinstance(path, ShortestPath) else list(path.requested_ends)
+        path.geodesic_distance, path.points = math.inf, []
+        if self._grid is None or not ends:
             return False
         start = tuple(float(v) for v in path.requested_start)
-        end = tuple(float(v) for v in path.requested_end)
-        distance = self._grid.geodesic_distance(start, end)
-        if not math.isfinite(distance):
-            path.geodesic_distance = math.inf
-            path.points = []
+        distances = [self._grid.geodesic_distance(start, tuple(float(v) for v in end)) for end in ends]
+        best = int(np.argmin(distances))
+        if not math.isfinite(distances[best]):
             return False
-        path.geodesic_distance = float(np.float32(distance))
-        path.points = self._grid.shortest_path(start, end)
+        path.geodesic_distance = float(np.float32(distances[best]))
+        path.points = self._grid.shortest_path(start, tuple(float(v) for v in ends[best]))
+        if isinstance(path, MultiGoalShortestPath):
+            path.closest_end_point_index = best
         return True
 
     def try_step(self, start: Any, end: Any) -> np.ndarray:
@@ -610,7 +620,7 @@ class Simulator:
             if spec.sensor_type not in (SensorType.COLOR, SensorType.DEPTH):
                 raise NotImplementedError(f"habitat_sim stand-in: no {spec.sensor_type} sensors")
         for key, action in config.agents[0].action_space.items():
-            if not isinstance(action, ActionSpec) or not isinstance(action.actuation, ActuationSpec):
+            if not isinstance(action, ActionSpec) or not isinstance(action.actuation, ActuationSpec | None):
                 raise TypeError(f"action_space[{key!r}]: expected ActionSpec(name, ActuationSpec(amount))")
 
     def _set_from_config(self, config: Configuration) -> None:
@@ -681,6 +691,14 @@ class Simulator:
 
     def get_agent(self, agent_id: int) -> Agent:
         return self.agents[agent_id]
+
+    def reset(self, agent_ids: int | None = None) -> dict[str, Any]:
+        """Every agent back to its initial state (``initialize_agent`` with it); the default agent's observations."""
+        for agent_id, agent in enumerate(self.agents):
+            if agent.initial_state is None:
+                raise RuntimeError("reset called before agent was given an initial state")
+            self.initialize_agent(agent_id, agent.initial_state)
+        return self.get_sensor_observations(self.config.sim_cfg.default_agent_id if agent_ids is None else agent_ids)
 
     def initialize_agent(self, agent_id: int, initial_state: AgentState | None = None) -> Agent:
         agent = self.get_agent(agent_id)

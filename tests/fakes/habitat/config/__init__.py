@@ -1,0 +1,1 @@
+"""Part of the habitat-lab stand-in (see ``habitat/__init__.py``)."""
