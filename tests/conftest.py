@@ -9,7 +9,7 @@ from types import ModuleType
 
 import pytest
 
-from tests.habitat_fake import FAKES_DIR, forget_fake_modules, pythonpath_with_fakes
+from tests.habitat_fake import FAKE_MODULES, FAKES_DIR, forget_fake_modules, pythonpath_with_fakes
 
 
 @pytest.fixture
@@ -17,8 +17,13 @@ def fake_habitat_sim(monkeypatch: pytest.MonkeyPatch) -> Iterator[ModuleType]:
     """The habitat-sim stand-in on ``sys.path`` (and ``PYTHONPATH``, for spawned workers) for one test.
 
     Never skipped: the stand-in needs numpy-quaternion (the ``dev`` extra), and its absence is a failure.
+    Also puts ``habitat`` (the habitat-lab stand-in) within reach. A real habitat-sim or habitat-lab
+    already imported by another test is set aside for the test and put back after it.
     """
     forget_fake_modules()
+    for name in list(sys.modules):  # a real habitat-sim imported by another test steps aside until teardown
+        if name.split(".")[0] in FAKE_MODULES:
+            monkeypatch.delitem(sys.modules, name)
     monkeypatch.syspath_prepend(str(FAKES_DIR))
     monkeypatch.setenv("PYTHONPATH", pythonpath_with_fakes())
     module = importlib.import_module("habitat_sim")
