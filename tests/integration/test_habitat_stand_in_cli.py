@@ -15,7 +15,6 @@ from tests.habitat_fake import write_scenes
 
 from plugnav.cli import main
 from plugnav.eval.metrics import METRIC_KEYS
-from plugnav.eval.records import read_records, read_summary
 from plugnav.sim.house.episodes import make_episodes
 
 pytestmark = pytest.mark.miniworld
@@ -30,8 +29,18 @@ def _eval(out: Path, *args: str) -> int:
     return main(["eval", *COMMON, *args, "--out", str(out)])
 
 
+def read_records(run_dir: Path) -> list[dict]:
+    """The run folder's ``episodes.jsonl``, one dict per finished episode (the documented run-folder format)."""
+    lines = (run_dir / "episodes.jsonl").read_text(encoding="utf-8").splitlines()
+    return [json.loads(line) for line in lines if line.strip()]
+
+
+def read_summary(run_dir: Path) -> dict:
+    return json.loads((run_dir / "summary.json").read_text(encoding="utf-8"))
+
+
 def _metrics(run_dir: Path) -> dict[str, dict[str, float]]:
-    return {r.episode_id: dict(r.metrics) for r in read_records(run_dir)}
+    return {r["episode_id"]: dict(r["metrics"]) for r in read_records(run_dir)}
 
 
 def _assert_same_metrics(ours: Path, theirs: Path, count: int) -> None:
@@ -100,8 +109,8 @@ def test_habitat_order_groups_episodes_by_scene_before_the_limit(fake_habitat_si
     limited = [*run, "--limit", "3", "--set", f"sim.scenes_dir={scenes}", "--set", "run.order=habitat"]
     assert _eval(tmp_path / "run", *limited) == 0
     records = read_records(tmp_path / "run")
-    assert [r.episode_id for r in sorted(records, key=lambda r: r.index)] == ["0", "11", "22"]  # file order: 0, 1, 2
-    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert [r["episode_id"] for r in sorted(records, key=lambda r: r["index"])] == ["0", "11", "22"]  # file: 0, 1, 2
+    summary = read_summary(tmp_path / "run")
     assert summary["protocol"]["order"] == "habitat" and summary["protocol"]["dtw"] == "exact"
 
 
@@ -111,7 +120,7 @@ def test_habitat_lab_cross_check_agrees_with_plugnav_and_the_house_backend(fake_
     assert _eval(tmp_path / "lab", *run, "--sim", "habitat-lab", "--set", f"sim.scenes_dir={scenes}") == 0
     _assert_same_metrics(tmp_path / "lab", tmp_path / "house", 5)
     for record in read_records(tmp_path / "lab"):
-        lab = record.backend_metrics  # habitat-lab's own measures, at VLN-CE's 3 m success distance
-        assert lab["success"] == record.metrics["success"]
-        assert lab["spl"] == pytest.approx(record.metrics["spl"], abs=1e-3)
-        assert lab["distance_to_goal"] == pytest.approx(record.metrics["distance_to_goal"], abs=1e-3)
+        lab, ours = record["backend_metrics"], record["metrics"]  # habitat-lab's own measures, at 3 m
+        assert lab["success"] == ours["success"]
+        assert lab["spl"] == pytest.approx(ours["spl"], abs=1e-3)
+        assert lab["distance_to_goal"] == pytest.approx(ours["distance_to_goal"], abs=1e-3)

@@ -11,10 +11,9 @@ from hypothesis import strategies as st
 from plugnav.config import PRESETS, SimConfig, build_config
 from plugnav.core import Episode
 from plugnav.errors import ConfigError
-from plugnav.eval.evaluation import load_run_episodes
+from plugnav.eval.evaluation import evaluate, load_run_episodes
 from plugnav.eval.metrics import dtw_distance, episode_metrics, fastdtw_distance, ndtw
 from plugnav.eval.order import group_by_scene, order_episodes
-from plugnav.eval.records import summarize
 from plugnav.sim.process import worker_count
 
 
@@ -80,18 +79,16 @@ def test_fastdtw_changes_only_ndtw_and_sdtw():
         build_config(overrides={"metrics.dtw": "fast"})
 
 
-def test_the_summary_uses_and_names_the_configured_dtw():
-    from tests.unit.runner_doubles import GoalSeekingAgent, PlaneSimulator, make_episode
-
-    from plugnav.config import RunConfig
-    from plugnav.eval.runner import run_episode
-
-    record = run_episode(PlaneSimulator(), GoalSeekingAgent(), make_episode(0), RunConfig(max_steps=40), index=0)
-    exact = summarize([record], {"run": {}, "metrics": {"dtw": "exact"}})
-    approx = summarize([record], {"run": {}, "metrics": {"dtw": "fastdtw"}})
-    assert (exact["protocol"]["dtw"], approx["protocol"]["dtw"]) == ("exact", "fastdtw")
-    assert approx["ndtw"] <= exact["ndtw"] and math.isfinite(approx["ndtw"])
-    assert summarize([record], {"run": {}})["protocol"]["dtw"] == "exact"  # runs from before the key
+@pytest.mark.miniworld
+def test_the_summary_uses_and_names_the_configured_dtw(tmp_path):
+    base = {"run.episodes": "embedded:val_unseen:2", "agent.kind": "random", "run.max_steps": "30"}
+    summaries = {}
+    for dtw in ("exact", "fastdtw"):
+        cfg = build_config(overrides={**base, "run.save_frames": "off", "metrics.dtw": dtw})
+        summaries[dtw] = evaluate(cfg, tmp_path / dtw, command=["test"], progress=False).summary
+    assert (summaries["exact"]["protocol"]["dtw"], summaries["fastdtw"]["protocol"]["dtw"]) == ("exact", "fastdtw")
+    assert summaries["fastdtw"]["ndtw"] <= summaries["exact"]["ndtw"] and math.isfinite(summaries["fastdtw"]["ndtw"])
+    assert summaries["fastdtw"]["success"] == summaries["exact"]["success"]
 
 
 # --- one habitat-sim simulator per process ----------------------------------------------------------
