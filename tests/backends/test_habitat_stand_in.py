@@ -17,7 +17,7 @@ from tests.habitat_fake import write_scenes
 
 from plugnav.config import SimConfig
 from plugnav.core import Action, AgentSpec
-from plugnav.errors import ConfigError
+from plugnav.errors import ConfigError, PlugnavError
 from plugnav.sim.check import check_simulator
 from plugnav.sim.factory import check_backend_ready
 from plugnav.sim.habitat import HabitatLabSimulator, HabitatSimulator
@@ -115,16 +115,35 @@ def test_scenes_are_closed_before_the_next_and_semantic_meshes_stay_unloaded(fak
 
 def test_two_habitat_simulators_in_one_process_are_refused(fake_habitat_sim, episodes, tmp_path):
     write_scenes(tmp_path, [e.scene_id for e in episodes])
-    first, second = _sim(tmp_path), _sim(tmp_path)
+    first, second, lab = _sim(tmp_path), _sim(tmp_path), _lab(tmp_path)
     try:
         first.reset(episodes[0])
-        with pytest.raises(RuntimeError, match="second Simulator in one process"):
-            second.reset(episodes[1])
+        for other in (second, lab):
+            with pytest.raises(PlugnavError, match="one per process"):  # plugnav's guard, before habitat-sim's
+                other.reset(episodes[1])
         first.close()
         second.reset(episodes[1])  # once the first is closed, a new one may start
     finally:
+        for sim in (first, second, lab):
+            sim.close()
+
+
+def test_the_stand_in_itself_refuses_a_second_simulator(fake_habitat_sim, episodes, tmp_path):
+    hs = fake_habitat_sim
+    [scene] = write_scenes(tmp_path, [episodes[0].scene_id])
+
+    def configuration():
+        backend = hs.SimulatorConfiguration()
+        backend.scene_id = str(scene)
+        return hs.Configuration(backend, [hs.AgentConfiguration()])
+
+    first = hs.Simulator(configuration())
+    try:
+        with pytest.raises(RuntimeError, match="second Simulator in one process"):
+            hs.Simulator(configuration())
+    finally:
         first.close()
-        second.close()
+    hs.Simulator(configuration()).close()
 
 
 def test_the_stand_in_rejects_what_habitat_sim_rejects(fake_habitat_sim, episodes, tmp_path):

@@ -28,6 +28,7 @@ among N EGL devices" when libglvnd does not find NVIDIA's EGL vendor file; point
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Mapping
 from typing import Any
 
@@ -61,6 +62,24 @@ HABITAT_SIM_HINT = (
 )
 HABITAT_LAB_HINT = "pip install habitat-lab==0.3.3  (after habitat-sim 0.3.x; see the README)"
 LAB_METRICS = ("distance_to_goal", "success", "spl")  # habitat-lab's R2R VLN measures, recorded by the runner
+
+# The plugnav simulators of this process that hold a live habitat-sim Simulator (at most one may).
+_HOLDERS: weakref.WeakSet[Any] = weakref.WeakSet()
+
+
+def _claim_process(holder: Any) -> None:
+    """Refuse a second live habitat-sim simulator in this process, which habitat-sim would corrupt silently.
+
+    habitat-sim gives a second ``Simulator`` the first one's GL context, and closing the first destroys it.
+    """
+    others = [h for h in _HOLDERS if h is not holder]
+    if others:
+        raise PlugnavError(
+            f"{type(holder).__name__}: this process already holds a habitat-sim simulator "
+            f"({type(others[0]).__name__}); habitat-sim allows one per process. Close it first, or run each in "
+            "its own process (a lockstep batch does: one worker process per Habitat simulator)"
+        )
+    _HOLDERS.add(holder)
 
 
 class HabitatSimulator:
@@ -114,13 +133,19 @@ class HabitatSimulator:
             self._sim.close()
         self._sim = None
         self._scene = None
+        _HOLDERS.discard(self)
 
     # --- habitat-sim ------------------------------------------------------------------------------
 
     def _load(self, settings: HabitatSettings) -> None:
         configuration = _configuration(self._hs, settings)
         if self._sim is None:
-            self._sim = self._hs.Simulator(configuration)
+            _claim_process(self)
+            try:
+                self._sim = self._hs.Simulator(configuration)
+            except BaseException:
+                _HOLDERS.discard(self)  # nothing was built: the process is free again
+                raise
         else:
             # As habitat-lab does on a new scene: free the old scene's assets before loading the next one.
             self._sim.close(destroy=False)
@@ -259,7 +284,12 @@ class HabitatLabSimulator:
         lab_episode = self._lab_episode(episode)
         if self._env is None:
             config = self._lab_config.get_config(self._cfg.habitat_lab_config, overrides=self._overrides)
-            self._env = self._lab.Env(config=config, dataset=self._dataset)
+            _claim_process(self)
+            try:
+                self._env = self._lab.Env(config=config, dataset=self._dataset)
+            except BaseException:
+                _HOLDERS.discard(self)  # nothing was built: the process is free again
+                raise
         self._env.current_episode = lab_episode
         observations = self._env.reset()
         _check_navmesh(self._env.sim, lab_episode.scene_id)
@@ -314,6 +344,7 @@ class HabitatLabSimulator:
         if self._env is not None:
             self._env.close()
         self._env = None
+        _HOLDERS.discard(self)
 
     def _lab_episode(self, episode: Episode) -> Any:
         key = str(episode.episode_id)
