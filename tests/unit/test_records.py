@@ -9,7 +9,7 @@ from dataclasses import asdict
 import pytest
 from runner_doubles import GoalSeekingAgent, PlaneSimulator, RaisingAgent, make_episode
 
-from plugnav.config import AgentConfig, Config, RunConfig, SimConfig, VLMConfig
+from plugnav.config import AgentConfig, Config, RunConfig, SimConfig, VLMConfig, apply_overrides
 from plugnav.core import Action, CallTrace
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.metrics import METRIC_KEYS
@@ -209,3 +209,18 @@ def test_a_format_1_record_is_read_as_one_trace_per_decision() -> None:
 def test_a_record_of_an_unknown_format_is_refused() -> None:
     with pytest.raises(ValueError, match="record format 9"):
         EpisodeRecord.from_dict({**_record(0).to_dict(), "format": 9})
+
+
+def test_a_folder_from_before_a_new_key_resumes_when_the_key_is_at_its_default(tmp_path) -> None:
+    config = Config(run=RunConfig(max_steps=40))
+    prepare_run_folder(tmp_path, config, ["t"])
+    with RecordWriter(tmp_path) as writer:
+        writer.append(_record(0))
+    document = json.loads((tmp_path / "config.json").read_text())
+    del document["config"]["metrics"]  # as written by a plugnav without metrics.dtw
+    del document["config"]["run"]["order"]
+    (tmp_path / "config.json").write_text(json.dumps(document))
+    prepare_run_folder(tmp_path, config, ["t"])  # no error: the defaults are what the old version did
+    changed = apply_overrides(config, {"run.order": "habitat"})
+    with pytest.raises(ConfigError, match=r"run\.order"):
+        prepare_run_folder(tmp_path, changed, ["t"])

@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from plugnav.core import CallTrace, Point
-from plugnav.eval.metrics import DistanceFn, episode_metrics, euclidean
+from plugnav.eval.metrics import DistanceFn, DtwMethod, episode_metrics, euclidean
 
 END_STOPPED = "stopped"  # the agent called stop
 END_MAX_STEPS = "max_steps"  # the step budget ran out without a stop (VLN-CE: no stop, no success)
@@ -205,8 +205,11 @@ def finite_json(value: Any) -> Any:
 # --- metrics of a record ---------------------------------------------------------------------------
 
 
-def compute_metrics(record: EpisodeRecord) -> dict[str, float]:
-    """``episode_metrics`` of a recorded episode: a pure function of the record's fields."""
+def compute_metrics(record: EpisodeRecord, *, dtw: DtwMethod = "exact") -> dict[str, float]:
+    """``episode_metrics`` of a recorded episode: a pure function of the record's fields (and ``dtw``).
+
+    A record's own ``metrics`` use exact DTW; ``summary.json`` recomputes them with the run's ``metrics.dtw``.
+    """
     reference = record.gt_locations or record.reference_path or (record.goal_position,)
     return episode_metrics(
         list(record.positions),
@@ -216,6 +219,7 @@ def compute_metrics(record: EpisodeRecord) -> dict[str, float]:
         distance=recorded_distance(record),
         shortest_distance=record.shortest_distance,
         success_distance=record.success_distance,
+        dtw=dtw,
     )
 
 

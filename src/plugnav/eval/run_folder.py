@@ -113,6 +113,12 @@ EXECUTION_KEYS: tuple[str, ...] = (
 )
 
 
+def _added_since_at_its_default(key: str, saved: Mapping[str, Any], current: Mapping[str, Any]) -> bool:
+    """A key the folder's (older) plugnav did not have, set to its default now: the folder ran with that behaviour."""
+    old, new = flatten(saved), flatten(current)
+    return key not in old and new.get(key) == flatten(to_dict(Config())).get(key)
+
+
 def prepare_run_folder(
     run_dir: str | Path, config: Config, command: Sequence[str] | None = None, *, label: str = ""
 ) -> None:
@@ -133,6 +139,7 @@ def prepare_run_folder(
     if path.exists() and holds_records:
         saved = read_config_document(run_dir)["config"]
         differing = [k for k in diff_configs(saved, document["config"]) if k not in EXECUTION_KEYS]
+        differing = [k for k in differing if not _added_since_at_its_default(k, saved, document["config"])]
         if differing:
             old, new = flatten(saved), flatten(document["config"])
             changes = "; ".join(f"{k}: {old.get(k)!r} in the folder, {new.get(k)!r} now" for k in differing)

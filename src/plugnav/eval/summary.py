@@ -34,7 +34,8 @@ def summarize(records: Sequence[EpisodeRecord], config: Mapping[str, Any] | None
     ``config`` is the nested config dict of the run (for the protocol and the privileged-stop flag).
     """
     ordered = sorted(records, key=lambda r: (r.index, r.episode_id))
-    summary: dict[str, Any] = dict(aggregate([compute_metrics(r) for r in ordered]))
+    dtw = dict((config or {}).get("metrics", {})).get("dtw", "exact")
+    summary: dict[str, Any] = dict(aggregate([compute_metrics(r, dtw=dtw) for r in ordered]))
     summary["episodes"] = len(ordered)
     summary["end_reasons"] = {reason: n for reason, n in Counter(r.end_reason for r in ordered).items()}
     summary.update(_timing(ordered))
@@ -47,6 +48,8 @@ def summarize(records: Sequence[EpisodeRecord], config: Mapping[str, Any] | None
         "episodes": len(ordered),
         "max_steps": run.get("max_steps"),
         "scenes": len({r.scene_id for r in ordered}),
+        "order": run.get("order", "file"),
+        "dtw": dtw,  # nDTW/sDTW above: "exact", or "fastdtw" as VLN-CE (never above the exact values)
     }
     return summary
 
