@@ -8,11 +8,14 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
 from collections.abc import Sequence
+from typing import Any
 
 from plugnav import __version__
-from plugnav.errors import PlugnavError
+from plugnav.errors import PlugnavError, Terminated
 from plugnav.tables import AGENTS, SIMULATORS, STRATEGIES, VLM_BACKENDS, describe, names
 
 # Process settings the library never changes itself, read by libraries when they load: no Ray usage reports from
@@ -30,14 +33,37 @@ def main(argv: Sequence[str] | None = None) -> int:
     if not hasattr(args, "handler"):
         parser.print_help()
         return 2
+    previous = _terminate_like_interrupt()
     try:
         return int(args.handler(args) or 0)
     except PlugnavError as exc:
         print(f"plugnav: error: {exc}", file=sys.stderr)
         return 2
+    except Terminated:
+        print("plugnav: terminated", file=sys.stderr)
+        return EXIT_TERMINATED
     except KeyboardInterrupt:
         print("plugnav: interrupted", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+EXIT_INTERRUPTED = 130  # 128 + SIGINT, as shells report it
+EXIT_TERMINATED = 143  # 128 + SIGTERM, what SLURM and Kubernetes expect after they send it
+EXIT_EPISODE_ERRORS = 1  # the run finished, but some episodes ended in an error
+
+
+def _terminate_like_interrupt() -> Any:
+    """SIGTERM raises ``Terminated`` (a ``KeyboardInterrupt``), so a run stops as on Ctrl-C; the old handler."""
+
+    def terminated(signum: int, frame: Any) -> None:
+        raise Terminated
+
+    if threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.signal(signal.SIGTERM, terminated)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -287,12 +313,23 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         workers=args.workers,
     )
     try:
-        evaluate_with_executor(cfg, args.out, command=sys.argv, label=args.label)
+        result = evaluate_with_executor(cfg, args.out, command=sys.argv, label=args.label)
+    except Terminated:
+        print(f"\nplugnav: terminated. {resume_hint(args.out)}", file=sys.stderr)
+        return EXIT_TERMINATED
     except KeyboardInterrupt:
         print(f"\nplugnav: interrupted. {resume_hint(args.out)}", file=sys.stderr)
-        return 130
+        return EXIT_INTERRUPTED
     print(compare([args.out]))
     print(f"report: {write_report(args.out)}")
+    errors = int(result.summary.get("errors", 0))
+    if errors:
+        print(
+            f"plugnav: {errors} of {result.summary['episodes']} episode(s) ended in an error and are not in the means "
+            f"(see report.html); run them again with: plugnav eval --resume --retry-errors --out {args.out}",
+            file=sys.stderr,
+        )
+        return EXIT_EPISODE_ERRORS
     return 0
 
 

@@ -104,6 +104,10 @@ class RunConfig(_Validated):
     save_frames: Literal["auto", "on", "off"] = "auto"  # JPEG per step; auto = on for runs up to 200 episodes
     batch: int = 1  # K episodes stepped in lockstep, one batched model call per step
     retry_errors: bool = False  # on resume, run again the episodes that ended in an error (a server was down)
+    # Stop the run after this many episodes in a row ended in an error (a server down, scenes missing): exit
+    # non-zero with what failed and how to resume, instead of recording every episode as an error. 0 = never.
+    max_consecutive_errors: int = 3
+    score_errors: bool = False  # count episodes that ended in an error in the metric means (they are always counted)
     # This folder holds shard I of N ("I/N", 1-based; contiguous blocks of the episode list); "" = all episodes.
     shard: str = ""
     executor: Literal["local", "ray"] = "local"  # where episodes run: this process, or Ray actors
@@ -280,6 +284,7 @@ RANGES: dict[str, tuple[float | None, float | None]] = {
     "run.limit": (0, None),
     "run.max_steps": (1, None),
     "run.batch": (1, None),
+    "run.max_consecutive_errors": (0, None),
     "run.ray_workers": (0, None),
     "sim.workers": (0, None),
     "run.ray_actor_cpus": (0.0, None),

@@ -17,3 +17,11 @@ class EpisodeFormatError(PlugnavError):
 
 class MissingDependency(PlugnavError):
     """An optional dependency (an extra, a system package) is not installed."""
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM arrived (what SLURM and Kubernetes send): stopped like Ctrl-C, the record being written kept."""
+
+
+class RunAborted(PlugnavError):
+    """A run stopped itself: too many episodes in a row ended in an error (a server down, wrong episodes)."""

@@ -138,9 +138,12 @@ def test_summary_keys_and_values(tmp_path) -> None:
     for key in ("tokens_per_step", "s_per_step", "episodes_per_hour", "stop_on_success", "protocol"):
         assert key in summary
     assert summary["episodes"] == 4
-    assert summary["success"] == pytest.approx(0.75)
+    assert (summary["errors"], summary["scored_episodes"], summary["score_errors"]) == (1, 3, False)
+    assert summary["success"] == pytest.approx(1.0)  # the errored episode is counted, not scored
     assert summary["end_reasons"] == {"stopped": 3, "error": 1}
-    assert 0.0 <= summary["sr_ci95"][0] < 0.75 < summary["sr_ci95"][1] <= 1.0
+    scored = summarize([*good, failed], {"run": {"episodes": "x.json", "max_steps": 40, "score_errors": True}})
+    assert scored["success"] == pytest.approx(0.75) and scored["scored_episodes"] == 4
+    assert 0.0 <= scored["sr_ci95"][0] < 0.75 < scored["sr_ci95"][1] <= 1.0
     assert summary["mean_steps"] == pytest.approx(sum(r.steps for r in [*good, failed]) / 4)
     assert summary["stop_on_success"] is False and "privileged" not in summary
     assert summary["protocol"]["max_steps"] == 40

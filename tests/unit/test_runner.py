@@ -231,7 +231,7 @@ def test_opening_a_run_clears_frames_of_unfinished_episodes_only(tmp_path) -> No
 
     episodes = [make_episode(0), make_episode(1)]
     config = Config(run=RunConfig(max_steps=5))
-    open_run(config, tmp_path, episodes=episodes)
+    open_run(config, tmp_path, episodes=episodes).lock.release()
     finished = run_episode(PlaneSimulator(), ScriptedAgent([S]), episodes[0], config.run)
     with RecordWriter(tmp_path) as writer:
         writer.append(finished)
@@ -239,6 +239,7 @@ def test_opening_a_run_clears_frames_of_unfinished_episodes_only(tmp_path) -> No
         frames_dir(tmp_path, episode.episode_id).mkdir(parents=True)
         (frames_dir(tmp_path, episode.episode_id) / "7.jpg").write_bytes(b"jpeg")
     opened = open_run(config, tmp_path, episodes=episodes)
+    opened.lock.release()
     assert [e.episode_id for _, e in opened.todo] == [episodes[1].episode_id]
     assert (frames_dir(tmp_path, episodes[0].episode_id) / "7.jpg").exists()
     assert not frames_dir(tmp_path, episodes[1].episode_id).exists()

@@ -17,7 +17,7 @@ def test_columns_start_with_the_papers() -> None:
     headers = [c.header for c in COLUMNS]
     assert headers[:3] == ["DTG (m)", "SR (%)", "SPL (%)"]
     assert headers[3:8] == ["TL (m)", "NE (m)", "OS (%)", "nDTW (%)", "sDTW (%)"]
-    assert headers[8:] == ["steps", "SR 95% CI", "parse err (%)", "tokens/step", "s/step", "episodes/h"]
+    assert headers[8:] == ["steps", "SR 95% CI", "parse err (%)", "tokens/step", "s/step", "episodes/h", "errors"]
 
 
 def test_published_rows_hold_the_cited_numbers() -> None:
@@ -58,14 +58,31 @@ def test_compare_marks_published_rows_and_warns(tmp_path) -> None:
     assert "published" not in plain and len(plain.splitlines()) == 3
 
 
-def test_progress_line_and_quiet_off_a_terminal() -> None:
+def test_off_a_terminal_a_line_comes_every_ten_episodes() -> None:
     stream = io.StringIO()
-    progress = Progress(4, done=1, successes=1, stream=stream)
-    assert progress.enabled is False  # StringIO is not a terminal
+    progress = Progress(25, stream=stream)
+    for _ in range(25):
+        progress.episode(False)
+    assert ["10/25" in line for line in stream.getvalue().splitlines()].count(True) == 1
+    assert any(line.startswith("plugnav: 20/25 episodes") for line in stream.getvalue().splitlines())
+
+
+def test_progress_line_and_log_lines_off_a_terminal() -> None:
+    stream = io.StringIO()
+    progress = Progress(4, done=1, successes=1, stream=stream, where="runs/x")
+    assert progress.enabled is False and progress.logging is True  # StringIO is not a terminal
     progress.step(10)
     progress.episode(True)
     progress.close()
-    assert stream.getvalue() == ""
+    lines = stream.getvalue().splitlines()
+    assert lines[0] == "plugnav: starting: 4 episode(s) to run, 1 already done, in runs/x"
+    assert lines[-1].startswith("plugnav: finished this session: 1 episode(s) in ") and "2/5 episodes" in lines[-1]
+    assert "\r" not in stream.getvalue()  # no bar
+    quiet = io.StringIO()
+    silent = Progress(3, stream=quiet, enabled=False)
+    silent.episode(True)
+    silent.close()
+    assert quiet.getvalue() == ""
     line = progress.line()
     assert "2/5" in line and "SR 100.0%" in line and "steps/s" in line and "ETA" in line
     loud = Progress(2, stream=stream, enabled=True)

@@ -17,17 +17,19 @@ from typing import Any
 
 from plugnav.config import Config, apply_overrides, build_config
 from plugnav.core import Agent, AgentContext, Closeable, Episode, PrefersVisualInput, Simulator, VisionLanguageModel
-from plugnav.errors import ConfigError, PlugnavError
+from plugnav.errors import ConfigError, PlugnavError, RunAborted
 from plugnav.eval.frames import FrameWriter, frames_enabled
 from plugnav.eval.order import order_episodes
-from plugnav.eval.progress import Progress
-from plugnav.eval.records import EpisodeRecord
+from plugnav.eval.progress import Progress, note_nothing_to_do
+from plugnav.eval.records import END_ERROR, EpisodeRecord
 from plugnav.eval.run_folder import (
     CONFIG_FILE,
     RecordWriter,
+    RunLock,
     clear_frames,
     drop_error_records,
     load_run_config,
+    make_run_dir,
     prepare_run_folder,
     read_records,
     save_episode_map,
@@ -131,6 +133,7 @@ class OpenedRun:
     episodes: list[Episode]  # the whole episode list of the run, in order
     finished: list[EpisodeRecord]  # records already in episodes.jsonl (a cut-short last line dropped)
     todo: list[tuple[int, Episode]]  # (position in the list, episode) still to run
+    lock: RunLock  # held from the first look at the folder until the run ends: release it then
 
 
 def open_run(
@@ -141,10 +144,12 @@ def open_run(
     label: str = "",
     episodes: Sequence[Episode] | None = None,
 ) -> OpenedRun:
-    """Load the episodes, check the backend can run them, then create or check the folder; every executor's start.
+    """Load the episodes, check the backend can run them, then lock, check and repair the folder.
 
-    Nothing is written before the episodes loaded and the backend is ready, so a failed start does not
-    pin its configuration on the folder.
+    Every executor starts here. Nothing is written before the episodes loaded and the backend is ready, so
+    a failed start does not pin its configuration on the folder; and nothing in the folder is touched
+    before its lock is taken, so a second process on a folder being written is refused without harming it.
+    The returned run holds the lock: release it (``opened.lock.release()``) when the run ends.
     """
     from plugnav.sim.factory import check_backend_ready
     from plugnav.sim.process import worker_count
@@ -154,15 +159,21 @@ def open_run(
     episode_list = list(episodes) if episodes is not None else load_run_episodes(config)
     check_backend_ready(config.sim, episode_list)
     worker_count(config.sim, config.run.batch)  # refuses a batch the backend cannot host (Habitat: one per process)
-    prepare_run_folder(run_dir, config, command, label=label)
-    if config.run.retry_errors:
-        drop_error_records(run_dir)
-    finished = read_records(run_dir, repair=True)
-    done_ids = {r.episode_id for r in finished}
-    todo = [(i, e) for i, e in enumerate(episode_list) if e.episode_id not in done_ids]
-    for _, episode in todo:  # frames of an attempt cut short by a crash
-        clear_frames(run_dir, episode.episode_id)
-    return OpenedRun(run_dir, config, episode_list, finished, todo)
+    make_run_dir(run_dir)
+    lock = RunLock(run_dir)
+    try:
+        prepare_run_folder(run_dir, config, command, label=label)
+        if config.run.retry_errors:
+            drop_error_records(run_dir, lock=lock)
+        finished = read_records(run_dir, repair=True, lock=lock)
+        done_ids = {r.episode_id for r in finished}
+        todo = [(i, e) for i, e in enumerate(episode_list) if e.episode_id not in done_ids]
+        for _, episode in todo:  # frames of an attempt cut short by a crash
+            clear_frames(run_dir, episode.episode_id)
+    except BaseException:
+        lock.release()
+        raise
+    return OpenedRun(run_dir, config, episode_list, finished, todo, lock)
 
 
 def evaluate(
@@ -192,29 +203,28 @@ def evaluate(
     """
     opened = open_run(config, out_dir, command=command, label=label, episodes=episodes)
     config = opened.config
-    run_dir, episode_list, finished, todo = opened.run_dir, opened.episodes, opened.finished, opened.todo
+    run_dir, episode_list, todo = opened.run_dir, opened.episodes, opened.todo
     ran = 0
-    if todo:
-        try:
-            ran = _run(config, run_dir, todo, len(episode_list), finished, components, progress, label)
-        except BaseException:
-            with contextlib.suppress(Exception):  # keep summary.json in step with what is on disk
-                write_summary(run_dir)
-            raise
-    summary = write_summary(run_dir)
+    try:
+        if not todo and progress is not False:
+            note_nothing_to_do(len(episode_list), run_dir)
+        if todo:
+            try:
+                ran = _run(opened, components, progress, label)
+            except BaseException:
+                with contextlib.suppress(Exception):  # keep summary.json in step with what is on disk
+                    write_summary(run_dir)
+                raise
+        summary = write_summary(run_dir)
+    finally:
+        opened.lock.release()
     return RunResult(run_dir=run_dir, summary=summary, ran=ran, skipped=len(episode_list) - len(todo))
 
 
-def _run(
-    config: Config,
-    run_dir: Path,
-    todo: list[tuple[int, Episode]],
-    total: int,
-    finished: Sequence[Any],
-    components: Components,
-    show_progress: bool | None,
-    label: str,
-) -> int:
+def _run(opened: OpenedRun, components: Components, show_progress: bool | None, label: str) -> int:
+    config, run_dir, todo, finished = opened.config, opened.run_dir, opened.todo, opened.finished
+    total = len(opened.episodes)
+    breaker = ErrorBreaker(config.run.max_consecutive_errors, run_dir)
     slots: list[Slot] = []
     model: VisionLanguageModel | None = None
     pool = None  # worker processes (sim.workers; Habitat batches: one per simulator) host the simulators
@@ -225,6 +235,7 @@ def _run(
         successes=sum(r.metrics.get("success", 0.0) > 0 for r in finished),
         enabled=show_progress,
         label=label,
+        where=str(run_dir),
     )
     ran = 0
     try:
@@ -237,7 +248,7 @@ def _run(
         for _ in range(max(1, min(config.run.batch, len(todo)))):
             simulator = pool.simulator() if pool is not None else components.simulator(config)
             slots.append(Slot(simulator, components.agent(config, simulator, model)))
-        with RecordWriter(run_dir) as writer:
+        with RecordWriter(run_dir, lock=opened.lock) as writer:
             for record in run_lockstep(
                 slots,
                 todo,
@@ -251,6 +262,7 @@ def _run(
                 writer.append(record)
                 ran += 1
                 progress.episode(record.metrics.get("success", 0.0) > 0)
+                breaker.check(record)
     finally:
         progress.close()
         for slot in slots:
@@ -264,6 +276,24 @@ def _run(
         if frames is not None:
             frames.close()
     return ran
+
+
+class ErrorBreaker:
+    """Stops a run once ``limit`` episodes in a row ended in an error (0 = never): raises ``RunAborted``."""
+
+    def __init__(self, limit: int, run_dir: Path) -> None:
+        self.limit = limit
+        self.run_dir = run_dir
+        self.in_a_row = 0
+
+    def check(self, record: EpisodeRecord) -> None:
+        self.in_a_row = self.in_a_row + 1 if record.end_reason == END_ERROR else 0
+        if self.limit and self.in_a_row >= self.limit:
+            raise RunAborted(
+                f"stopped after {self.in_a_row} episodes in a row ended in an error; the last, "
+                f"{record.episode_id}: {record.error}. Fix the cause, then resume with: "
+                f"plugnav eval --resume --retry-errors --out {self.run_dir}"
+            )
 
 
 def resume_hint(run_dir: str | Path) -> str:

@@ -34,7 +34,7 @@ from PIL import Image
 from plugnav import __version__
 from plugnav.config import Config, diff_configs, flatten, from_dict, to_dict
 from plugnav.core import TopDownMap
-from plugnav.errors import ConfigError, PlugnavError
+from plugnav.errors import ConfigError, PlugnavError, Terminated
 from plugnav.eval.records import END_ERROR, EpisodeRecord
 
 CONFIG_FILE = "config.json"
@@ -113,6 +113,27 @@ EXECUTION_KEYS: tuple[str, ...] = (
 )
 
 
+def make_run_dir(run_dir: str | Path) -> Path:
+    """Create the run folder (and its parents) if needed, or say in one line why it cannot be one.
+
+    Raises:
+        PlugnavError: the path is empty, is a file, or cannot be created or written.
+    """
+    text = str(run_dir)
+    if not text.strip():
+        raise PlugnavError("--out: the run folder's path is empty")
+    path = Path(run_dir)
+    if path.exists() and not path.is_dir():
+        raise PlugnavError(f"--out {path}: is a file, not a folder; give a folder for the run")
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise PlugnavError(f"--out {path}: cannot create the run folder ({exc.strerror})") from None
+    if not os.access(path, os.W_OK | os.X_OK):
+        raise PlugnavError(f"--out {path}: the folder is not writable")
+    return path
+
+
 def _added_since_at_its_default(key: str, saved: Mapping[str, Any], current: Mapping[str, Any]) -> bool:
     """A key the folder's (older) plugnav did not have, set to its default now: the folder ran with that behaviour."""
     old, new = flatten(saved), flatten(current)
@@ -154,11 +175,12 @@ def prepare_run_folder(
 # --- episodes.jsonl ---------------------------------------------------------------------------------
 
 
-def read_records(run_dir: str | Path, *, repair: bool = False) -> list[EpisodeRecord]:
+def read_records(run_dir: str | Path, *, repair: bool = False, lock: RunLock | None = None) -> list[EpisodeRecord]:
     """The finished episodes of a run, in file order.
 
     A last line that is cut short (no newline, or not valid JSON: a crash in the middle of a write) is
-    ignored; with ``repair`` the file is rewritten without it so that appending can go on.
+    ignored; with ``repair`` the file is rewritten without it so that appending can go on, under ``lock``
+    when the caller holds the folder's lock (else a lock taken for the rewrite).
 
     Raises:
         PlugnavError: a line other than the last is not a valid record, or an episode id appears twice.
@@ -188,32 +210,41 @@ def read_records(run_dir: str | Path, *, repair: bool = False) -> list[EpisodeRe
     if duplicated:
         raise PlugnavError(f"{path}: episode id(s) recorded more than once: {', '.join(duplicated[:20])}")
     if tail.strip() and repair:
-        lock = RunLock(run_dir)
-        try:
+        with _held(run_dir, lock):
             write_atomic(path, data[:kept_bytes].decode("utf-8"))
-        finally:
-            lock.release()
     return records
 
 
-def drop_error_records(run_dir: str | Path) -> list[str]:
+def drop_error_records(run_dir: str | Path, *, lock: RunLock | None = None) -> list[str]:
     """Rewrite ``episodes.jsonl`` without the episodes that ended in an error; return their ids."""
     path = Path(run_dir) / EPISODES_FILE
-    records = read_records(run_dir, repair=True)
+    records = read_records(run_dir, repair=True, lock=lock)
     dropped = [r.episode_id for r in records if r.end_reason == END_ERROR]
     if dropped:
-        lock = RunLock(run_dir)
-        try:
+        with _held(run_dir, lock):
             write_atomic(path, "".join(r.to_json() + "\n" for r in records if r.end_reason != END_ERROR))
-        finally:
-            lock.release()
     return dropped
 
 
-class RunLock:
-    """An exclusive lock on a run folder (``run.lock``), so two processes never write one ``episodes.jsonl``.
+@contextlib.contextmanager
+def _held(run_dir: str | Path, lock: RunLock | None) -> Iterator[None]:
+    """The folder's lock for the block: the caller's, or one taken and released here."""
+    if lock is not None:
+        yield
+        return
+    own = RunLock(run_dir)
+    try:
+        yield
+    finally:
+        own.release()
 
-    POSIX ``flock``; where ``fcntl`` does not exist (Windows) there is no lock.
+
+class RunLock:
+    """An exclusive lock on a run folder (``run.lock``), so two processes never write one folder.
+
+    POSIX ``flock``; where ``fcntl`` does not exist (Windows) there is no lock. The lock file is removed
+    when the lock is released; a lock taken on a file that another process removed meanwhile is
+    retaken on the new file, so two holders can never each own a different ``run.lock``.
 
     Raises:
         PlugnavError: another process holds the folder (for example a requeued job whose first run still lives).
@@ -221,24 +252,35 @@ class RunLock:
 
     def __init__(self, run_dir: str | Path) -> None:
         self._fd: int | None = None
+        self._path = Path(run_dir) / LOCK_FILE
         try:
             import fcntl
         except ImportError:
             return
-        path = Path(run_dir) / LOCK_FILE
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            os.close(fd)
-            raise PlugnavError(
-                f"{Path(run_dir)}: another plugnav process is writing this run folder ({path} is locked); "
-                "wait for it to finish or stop it"
-            ) from None
+        while True:
+            fd = os.open(self._path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                os.close(fd)
+                raise PlugnavError(
+                    f"{Path(run_dir)}: another plugnav process is writing this run folder ({self._path} is locked); "
+                    "wait for it to finish or stop it"
+                ) from None
+            try:
+                same = os.fstat(fd).st_ino == os.stat(self._path).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)  # the holder before us removed the file after we opened it: lock the new one
         self._fd = fd
 
     def release(self) -> None:
+        """Remove ``run.lock`` and let go of it (safe to call twice)."""
         if self._fd is not None:
+            with contextlib.suppress(FileNotFoundError):
+                self._path.unlink()
             os.close(self._fd)  # closing the descriptor releases the flock
             self._fd = None
 
@@ -246,12 +288,15 @@ class RunLock:
 class RecordWriter:
     """Appends records to ``episodes.jsonl``: one line each, flushed and fsynced before returning.
 
-    A Ctrl-C that arrives while a line is written is held back until the line is on disk.
+    A Ctrl-C or SIGTERM that arrives while a line is written is held back until the line is on disk.
+    ``lock``: the folder's lock when the caller holds it (it stays held after :meth:`close`); else the
+    writer takes its own.
     """
 
-    def __init__(self, run_dir: str | Path) -> None:
+    def __init__(self, run_dir: str | Path, *, lock: RunLock | None = None) -> None:
         self.path = Path(run_dir) / EPISODES_FILE
-        self._lock = RunLock(run_dir)
+        self._own_lock = lock is None
+        self._lock = lock if lock is not None else RunLock(run_dir)
         self._file: TextIO = self.path.open("a", encoding="utf-8")
 
     def append(self, record: EpisodeRecord) -> None:
@@ -263,7 +308,8 @@ class RecordWriter:
 
     def close(self) -> None:
         self._file.close()
-        self._lock.release()
+        if self._own_lock:
+            self._lock.release()
 
     def __enter__(self) -> RecordWriter:
         return self
@@ -274,16 +320,26 @@ class RecordWriter:
 
 @contextlib.contextmanager
 def _sigint_deferred() -> Iterator[None]:
-    """Hold SIGINT during the block and raise KeyboardInterrupt after it (main thread only)."""
+    """Hold SIGINT (and SIGTERM, where a handler turns it into an exception) during the block (main thread only).
+
+    After the block a held SIGINT raises ``KeyboardInterrupt`` and a held SIGTERM ``Terminated``. SIGTERM is held
+    only when the process installed a handler for it (``plugnav`` does), so a library user's default stays.
+    """
     if threading.current_thread() is not threading.main_thread():
         yield
         return
     caught: list[int] = []
-    previous = signal.signal(signal.SIGINT, lambda signum, frame: caught.append(signum))
+    held = [signal.SIGINT]
+    if signal.getsignal(signal.SIGTERM) not in (signal.SIG_DFL, signal.SIG_IGN, None):
+        held.append(signal.SIGTERM)
+    previous = {signum: signal.signal(signum, lambda number, frame: caught.append(number)) for signum in held}
     try:
         yield
     finally:
-        signal.signal(signal.SIGINT, previous)
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+    if signal.SIGTERM in caught:
+        raise Terminated
     if caught:
         raise KeyboardInterrupt
 

@@ -14,7 +14,7 @@ from typing import Any
 
 from plugnav.errors import PlugnavError
 from plugnav.eval.metrics import aggregate
-from plugnav.eval.records import EpisodeRecord, compute_metrics, finite_json
+from plugnav.eval.records import END_ERROR, EpisodeRecord, compute_metrics, finite_json
 from plugnav.eval.run_folder import (
     CONFIG_FILE,
     EPISODES_FILE,
@@ -32,14 +32,21 @@ def summarize(records: Sequence[EpisodeRecord], config: Mapping[str, Any] | None
 
     Metrics are recomputed from each record, so a summary always matches the records it came from.
     ``config`` is the nested config dict of the run (for the protocol and the privileged-stop flag).
+    Episodes that ended in an error are counted (``errors``) but left out of the metric means, unless
+    the run's ``run.score_errors`` says to score them (as failures).
     """
     ordered = sorted(records, key=lambda r: (r.index, r.episode_id))
+    run = dict((config or {}).get("run", {}))
     dtw = dict((config or {}).get("metrics", {})).get("dtw", "exact")
-    summary: dict[str, Any] = dict(aggregate([compute_metrics(r, dtw=dtw) for r in ordered]))
+    score_errors = bool(run.get("score_errors", False))
+    scored = [r for r in ordered if score_errors or r.end_reason != END_ERROR]
+    summary: dict[str, Any] = dict(aggregate([compute_metrics(r, dtw=dtw) for r in scored]))
     summary["episodes"] = len(ordered)
+    summary["errors"] = sum(r.end_reason == END_ERROR for r in ordered)
+    summary["scored_episodes"] = len(scored)  # the episodes the metric means are over
+    summary["score_errors"] = score_errors
     summary["end_reasons"] = {reason: n for reason, n in Counter(r.end_reason for r in ordered).items()}
     summary.update(_timing(ordered))
-    run = dict((config or {}).get("run", {}))
     summary["stop_on_success"] = bool(run.get("stop_on_success", False))
     if summary["stop_on_success"]:
         summary["privileged"] = "stop_on_success: episodes were ended by the runner once within the success distance"

@@ -61,6 +61,7 @@ COLUMNS: tuple[Column, ...] = (
     Column("tokens/step", "tokens_per_step", _number(0)),
     Column("s/step", "s_per_step", _number(3)),
     Column("episodes/h", "episodes_per_hour", _number(0)),
+    Column("errors", "errors", _number(0)),  # episodes that ended in an error (counted, not in the means)
 )
 
 

@@ -42,11 +42,11 @@ from plugnav._optional import require
 from plugnav.config import Config
 from plugnav.core import Episode, quaternion_to_yaw
 from plugnav.errors import ConfigError, PlugnavError
-from plugnav.eval.evaluation import DEFAULT_COMPONENTS, Components, RunResult, open_run
+from plugnav.eval.evaluation import DEFAULT_COMPONENTS, Components, ErrorBreaker, RunResult, open_run
 from plugnav.eval.frames import FrameWriter, frames_enabled
 from plugnav.eval.progress import Progress
 from plugnav.eval.records import END_ERROR, EpisodeRecord, compute_metrics
-from plugnav.eval.run_folder import RecordWriter, clear_frames, save_episode_map
+from plugnav.eval.run_folder import RecordWriter, RunLock, clear_frames, save_episode_map
 from plugnav.eval.runner import run_episode
 from plugnav.eval.summary import write_summary
 
@@ -160,18 +160,22 @@ def evaluate_ray(
     run_dir, episode_list, finished = opened.run_dir, opened.episodes, opened.finished
     todo = [_Task(i, e) for i, e in opened.todo]
     ran = 0
-    if todo:
-        started_here = _init_ray(ray, config.run.ray_address)
-        try:
-            ran = _Driver(ray, config, run_dir, components, len(episode_list), finished, progress, label).run(todo)
-        except BaseException:
-            with contextlib.suppress(Exception):  # keep summary.json in step with what is on disk
-                write_summary(run_dir)
-            raise
-        finally:
-            if started_here:
-                ray.shutdown()
-    summary = write_summary(run_dir)
+    try:
+        if todo:
+            started_here = _init_ray(ray, config.run.ray_address)
+            try:
+                driver = _Driver(ray, config, run_dir, components, len(episode_list), finished, progress, label)
+                ran = driver.run(todo, opened.lock)
+            except BaseException:
+                with contextlib.suppress(Exception):  # keep summary.json in step with what is on disk
+                    write_summary(run_dir)
+                raise
+            finally:
+                if started_here:
+                    ray.shutdown()
+        summary = write_summary(run_dir)
+    finally:
+        opened.lock.release()
     return RunResult(run_dir=run_dir, summary=summary, ran=ran, skipped=len(episode_list) - len(todo))
 
 
@@ -241,8 +245,10 @@ class _Driver:
         self.actor_class = ray.remote(EpisodeWorker)
         self.last_loss = ""
 
-    def run(self, todo: list[_Task]) -> int:
+    def run(self, todo: list[_Task], lock: RunLock) -> int:
+        """Run ``todo`` on the actors and append their records under the folder's ``lock``; the count written."""
         queue = collections.deque(todo)
+        breaker = ErrorBreaker(self.config.run.max_consecutive_errors, self.run_dir)
         progress = Progress(
             len(todo),
             done=len(self.finished),
@@ -254,7 +260,7 @@ class _Driver:
         try:
             for _ in range(self._actor_count(len(todo))):
                 self._spawn()
-            with RecordWriter(self.run_dir) as writer:
+            with RecordWriter(self.run_dir, lock=lock) as writer:
                 while queue or any(w.task is not None for w in self.workers):
                     for worker in self.workers:
                         if worker.ready and worker.task is None and queue:
@@ -273,6 +279,7 @@ class _Driver:
                         writer.append(record)
                         ran += 1
                         progress.step(record.steps)
+                        breaker.check(record)
                         progress.episode(record.metrics.get("success", 0.0) > 0)
         finally:
             progress.close()
