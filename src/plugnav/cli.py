@@ -7,6 +7,7 @@ stderr and exit status 2, without a traceback.
 from __future__ import annotations
 
 import argparse
+import logging
 import os
 import signal
 import sys
@@ -28,6 +29,7 @@ PROCESS_DEFAULTS = {"RAY_USAGE_STATS_ENABLED": "0", "OMP_WAIT_POLICY": "PASSIVE"
 def main(argv: Sequence[str] | None = None) -> int:
     for name, value in PROCESS_DEFAULTS.items():
         os.environ.setdefault(name, value)
+    _log_warnings_to_stderr()
     parser = build_parser()
     args = parser.parse_args(argv)
     if not hasattr(args, "handler"):
@@ -48,6 +50,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+
+
+class _LineFormatter(logging.Formatter):
+    def format(self, record: logging.LogRecord) -> str:
+        return f"plugnav: {record.levelname.lower()}: {record.getMessage()}"
+
+
+def _log_warnings_to_stderr() -> None:
+    """plugnav's warnings as ``plugnav: warning: ...`` lines on stderr (once per process)."""
+    logger = logging.getLogger("plugnav")
+    if not any(getattr(h, "plugnav_cli", False) for h in logger.handlers):
+        handler = logging.StreamHandler(sys.stderr)
+        handler.setFormatter(_LineFormatter())
+        handler.setLevel(logging.WARNING)
+        handler.plugnav_cli = True  # type: ignore[attr-defined]
+        logger.addHandler(handler)
 
 
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, as shells report it
@@ -261,6 +279,9 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
     ev.add_argument(
         "--retry-errors", action="store_true", help="run again the episodes that ended in an error (default: keep)"
     )
+    ev.add_argument(
+        "--allow-off-map", action="store_true", help="run episodes whose start or goal is off the navigable floor"
+    )
     ev.add_argument("--label", default="", help="the run's name in tables and reports (default: the folder name)")
     ev.add_argument("--out", required=True, help="the run folder, e.g. runs/NAME")
     ev.set_defaults(handler=_cmd_eval)
@@ -302,6 +323,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         "run.executor": args.executor,
         "run.ray_address": args.ray_address,
         "run.retry_errors": True if args.retry_errors else None,
+        "run.allow_off_map": True if args.allow_off_map else None,
     }
     overrides = {**parse_set_args(args.set), **{k: v for k, v in flags.items() if v is not None}}
     cfg = resolve_run_config(

@@ -67,6 +67,9 @@ class AgentConfig(_Validated):
     random_seed: int = 0  # the random baseline's seed
     random_stop_prob: float = 0.02  # the random baseline's chance to stop at each step
     oracle_stop_m: float = 0.5  # the oracle stops this close to the goal (geodesic)
+    # Refuse episodes whose instruction is longer (words, split on whitespace): R2R's longest are ~200, and a
+    # very long text is a broken file or a prompt that would not fit the model's context. 1 to 100000.
+    max_instruction_words: int = 400
 
 
 @dataclass(frozen=True)
@@ -108,6 +111,7 @@ class RunConfig(_Validated):
     # non-zero with what failed and how to resume, instead of recording every episode as an error. 0 = never.
     max_consecutive_errors: int = 3
     score_errors: bool = False  # count episodes that ended in an error in the metric means (they are always counted)
+    allow_off_map: bool = False  # run episodes whose start or goal is off the navigable floor (warn, not refuse)
     # This folder holds shard I of N ("I/N", 1-based; contiguous blocks of the episode list); "" = all episodes.
     shard: str = ""
     executor: Literal["local", "ray"] = "local"  # where episodes run: this process, or Ray actors
@@ -273,6 +277,7 @@ RANGES: dict[str, tuple[float | None, float | None]] = {
     "agent.temperature": (0.0, None),
     "agent.random_stop_prob": (0.0, 1.0),
     "agent.oracle_stop_m": (0.0, None),
+    "agent.max_instruction_words": (1, 100_000),
     "vlm.min_pixels": (1, None),
     "vlm.max_pixels": (1, None),
     "vlm.timeout_s": (1e-3, None),

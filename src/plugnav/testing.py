@@ -17,6 +17,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from plugnav.agent.parsing import parse_reply, reply_schema
+from plugnav.config import SimConfig
 from plugnav.core import (
     Action,
     AgentSpec,
@@ -80,6 +81,10 @@ class ScriptedModel:
         return self._replies[index]
 
 
+PLANE_BACKEND = "plugnav.testing:PlaneSimulator"
+"""``sim.backend`` for runs on the plane (its episodes' scenes are no embedded houses)."""
+
+
 class PlaneSimulator:
     """An endless floor: forward moves ``spec.forward_step_m``, turns ``spec.turn_deg``, geodesic = Euclidean.
 
@@ -91,6 +96,10 @@ class PlaneSimulator:
     """
 
     provides = frozenset({"rgb", "depth"})
+
+    @classmethod
+    def from_config(cls, sim_cfg: SimConfig, spec: AgentSpec) -> PlaneSimulator:
+        return cls(spec, depth=sim_cfg.depth)
 
     def __init__(
         self,

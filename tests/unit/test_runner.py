@@ -8,14 +8,18 @@ from dataclasses import replace
 import pytest
 from runner_doubles import GoalSeekingAgent, PlaneSimulator, RaisingAgent, ScriptedAgent, make_episode
 
-from plugnav.config import Config, RunConfig
+from plugnav.config import Config, RunConfig, SimConfig
 from plugnav.core import Action
 from plugnav.eval.evaluation import Components, evaluate
 from plugnav.eval.run_folder import read_records
 from plugnav.eval.runner import Slot, run_episode, run_lockstep
 from plugnav.eval.summary import read_summary
+from plugnav.testing import PLANE_BACKEND
 
 F, L, S = Action.MOVE_FORWARD, Action.TURN_LEFT, Action.STOP
+
+
+PLANE = SimConfig(backend=PLANE_BACKEND)  # the plane's scenes are no embedded houses
 
 
 def test_stop_ends_the_episode_and_is_recorded() -> None:
@@ -151,7 +155,7 @@ def _components(agent_factory, sims: list[PlaneSimulator] | None = None) -> Comp
 
 def test_evaluate_writes_a_run_folder_and_resumes(tmp_path) -> None:
     episodes = [make_episode(i) for i in range(4)]
-    config = Config(run=RunConfig(max_steps=40, save_frames="on"))
+    config = Config(sim=PLANE, run=RunConfig(max_steps=40, save_frames="on"))
     sims: list[PlaneSimulator] = []
     first = evaluate(
         config, tmp_path, episodes=episodes[:2], components=_components(GoalSeekingAgent, sims), command=["t"]
@@ -174,7 +178,7 @@ def test_evaluate_writes_a_run_folder_and_resumes(tmp_path) -> None:
 
 
 def test_evaluate_goes_on_after_errors_and_flags_privileged_runs(tmp_path) -> None:
-    config = Config(run=RunConfig(max_steps=30, stop_on_success=True, save_frames="off"))
+    config = Config(sim=PLANE, run=RunConfig(max_steps=30, stop_on_success=True, save_frames="off"))
 
     class FailsOnFirstEpisode(RaisingAgent):
         def reset(self, episode, spec, max_steps):
@@ -230,7 +234,7 @@ def test_opening_a_run_clears_frames_of_unfinished_episodes_only(tmp_path) -> No
     from plugnav.eval.run_folder import RecordWriter, frames_dir
 
     episodes = [make_episode(0), make_episode(1)]
-    config = Config(run=RunConfig(max_steps=5))
+    config = Config(sim=PLANE, run=RunConfig(max_steps=5))
     open_run(config, tmp_path, episodes=episodes).lock.release()
     finished = run_episode(PlaneSimulator(), ScriptedAgent([S]), episodes[0], config.run)
     with RecordWriter(tmp_path) as writer:
@@ -246,7 +250,7 @@ def test_opening_a_run_clears_frames_of_unfinished_episodes_only(tmp_path) -> No
 
 
 def test_retry_errors_runs_the_failed_episodes_again_and_only_them(tmp_path) -> None:
-    config = Config(run=RunConfig(max_steps=10, save_frames="off"))
+    config = Config(sim=PLANE, run=RunConfig(max_steps=10, save_frames="off"))
     episodes = [make_episode(0), make_episode(1)]
     down = evaluate(config, tmp_path, episodes=episodes, components=_components(lambda: RaisingAgent([S], fail_at=1)))
     assert down.summary["end_reasons"] == {"error": 2}

@@ -7,10 +7,13 @@ import io
 import pytest
 from runner_doubles import GoalSeekingAgent, PlaneSimulator, make_episode
 
-from plugnav.config import Config, RunConfig
+from plugnav.config import Config, RunConfig, SimConfig
 from plugnav.eval.evaluation import Components, evaluate
 from plugnav.eval.progress import Progress
 from plugnav.report.table import COLUMNS, compare, published_rows, run_protocol
+from plugnav.testing import PLANE_BACKEND
+
+PLANE = SimConfig(backend=PLANE_BACKEND)  # the plane's scenes are no embedded houses
 
 
 def test_columns_start_with_the_papers() -> None:
@@ -42,7 +45,7 @@ def test_compare_marks_published_rows_and_warns(tmp_path) -> None:
     components = Components(
         simulator=lambda c: PlaneSimulator(), model=lambda c: None, agent=lambda c, s, m: GoalSeekingAgent()
     )
-    config = Config(run=RunConfig(max_steps=50, save_frames="off"))
+    config = Config(sim=PLANE, run=RunConfig(max_steps=50, save_frames="off"))
     evaluate(config, tmp_path / "mine", episodes=[make_episode(i) for i in range(2)], components=components)
     text = compare([tmp_path / "mine"], published=True)
     lines = text.splitlines()

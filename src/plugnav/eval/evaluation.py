@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import logging
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -39,6 +40,8 @@ from plugnav.eval.shards import select_shard
 from plugnav.eval.sources import load_episode_source
 from plugnav.eval.summary import write_summary
 from plugnav.tables import AGENTS, STRATEGIES, resolve
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -107,6 +110,34 @@ class RunResult:
     skipped: int  # episodes the folder already held (resumed)
 
 
+def check_episodes(config: Config, episodes: Sequence[Episode]) -> list[str]:
+    """What must hold before a run starts and anything is written; the warnings to show.
+
+    Raises:
+        PlugnavError: no episodes; an instruction longer than ``agent.max_instruction_words``; a scene the
+            simulator cannot load; a start or goal off the navigable floor (a warning with ``run.allow_off_map``).
+    """
+    from plugnav.sim.factory import check_backend_ready
+
+    if not episodes:
+        raise PlugnavError(f"{config.run.episodes}: no episodes to run (after run.limit, run.shard and any filter)")
+    limit = config.agent.max_instruction_words
+    for episode in episodes:
+        words = len(episode.instruction_text.split())
+        if words > limit:
+            raise PlugnavError(
+                f"episode {episode.episode_id}: its instruction has {words} words, more than "
+                f"agent.max_instruction_words = {limit}"
+            )
+    warnings = check_backend_ready(config.sim, episodes, config.spec, allow_off_map=config.run.allow_off_map)
+    if not any(e.gt_locations for e in episodes) and not config.run.episodes.startswith("embedded:"):
+        warnings.append(
+            f"{config.run.episodes}: no dense ground-truth paths (no *_gt file found): nDTW and sDTW are scored "
+            "against the sparse reference path, which gives other values than VLN-CE's"
+        )
+    return warnings
+
+
 def load_run_episodes(config: Config) -> list[Episode]:
     """The run's episode list in ``run.order``, its first ``run.limit`` (only shard ``run.shard`` when set).
 
@@ -151,13 +182,13 @@ def open_run(
     before its lock is taken, so a second process on a folder being written is refused without harming it.
     The returned run holds the lock: release it (``opened.lock.release()``) when the run ends.
     """
-    from plugnav.sim.factory import check_backend_ready
     from plugnav.sim.process import worker_count
 
     run_dir = Path(out_dir)
     config = with_agent_requirements(config)
     episode_list = list(episodes) if episodes is not None else load_run_episodes(config)
-    check_backend_ready(config.sim, episode_list)
+    for warning in check_episodes(config, episode_list):
+        log.warning("%s", warning)
     worker_count(config.sim, config.run.batch)  # refuses a batch the backend cannot host (Habitat: one per process)
     make_run_dir(run_dir)
     lock = RunLock(run_dir)

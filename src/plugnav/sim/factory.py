@@ -35,18 +35,32 @@ def check_provides(sim_cfg: SimConfig, requires: frozenset[str]) -> None:
         )
 
 
-def check_backend_ready(sim_cfg: SimConfig, episodes: Sequence[Episode]) -> None:
+def check_backend_ready(
+    sim_cfg: SimConfig, episodes: Sequence[Episode], spec: AgentSpec, *, allow_off_map: bool = False
+) -> list[str]:
     """Fail before a run starts, not at its first episode, when the backend cannot run ``episodes``.
 
     Habitat: habitat-sim must be importable (else ``MissingDependency`` with the install command) and
     every scene file, and the ``.navmesh`` beside it, must exist under ``sim.scenes_dir`` (one
-    ``ConfigError`` listing all missing ones).
+    ``ConfigError`` listing all missing ones). Embedded houses: every scene must be a ``house/<seed>``
+    id, and every start and goal must lie on the free floor at the agent's radius.
+
+    Returns:
+        warnings for starts or goals off the free floor when ``allow_off_map`` (else they are errors).
+
+    Raises:
+        ConfigError: the first episode whose scene the backend cannot load, or the starts and goals off the map.
     """
+    if sim_cfg.backend == "house":
+        from plugnav.sim.house.checks import check_house_episodes
+
+        return check_house_episodes(episodes, spec, allow_off_map=allow_off_map)
     if sim_cfg.backend not in ("habitat", "habitat-lab"):
-        return
+        return []
     from plugnav._optional import require
     from plugnav.sim.habitat import HABITAT_SIM_HINT
     from plugnav.sim.habitat_config import check_scenes
 
     require("habitat_sim", feature=f"--sim {sim_cfg.backend} (the habitat-sim backend)", hint=HABITAT_SIM_HINT)
     check_scenes(episodes, sim_cfg.scenes_dir)
+    return []
