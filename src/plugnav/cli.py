@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
 import signal
 import sys
 import threading
-from collections.abc import Sequence
-from typing import Any
+from collections.abc import Callable, Sequence
+from pathlib import Path
+from typing import Any, NoReturn
 
 from plugnav import __version__
 from plugnav.errors import PlugnavError, Terminated
@@ -84,8 +86,57 @@ def _terminate_like_interrupt() -> Any:
     return signal.signal(signal.SIGTERM, terminated)
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line, like every other plugnav error, with exit status 2."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"plugnav: error: {self.prog.removeprefix('plugnav ')}: {message} (see {self.prog} --help)\n")
+
+
+def bounded(low: float | None, high: float | None, *, kind: type = int) -> Callable[[str], Any]:
+    """An argparse type: a number of ``kind`` within ``[low, high]`` (``None``: unbounded); argparse names the flag."""
+
+    def parse(text: str) -> Any:
+        try:
+            value = kind(text)
+        except ValueError:
+            expected = "an integer" if kind is int else "a number"
+            raise argparse.ArgumentTypeError(f"expected {expected}; got {text!r}") from None
+        if kind is float and not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"expected a finite number; got {text!r}")
+        if (low is not None and value < low) or (high is not None and value > high):
+            if high is None:
+                expected = f"at least {_plain(low)}"
+            elif low is None:
+                expected = f"at most {_plain(high)}"
+            else:
+                expected = f"between {_plain(low)} and {_plain(high)}"
+            raise argparse.ArgumentTypeError(f"must be {expected}; got {text}")
+        return value
+
+    parse.__name__ = kind.__name__  # argparse's messages name the type
+    return parse
+
+
+def _plain(value: float | None) -> str:
+    return str(int(value)) if value is not None and float(value).is_integer() else f"{value:g}"
+
+
+def key_range(key: str, *, kind: type = int, high: float | None = None) -> Callable[[str], Any]:
+    """The argparse type of a flag that sets config ``key``: the key's range from ``config.RANGES``."""
+    from plugnav.config import RANGES
+
+    low, key_high = RANGES.get(key, (None, None))
+    return bounded(low, key_high if high is None else min(high, key_high or high), kind=kind)
+
+
+MAX_EPISODES = 1_000_000  # --count, --limit: more than any split (R2R train has 10,819), so a typo stays small
+MAX_MAP_PX = 8192  # scenes show --size: pixels of the longer side (a map of 100000 px took 24 GB)
+MAX_FRAME_PX = 4096  # scenes view --width/--height
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="plugnav",
         description="Vision-and-language navigation with a frozen VLM: evaluate agents on R2R VLN-CE episodes.",
     )
@@ -100,6 +151,40 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def output_file(path: str, *, force: bool) -> Path:
+    """Where a command may write a file, or a ``PlugnavError`` that says in one line why not."""
+    out = Path(path)
+    if not path.strip():
+        raise PlugnavError("--out: the path is empty")
+    if out.is_dir():
+        raise PlugnavError(f"--out {out}: is a folder; give a file name")
+    if out.exists() and not force:
+        raise PlugnavError(f"--out {out}: exists; pass --force to overwrite it")
+    if not out.parent.is_dir():
+        raise PlugnavError(f"--out {out}: the folder {out.parent} does not exist")
+    if not os.access(out.parent, os.W_OK):
+        raise PlugnavError(f"--out {out}: the folder {out.parent} is not writable")
+    return out
+
+
+def output_folder(path: str, *, force: bool) -> Path:
+    """A folder a command may fill, or a ``PlugnavError``: not a file, not already holding files unless ``force``."""
+    out = Path(path)
+    if not path.strip():
+        raise PlugnavError("--out: the path is empty")
+    if out.exists() and not out.is_dir():
+        raise PlugnavError(f"--out {out}: is a file; give a folder")
+    if out.is_dir() and any(out.iterdir()) and not force:
+        raise PlugnavError(f"--out {out}: already holds files; pass --force to overwrite them")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise PlugnavError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
+    if not os.access(out, os.W_OK):
+        raise PlugnavError(f"--out {out}: the folder is not writable")
+    return out
+
+
 # --- episodes -------------------------------------------------------------------------------------
 
 
@@ -112,10 +197,13 @@ def _add_episodes(sub: argparse._SubParsersAction) -> None:
     info.set_defaults(handler=_cmd_episodes_info)
     build = cmds.add_parser("build", help="write an embedded split (procedural houses) as an R2R VLN-CE file")
     build.add_argument("--split", choices=("train", "val_seen", "val_unseen"), default="val_unseen", help="which split")
-    build.add_argument("--count", type=int, default=None, help="episodes to write (default: the split's default)")
-    build.add_argument("--seed", type=int, default=0, help="episode sampling seed (default: 0)")
+    build.add_argument(
+        "--count", type=bounded(1, MAX_EPISODES), default=None, help="episodes to write (default: the split's default)"
+    )
+    build.add_argument("--seed", type=bounded(0, None), default=0, help="episode sampling seed (default: 0)")
     build.add_argument("--out", required=True, help="episode file to write (.json or .json.gz)")
     build.add_argument("--no-gt", action="store_true", help="do not write the *_gt file with the dense paths")
+    build.add_argument("--force", action="store_true", help="overwrite FILE (and its _gt file) if it exists")
     build.set_defaults(handler=_cmd_episodes_build)
 
 
@@ -125,6 +213,9 @@ def _cmd_episodes_build(args: argparse.Namespace) -> int:
 
     count = DEFAULT_COUNTS[args.split] if args.count is None else args.count
     gt_path = None if args.no_gt else default_gt_path(args.out)
+    for path in (args.out, gt_path):
+        if path is not None:
+            output_file(path, force=args.force)
     save_episodes(make_episodes(args.split, count, seed=args.seed), args.out, gt_path=gt_path)
     print(f"wrote {count} {args.split} episodes to {args.out}" + (f" (dense paths: {gt_path})" if gt_path else ""))
     return 0
@@ -150,15 +241,25 @@ def _add_scenes(sub: argparse._SubParsersAction) -> None:
     show = cmds.add_parser("show", help="draw a house top-down, with an episode's start, goal and reference path")
     show.add_argument("target", metavar="SCENE_OR_EPISODE", help=ref_help)
     show.add_argument("--out", required=True, help="PNG file to write")
-    show.add_argument("--size", type=int, default=768, help="length of the map's longer side in pixels")
+    show.add_argument(
+        "--size", type=bounded(64, MAX_MAP_PX), default=768, help="length of the map's longer side in pixels (64-8192)"
+    )
+    show.add_argument("--force", action="store_true", help="overwrite the PNG if it exists")
     show.set_defaults(handler=_cmd_scenes_show)
     view = cmds.add_parser("view", help="save the RGB frame an episode's agent sees at its start")
     view.add_argument("target", metavar="EPISODE", help="SOURCE#EPISODE_ID, e.g. embedded:val_unseen#3")
     view.add_argument("--out", required=True, help="PNG file to write")
     spec = AgentSpec()
-    view.add_argument("--width", type=int, default=spec.width, help=f"pixels (default: {spec.width})")
-    view.add_argument("--height", type=int, default=spec.height, help=f"pixels (default: {spec.height})")
-    view.add_argument("--hfov", type=float, default=spec.hfov_deg, help=f"degrees (default: {spec.hfov_deg:g})")
+    pixels = bounded(1, MAX_FRAME_PX)
+    view.add_argument("--width", type=pixels, default=spec.width, help=f"pixels, 1-4096 (default: {spec.width})")
+    view.add_argument("--height", type=pixels, default=spec.height, help=f"pixels, 1-4096 (default: {spec.height})")
+    view.add_argument(
+        "--hfov",
+        type=key_range("spec.hfov_deg", kind=float),
+        default=spec.hfov_deg,
+        help="degrees, 1-179 (default: 90)",
+    )
+    view.add_argument("--force", action="store_true", help="overwrite the PNG if it exists")
     view.set_defaults(handler=_cmd_scenes_view)
 
 
@@ -166,7 +267,8 @@ def _cmd_scenes_show(args: argparse.Namespace) -> int:
     from plugnav.eval.sources import scene_or_episode
     from plugnav.sim.house.pictures import scene_map
 
-    scene_map(scene_or_episode(args.target), size=args.size).save(args.out)
+    out = output_file(args.out, force=args.force)
+    scene_map(scene_or_episode(args.target), size=args.size).save(out)
     print(f"wrote {args.out}")
     return 0
 
@@ -177,7 +279,8 @@ def _cmd_scenes_view(args: argparse.Namespace) -> int:
     from plugnav.sim.house.pictures import first_frame
 
     spec = AgentSpec(width=args.width, height=args.height, hfov_deg=args.hfov)
-    first_frame(find_episode(args.target), spec).save(args.out)
+    out = output_file(args.out, force=args.force)
+    first_frame(find_episode(args.target), spec).save(out)
     print(f"wrote {args.out}")
     return 0
 
@@ -190,7 +293,8 @@ def _add_vlm(sub: argparse._SubParsersAction) -> None:
     cmds = group.add_subparsers(title="vlm commands", metavar="COMMAND")
     tiny = cmds.add_parser("make-tiny", help="write a tiny random Qwen2.5-VL checkpoint (a pipeline check, no skill)")
     tiny.add_argument("--out", required=True, help="folder to write the checkpoint to")
-    tiny.add_argument("--seed", type=int, default=0, help="weight initialisation seed (default: 0)")
+    tiny.add_argument("--seed", type=bounded(0, None), default=0, help="weight initialisation seed (default: 0)")
+    tiny.add_argument("--force", action="store_true", help="overwrite a checkpoint already in --out")
     tiny.set_defaults(handler=_cmd_vlm_make_tiny)
     check = cmds.add_parser("check", help="one step of the VLM agent on two frames; print reply, tokens, latency")
     check.add_argument("--vlm", choices=names(VLM_BACKENDS), default=None, help="backend (default: vlm.backend)")
@@ -200,7 +304,10 @@ def _add_vlm(sub: argparse._SubParsersAction) -> None:
     check.add_argument("--visual-input", choices=("auto", "video", "images"), default="auto", help="how frames go")
     check.add_argument("--no-structured", action="store_true", help="do not send the reply JSON schema")
     check.add_argument(
-        "--max-new-tokens", type=int, default=None, help="completion budget (default: agent.max_new_tokens)"
+        "--max-new-tokens",
+        type=key_range("agent.max_new_tokens"),
+        default=None,
+        help="completion budget (default: 128)",
     )
     check.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (any key)")
     check.set_defaults(handler=_cmd_vlm_check)
@@ -209,7 +316,7 @@ def _add_vlm(sub: argparse._SubParsersAction) -> None:
 def _cmd_vlm_make_tiny(args: argparse.Namespace) -> int:
     from plugnav.vlm.tiny import make_tiny_checkpoint
 
-    print(make_tiny_checkpoint(args.out, seed=args.seed))
+    print(make_tiny_checkpoint(output_folder(args.out, force=args.force), seed=args.seed))
     return 0
 
 
@@ -257,12 +364,20 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--vlm", choices=names(VLM_BACKENDS), help=f"VLM backend: {describe(VLM_BACKENDS)} (default: hf)")
     ev.add_argument("--model", help=f"hub id, local folder or the server's model name (default: {vlm.model})")
     ev.add_argument("--base-url", help=f"OpenAI-compatible endpoint(s), comma-separated (default: {vlm.base_url})")
-    ev.add_argument("--limit", type=int, help="evaluate the first N episodes; 0 = all (default: 0; paper: 20)")
-    ev.add_argument("--max-steps", type=int, help=f"step limit per episode (default: {run.max_steps}; paper: 50)")
+    ev.add_argument(
+        "--limit", type=bounded(0, MAX_EPISODES), help="evaluate the first N episodes; 0 = all (default: 0; paper: 20)"
+    )
+    ev.add_argument(
+        "--max-steps", type=key_range("run.max_steps"), help=f"step limit per episode (default: {run.max_steps})"
+    )
     ev.add_argument("--preset", choices=("paper", "vlnce"), help="the paper's or VLN-CE's protocol (default: none)")
     ev.add_argument("--config", dest="config_file", help="a TOML or JSON file of config sections (default: none)")
     ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="any config key, repeatable")
-    ev.add_argument("--batch", type=int, help=f"K episodes in lockstep, one batched model call (default: {run.batch})")
+    ev.add_argument(
+        "--batch",
+        type=key_range("run.batch"),
+        help=f"K episodes in lockstep, one batched model call (default: {run.batch})",
+    )
     ev.add_argument(
         "--save-frames", choices=("auto", "on", "off"), help="JPEG per step; auto = up to 200 episodes (default: auto)"
     )
@@ -271,7 +386,7 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--ray-address", help="Ray: auto = the `ray start` cluster, or HOST:PORT (default: a private Ray)")
     ev.add_argument(
         "--workers",
-        type=int,
+        type=bounded(0, None),
         help="worker processes: Ray actors with --executor ray (0 = as many as fit), else simulator processes "
         "for --batch K (default: 0, simulators in this process)",
     )
