@@ -92,3 +92,45 @@ def test_progress_line_and_log_lines_off_a_terminal() -> None:
     loud.episode(False)
     loud.close()
     assert "1/2" in stream.getvalue() and stream.getvalue().endswith("\n")
+
+
+def _run_folder(path, config: Config, label: str = "") -> None:
+    from runner_doubles import GoalSeekingAgent, make_episode
+
+    from plugnav.eval.run_folder import RecordWriter, prepare_run_folder
+    from plugnav.eval.runner import run_episode
+    from plugnav.eval.summary import write_summary
+    from plugnav.testing import PlaneSimulator
+
+    prepare_run_folder(path, config, ["t"], label=label)
+    with RecordWriter(path) as writer:
+        for i in range(2):
+            writer.append(run_episode(PlaneSimulator(), GoalSeekingAgent(), make_episode(i), config.run, index=i))
+    write_summary(path)
+
+
+def test_compare_warns_when_runs_differ_in_protocol(tmp_path) -> None:
+    _run_folder(tmp_path / "a", Config(run=RunConfig(max_steps=50)), label="short")
+    _run_folder(tmp_path / "b", Config(run=RunConfig(max_steps=500)), label="long")
+    _run_folder(tmp_path / "c", Config(run=RunConfig(max_steps=500)), label="same")
+    text = compare([tmp_path / "a", tmp_path / "b"])
+    assert "warning: the runs differ in max steps" in text and "short: run.max_steps=50" in text
+    assert "differ in" not in compare([tmp_path / "b", tmp_path / "c"])
+
+
+def test_compare_recomputes_a_stale_summary(tmp_path) -> None:
+    import os
+
+    from runner_doubles import GoalSeekingAgent, make_episode
+
+    from plugnav.eval.run_folder import RecordWriter
+    from plugnav.eval.runner import run_episode
+    from plugnav.testing import PlaneSimulator
+
+    config = Config(run=RunConfig(max_steps=50))
+    _run_folder(tmp_path, config)
+    summary = tmp_path / "summary.json"
+    os.utime(summary, (1, 1))  # older than episodes.jsonl from now on
+    with RecordWriter(tmp_path) as writer:
+        writer.append(run_episode(PlaneSimulator(), GoalSeekingAgent(), make_episode(7), config.run, index=2))
+    assert "| 3 |" in compare([tmp_path])  # three episodes, though summary.json still says two

@@ -11,13 +11,18 @@ from __future__ import annotations
 import json
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from dataclasses import fields as dataclass_fields
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from plugnav.eval.run_folder import read_config_document
+from plugnav.config import flatten
+from plugnav.core import AgentSpec
+from plugnav.eval.run_folder import EPISODES_FILE, SUMMARY_FILE, read_config_document, read_records
 from plugnav.eval.sources import EMBEDDED_PREFIX
-from plugnav.eval.summary import read_summary
+from plugnav.eval.summary import read_summary, summarize
+
+AGENT_SPEC_FIELDS = tuple(f.name for f in dataclass_fields(AgentSpec))
 
 MISSING = "–"  # a value a run or a paper does not have
 
@@ -108,10 +113,10 @@ def run_protocol(config: Mapping[str, Any], episodes: int) -> Protocol:
 
 
 def run_row(run_dir: str | Path) -> Row:
-    """The table row of a run folder (its ``summary.json`` and ``config.json``)."""
+    """The table row of a run folder: its ``summary.json``, recomputed from ``episodes.jsonl`` when stale."""
     run_dir = Path(run_dir)
     document = read_config_document(run_dir)
-    summary = read_summary(run_dir)
+    summary = current_summary(run_dir, document["config"])
     flags = ("privileged: stop_on_success",) if summary.get("stop_on_success") else ()
     return Row(
         name=str(document.get("label") or run_dir.name),
@@ -119,6 +124,41 @@ def run_row(run_dir: str | Path) -> Row:
         protocol=run_protocol(document["config"], int(summary.get("episodes", 0))),
         flags=flags,
     )
+
+
+def current_summary(run_dir: Path, config: Mapping[str, Any]) -> dict[str, Any]:
+    """``summary.json``, or the summary of the records when the file is missing or older than ``episodes.jsonl``."""
+    summary_file, episodes_file = run_dir / SUMMARY_FILE, run_dir / EPISODES_FILE
+    stale = not summary_file.exists() or (
+        episodes_file.exists() and episodes_file.stat().st_mtime > summary_file.stat().st_mtime
+    )
+    return summarize(read_records(run_dir), config) if stale else read_summary(run_dir)
+
+
+# What makes two runs' numbers comparable: (label, dotted config keys).
+PROTOCOL_KEYS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("episodes", ("run.episodes", "run.limit", "run.shard", "run.order")),
+    ("max steps", ("run.max_steps",)),
+    ("simulator", ("sim.backend",)),
+    ("embodiment", tuple(f"spec.{name}" for name in AGENT_SPEC_FIELDS)),
+    ("strategy", ("agent.kind", "agent.strategy")),
+    ("success distance and stop", ("run.stop_on_success",)),
+)
+
+
+def run_differences(run_dirs: Sequence[str | Path]) -> list[str]:
+    """One warning line per protocol aspect in which the runs differ, with each run's value."""
+    configs = {}
+    for run_dir in run_dirs:
+        document = read_config_document(run_dir)
+        configs[str(document.get("label") or Path(run_dir).name)] = flatten(document["config"])
+    warnings = []
+    for label, keys in PROTOCOL_KEYS:
+        values = {name: ", ".join(f"{k}={flat.get(k)}" for k in keys if k in flat) for name, flat in configs.items()}
+        if len(set(values.values())) > 1:
+            per_run = "; ".join(f"{name}: {value}" for name, value in values.items())
+            warnings.append(f"warning: the runs differ in {label}, so their numbers are not comparable ({per_run})")
+    return warnings
 
 
 def published_rows() -> list[Row]:
@@ -178,6 +218,10 @@ def compare(run_dirs: Sequence[str | Path], *, published: bool = False) -> str:
     if published:
         rows.extend(published_rows())
     parts = [format_markdown(rows)]
+    if len(run_dirs) > 1:
+        differences = run_differences(run_dirs)
+        if differences:
+            parts.append("\n".join(differences))
     if published:
         sources = [f"- {r.name}: {r.source}" for r in rows if r.published]
         parts.append("Published rows (not measured by plugnav):\n" + "\n".join(sources))
