@@ -165,7 +165,7 @@ def _cmd_vlm_check(args: argparse.Namespace) -> int:
     from plugnav.config import build_config, parse_set_args
     from plugnav.errors import ConfigError
 
-    flags = {"vlm.backend": args.vlm, "vlm.model": args.model, "vlm.base_url": args.base_url}
+    flags = {"vlm.backend": args.vlm, "vlm.model": args.model, "openai.base_url": args.base_url}
     cfg = build_config(overrides={**parse_set_args(args.set), **{k: v for k, v in flags.items() if v is not None}})
     if args.image and len(args.image) != 2:
         raise ConfigError(f"--image: give exactly two frames (before the last action, now); got {len(args.image)}")
@@ -185,9 +185,9 @@ def _cmd_vlm_check(args: argparse.Namespace) -> int:
 
 
 def _add_evaluation(sub: argparse._SubParsersAction) -> None:
-    from plugnav.config import AgentConfig, RunConfig, VLMConfig
+    from plugnav.config import AgentConfig, OpenAIConfig, RunConfig, VLMConfig
 
-    run, agent, vlm = RunConfig(), AgentConfig(), VLMConfig()
+    run, agent, vlm, openai = RunConfig(), AgentConfig(), VLMConfig(), OpenAIConfig()
     ev = sub.add_parser(
         "eval",
         help="evaluate an agent on R2R VLN-CE episodes into a run folder (resumable)",
@@ -203,7 +203,7 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
     )
     ev.add_argument("--vlm", choices=names(VLM_BACKENDS), help=f"VLM backend: {describe(VLM_BACKENDS)} (default: hf)")
     ev.add_argument("--model", help=f"hub id, local folder or the server's model name (default: {vlm.model})")
-    ev.add_argument("--base-url", help=f"OpenAI-compatible endpoint(s), comma-separated (default: {vlm.base_url})")
+    ev.add_argument("--base-url", help=f"OpenAI-compatible endpoint(s), comma-separated (default: {openai.base_url})")
     ev.add_argument("--limit", type=int, help="evaluate the first N episodes; 0 = all (default: 0; paper: 20)")
     ev.add_argument("--max-steps", type=int, help=f"step limit per episode (default: {run.max_steps}; paper: 50)")
     ev.add_argument("--preset", choices=("paper", "vlnce"), help="the paper's or VLN-CE's protocol (default: none)")
@@ -258,14 +258,14 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         "agent.strategy": args.strategy,
         "vlm.backend": args.vlm,
         "vlm.model": args.model,
-        "vlm.base_url": args.base_url,
+        "openai.base_url": args.base_url,
         "run.limit": args.limit,
         "run.max_steps": args.max_steps,
         "run.batch": args.batch,
         "run.save_frames": args.save_frames,
         "run.shard": args.shard,
         "run.executor": args.executor,
-        "run.ray_address": args.ray_address,
+        "ray.address": args.ray_address,
         "run.retry_errors": True if args.retry_errors else None,
     }
     overrides = {**parse_set_args(args.set), **{k: v for k, v in flags.items() if v is not None}}

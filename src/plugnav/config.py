@@ -1,13 +1,15 @@
-"""Configuration: one frozen dataclass per component, file loading, presets and ``--set a.b=c`` overrides.
+"""Configuration: one frozen dataclass per component and per backend, file loading, presets, ``--set a.b=c``.
 
-Every field has a default that works offline on a laptop and a comment saying what it is for.
+Every field has a default that works offline on a laptop and a comment saying what it is for and
+which values are valid (checked at construction: ``RANGES``, ``CHOICES``, ``Literal`` types).
 A configuration file (TOML or JSON) holds the same nested keys as the dataclasses; unknown keys
-are errors that list the valid ones.
+are errors that list the valid ones, and a renamed key is an error that names the new one (``RENAMED``).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import math
 import types
@@ -23,14 +25,27 @@ from plugnav.tables import AGENTS, SIMULATORS, STRATEGIES, VLM_BACKENDS, Entry, 
 
 
 class _Validated:
-    """Checks every field against ``RANGES`` and ``CHOICES`` at construction, so no invalid config exists."""
+    """Checks every field against ``RANGES``, ``CHOICES`` and its ``Literal`` type at construction.
+
+    No invalid config exists, whether it is built by ``--set``, from a file or by a direct call.
+    """
 
     def __post_init__(self) -> None:
         section = SECTIONS.get(type(self).__name__)
         if section is None:
             return
+        hints = _type_hints(type(self))
         for f in dataclasses.fields(self):  # type: ignore[arg-type]
-            _check_value(f"{section}.{f.name}", getattr(self, f.name))
+            key, value = f"{section}.{f.name}", getattr(self, f.name)
+            if typing.get_origin(hints[f.name]) is Literal and value not in typing.get_args(hints[f.name]):
+                choices = ", ".join(map(str, typing.get_args(hints[f.name])))
+                raise ConfigError(f"'{key}' must be one of {choices}; got {value!r}")
+            _check_value(key, value)
+
+
+@functools.cache
+def _type_hints(cls: type) -> dict[str, Any]:
+    return typing.get_type_hints(cls)
 
 
 @dataclass(frozen=True)
@@ -49,6 +64,12 @@ class SimConfig(_Validated):
 
 @dataclass(frozen=True)
 class AgentConfig(_Validated):
+    """Who acts, and how the VLM agent prompts and parses.
+
+    ``agent.kind = vlm`` has one strategy so far, ``seed`` (``agent/vlm_agent.py``), so its settings live here
+    under ``agent.*`` with the baselines' few; a strategy with settings of its own would get its own section.
+    """
+
     kind: str = "vlm"  # who acts: vlm, zero, random, forward, oracle (plugnav.tables.AGENTS) or module:Class
     strategy: str = "seed"  # how agent.kind = vlm decides: seed (plugnav.tables.STRATEGIES) or module:Class
     history_window: int = 5  # W: last W (step, action, reflection) entries in the prompt; 0 = none
@@ -69,26 +90,42 @@ class AgentConfig(_Validated):
 
 @dataclass(frozen=True)
 class VLMConfig(_Validated):
-    backend: str = "hf"  # a name in plugnav.tables.VLM_BACKENDS: in-process transformers, or a server (openai)
+    """What every VLM backend takes; each backend's own settings are its section (``hf``, ``openai``)."""
+
+    backend: str = "hf"  # a name in plugnav.tables.VLM_BACKENDS: in-process transformers (hf), or a server (openai)
     model: str = "Qwen/Qwen2.5-VL-7B-Instruct"  # hub id, local folder, or the server's model name
-    device: str = "auto"  # transformers device_map
-    dtype: str = "auto"  # transformers dtype: auto, bfloat16, float16, float32
-    min_pixels: int = 256 * 28 * 28  # Qwen2.5-VL processor: lower bound on pixels per image/frame
-    max_pixels: int = 640 * 28 * 28  # Qwen2.5-VL processor: upper bound on pixels per image/frame
-    base_url: str = "http://127.0.0.1:8000/v1"  # OpenAI-compatible endpoint(s); comma-separated = round-robin
-    api_key_env: str = "OPENAI_API_KEY"  # name of the environment variable holding the key (never stored)
-    timeout_s: float = 120.0  # per request
-    max_retries: int = 3  # on connection errors, 429 and 5xx, with exponential backoff and jitter
-    concurrency: int = 8  # OpenAI backend: concurrent requests per batch
-    jpeg_quality: int = 90  # OpenAI backend: frames are sent as JPEG data URLs
-    # transformers backend: torch's CPU threads; 0 = torch's default (all cores). On a small CPU box that
-    # also renders, 1 avoids OpenMP threads spinning against the renderer (measured: much faster there).
+    top_p: float = 1.0  # nucleus sampling, used only when agent.temperature > 0; 0-1 (1.0 = off)
+
+
+@dataclass(frozen=True)
+class HFConfig(_Validated):
+    """The transformers backend (``vlm.backend = hf``): how the model is loaded and run in this process."""
+
+    device: str = "auto"  # transformers device_map: auto (the GPUs if any, else the CPU), cpu, cuda, cuda:N, ...
+    # Weights' dtype; auto = the checkpoint's own on a GPU, float32 on the CPU (bfloat16 matmuls are slow there).
+    dtype: Literal["auto", "bfloat16", "float16", "float32"] = "auto"
+    min_pixels: int = 256 * 28 * 28  # Qwen2.5-VL processor: lower bound on pixels per image/frame; >= 1
+    max_pixels: int = 640 * 28 * 28  # Qwen2.5-VL processor: upper bound on pixels per image/frame; >= 1
+    # torch's CPU threads; >= 0, 0 = torch's default (all cores). On a small CPU box that also renders, 1 avoids
+    # OpenMP threads spinning against the renderer (measured: much faster there).
     cpu_threads: int = 0
-    top_p: float = 1.0  # nucleus sampling, used only when temperature > 0 (1.0 = off)
-    repetition_penalty: float = 1.0  # transformers backend; set explicitly (the 7B's generation_config has 1.05)
-    retry_backoff_s: float = 1.0  # OpenAI backend: first retry wait; doubles each try, plus up to as much jitter
-    # OpenAI backend: how a JSON schema is sent: OpenAI's response_format, vLLM's extra_body structured_outputs,
-    # or not at all. A server that rejects it (400/422) is asked again without it, with one warning.
+    # >= 0.001 (1.0 = off); set explicitly, since the 7B's generation_config has 1.05.
+    repetition_penalty: float = 1.0
+
+
+@dataclass(frozen=True)
+class OpenAIConfig(_Validated):
+    """The OpenAI-compatible backend (``vlm.backend = openai``): which servers, and how requests are sent."""
+
+    base_url: str = "http://127.0.0.1:8000/v1"  # endpoint(s) ending in /v1; comma-separated = round-robin
+    api_key_env: str = "OPENAI_API_KEY"  # name of the environment variable holding the key (the key is never stored)
+    timeout_s: float = 120.0  # per request, seconds; >= 0.001
+    max_retries: int = 3  # on connection errors, timeouts, 429 and 5xx, with exponential backoff and jitter; >= 0
+    concurrency: int = 8  # requests in flight per batch; >= 1
+    jpeg_quality: int = 90  # frames are sent as JPEG data URLs of this quality; 1-100
+    retry_backoff_s: float = 1.0  # first retry wait, seconds; doubles each try, plus up to as much jitter; >= 0
+    # How a JSON schema is sent: OpenAI's response_format, vLLM's extra_body structured_outputs, or not at all.
+    # A server that rejects it (400/422) is asked again without it, with one warning.
     structured_output_style: Literal["response_format", "vllm", "none"] = "response_format"
 
 
@@ -104,15 +141,22 @@ class RunConfig(_Validated):
     retry_errors: bool = False  # on resume, run again the episodes that ended in an error (a server was down)
     # This folder holds shard I of N ("I/N", 1-based; contiguous blocks of the episode list); "" = all episodes.
     shard: str = ""
-    executor: Literal["local", "ray"] = "local"  # where episodes run: this process, or Ray actors
-    # Ray executor: "" = start a private Ray on this machine; "auto" = the cluster of `ray start`; or HOST:PORT.
-    ray_address: str = ""
-    # Ray executor: actors, each owning one simulator, agent and (transformers) model; 0 = as many as fit.
+    executor: Literal["local", "ray"] = "local"  # where episodes run: this process, or Ray actors (section ray)
+
+
+@dataclass(frozen=True)
+class RayConfig(_Validated):
+    """The Ray executor (``run.executor = ray``): which cluster, how many actors, what each reserves."""
+
+    # "" = start a private Ray on this machine (shut down at the end); "auto" = the cluster of `ray start`;
+    # or HOST:PORT of a cluster's head.
+    address: str = ""
+    # Actors, each owning one simulator, agent and (transformers) model; >= 0, 0 = as many as fit.
     # Not sim.workers, which puts the lockstep simulators of a local run in spawned processes.
-    ray_workers: int = 0
-    ray_actor_cpus: float = 1.0  # Ray executor: CPUs reserved per actor (fractions let more actors share a core)
-    ray_actor_gpus: float = 0.0  # Ray executor: GPUs per actor; 1 for an in-process transformers model
-    ray_episode_retries: int = 1  # Ray executor: re-runs of an episode whose actor died before it is an error
+    workers: int = 0
+    actor_cpus: float = 1.0  # CPUs reserved per actor; >= 0 (fractions let more actors share a core)
+    actor_gpus: float = 0.0  # GPUs per actor; >= 0; 1 for an in-process transformers model
+    episode_retries: int = 1  # re-runs of an episode whose actor died before it is recorded as an error; >= 0
 
 
 @dataclass(frozen=True)
@@ -121,7 +165,10 @@ class Config:
     sim: SimConfig = field(default_factory=SimConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
     vlm: VLMConfig = field(default_factory=VLMConfig)
+    hf: HFConfig = field(default_factory=HFConfig)
+    openai: OpenAIConfig = field(default_factory=OpenAIConfig)
     run: RunConfig = field(default_factory=RunConfig)
+    ray: RayConfig = field(default_factory=RayConfig)
 
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -146,7 +193,15 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
-SECTIONS: dict[str, str] = {"SimConfig": "sim", "AgentConfig": "agent", "VLMConfig": "vlm", "RunConfig": "run"}
+SECTIONS: dict[str, str] = {
+    "SimConfig": "sim",
+    "AgentConfig": "agent",
+    "VLMConfig": "vlm",
+    "HFConfig": "hf",
+    "OpenAIConfig": "openai",
+    "RunConfig": "run",
+    "RayConfig": "ray",
+}
 """The ``--set`` section of each validated config class."""
 
 CHOICES: dict[str, Mapping[str, Entry]] = {
@@ -200,19 +255,73 @@ def flatten(nested: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def from_dict(nested: Mapping[str, Any], *, source: str = "config") -> Config:
-    """Build a ``Config`` from nested values (as in a config file or a run's config.json)."""
-    return apply_overrides(Config(), flatten(nested), source=source)
+RENAMED: dict[str, str] = {
+    "vlm.device": "hf.device",
+    "vlm.dtype": "hf.dtype",
+    "vlm.min_pixels": "hf.min_pixels",
+    "vlm.max_pixels": "hf.max_pixels",
+    "vlm.cpu_threads": "hf.cpu_threads",
+    "vlm.repetition_penalty": "hf.repetition_penalty",
+    "vlm.base_url": "openai.base_url",
+    "vlm.api_key_env": "openai.api_key_env",
+    "vlm.timeout_s": "openai.timeout_s",
+    "vlm.max_retries": "openai.max_retries",
+    "vlm.concurrency": "openai.concurrency",
+    "vlm.jpeg_quality": "openai.jpeg_quality",
+    "vlm.retry_backoff_s": "openai.retry_backoff_s",
+    "vlm.structured_output_style": "openai.structured_output_style",
+    "run.ray_address": "ray.address",
+    "run.ray_workers": "ray.workers",
+    "run.ray_actor_cpus": "ray.actor_cpus",
+    "run.ray_actor_gpus": "ray.actor_gpus",
+    "run.ray_episode_retries": "ray.episode_retries",
+}
+"""Keys of earlier versions (old dotted key -> its new name): an error in ``--set`` and config files, read
+silently from a run folder's ``config.json`` (:func:`migrate_keys`)."""
+
+
+def migrate_keys(nested: Mapping[str, Any]) -> dict[str, Any]:
+    """``nested`` with the keys in ``RENAMED`` under their new names (a new name given as well wins).
+
+    For configurations saved by earlier versions (a run folder's ``config.json``), which must stay readable.
+    """
+    flat = flatten(nested)
+    migrated = {RENAMED.get(key, key): value for key, value in flat.items() if key not in RENAMED}
+    for key, value in flat.items():
+        if key in RENAMED:
+            migrated.setdefault(RENAMED[key], value)
+    out: dict[str, Any] = {}
+    for key, value in migrated.items():
+        *sections, name = key.split(".")
+        node = out
+        for section in sections:
+            node = node.setdefault(section, {})
+        node[name] = value
+    return out
+
+
+def from_dict(nested: Mapping[str, Any], *, source: str = "config", legacy: bool = False) -> Config:
+    """Build a ``Config`` from nested values (as in a config file or a run's config.json).
+
+    Args:
+        nested: sections of keys, as :func:`to_dict` writes them.
+        source: where the values come from, for error messages.
+        legacy: accept the old names in ``RENAMED`` (a run folder's saved configuration); otherwise they are errors.
+    """
+    return apply_overrides(Config(), flatten(migrate_keys(nested) if legacy else nested), source=source)
 
 
 def apply_overrides(cfg: Config, overrides: Mapping[str, Any], *, source: str = "--set") -> Config:
     """A copy of ``cfg`` with dotted keys replaced; string values are parsed by the field's type.
 
     Raises:
-        ConfigError: an unknown key, a value of the wrong type, or one out of its range (see ``RANGES``).
+        ConfigError: an unknown or renamed key (see ``RENAMED``), a value of the wrong type, or one out of its
+            range (see ``RANGES``).
     """
     keys = valid_keys(cfg)
     for key, raw in overrides.items():
+        if key in RENAMED:
+            raise ConfigError(f"{source}: '{key}' is now '{RENAMED[key]}'")
         if key not in keys:
             raise ConfigError(f"{source}: unknown key '{key}'. Valid keys: {', '.join(keys)}")
         try:
@@ -244,22 +353,24 @@ RANGES: dict[str, tuple[float | None, float | None]] = {
     "agent.temperature": (0.0, None),
     "agent.random_stop_prob": (0.0, 1.0),
     "agent.oracle_stop_m": (0.0, None),
-    "vlm.min_pixels": (1, None),
-    "vlm.max_pixels": (1, None),
-    "vlm.timeout_s": (1e-3, None),
-    "vlm.max_retries": (0, None),
-    "vlm.concurrency": (1, None),
-    "vlm.jpeg_quality": (1, 100),
-    "vlm.cpu_threads": (0, None),
-    "vlm.retry_backoff_s": (0.0, None),
+    "vlm.top_p": (0.0, 1.0),
+    "hf.min_pixels": (1, None),
+    "hf.max_pixels": (1, None),
+    "hf.cpu_threads": (0, None),
+    "hf.repetition_penalty": (1e-3, None),
+    "openai.timeout_s": (1e-3, None),
+    "openai.max_retries": (0, None),
+    "openai.concurrency": (1, None),
+    "openai.jpeg_quality": (1, 100),
+    "openai.retry_backoff_s": (0.0, None),
     "run.limit": (0, None),
     "run.max_steps": (1, None),
     "run.batch": (1, None),
-    "run.ray_workers": (0, None),
     "sim.workers": (0, None),
-    "run.ray_actor_cpus": (0.0, None),
-    "run.ray_actor_gpus": (0.0, None),
-    "run.ray_episode_retries": (0, None),
+    "ray.workers": (0, None),
+    "ray.actor_cpus": (0.0, None),
+    "ray.actor_gpus": (0.0, None),
+    "ray.episode_retries": (0, None),
 }
 
 
@@ -365,7 +476,8 @@ def load_config_file(path: str | Path) -> dict[str, Any]:
     except ValueError as exc:
         raise ConfigError(f"{path}: not valid {'JSON' if path.suffix == '.json' else 'TOML'}: {exc}") from None
     if not isinstance(data, dict):
-        raise ConfigError(f"{path}: expected a table of sections (spec, sim, agent, vlm, run)")
+        sections = ", ".join(f.name for f in dataclasses.fields(Config))
+        raise ConfigError(f"{path}: expected a table of sections ({sections})")
     return flatten(data)
 
 

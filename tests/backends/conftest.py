@@ -35,10 +35,12 @@ HF_TEST_MIN_PIXELS = 224 * 224  # below the checkpoint's 256*28*28: 256x256 fram
 @pytest.fixture(scope="session")
 def hf_model(tiny_checkpoint: Path):
     """The transformers backend on the tiny checkpoint, with a lower min_pixels than the checkpoint's (faster)."""
-    from plugnav.config import VLMConfig
+    from plugnav.config import HFConfig, VLMConfig
     from plugnav.vlm.hf import HFVisionLanguageModel
 
-    return HFVisionLanguageModel(VLMConfig(backend="hf", model=str(tiny_checkpoint), min_pixels=HF_TEST_MIN_PIXELS))
+    return HFVisionLanguageModel(
+        VLMConfig(backend="hf", model=str(tiny_checkpoint)), HFConfig(min_pixels=HF_TEST_MIN_PIXELS)
+    )
 
 
 @pytest.fixture(scope="session")

@@ -62,9 +62,9 @@ def test_habitat_lab_scores_would_not_cross_processes_so_the_pool_refuses_it():
 
 def test_workers_means_actors_with_ray_and_simulator_processes_otherwise(tmp_path):
     local = resolve_run_config(tmp_path, overrides={"run.batch": "4"}, workers=2)
-    assert (local.sim.workers, local.run.ray_workers) == (2, 0)
+    assert (local.sim.workers, local.ray.workers) == (2, 0)
     ray = resolve_run_config(tmp_path, overrides={"run.executor": "ray"}, workers=3)
-    assert (ray.sim.workers, ray.run.ray_workers) == (0, 3)
+    assert (ray.sim.workers, ray.ray.workers) == (0, 3)
     assert resolve_run_config(tmp_path) == Config()
 
 

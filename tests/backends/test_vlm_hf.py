@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from plugnav.config import Config, VLMConfig
+from plugnav.config import Config, HFConfig, VLMConfig
 from plugnav.core import Action, Completion, GenerationSettings, ImagePart, Message, VideoPart
 from plugnav.errors import ConfigError
 from plugnav.testing import check_vlm_backend
@@ -136,18 +136,11 @@ def test_missing_hub_model_offline_names_the_alternatives() -> None:
     from plugnav.vlm.hf import HFVisionLanguageModel
 
     with pytest.raises(ConfigError) as info:
-        HFVisionLanguageModel(VLMConfig(model="plugnav-tests/no-such-model"))
+        HFVisionLanguageModel(VLMConfig(model="plugnav-tests/no-such-model"), HFConfig())
     message = str(info.value)
     assert "\n" not in message
     assert "plugnav-tests/no-such-model" in message
     assert "--vlm openai" in message and "make-tiny" in message
-
-
-def test_bad_dtype_is_a_config_error(tiny_checkpoint: Path) -> None:
-    from plugnav.vlm.hf import HFVisionLanguageModel
-
-    with pytest.raises(ConfigError, match=r"vlm\.dtype"):
-        HFVisionLanguageModel(VLMConfig(model=str(tiny_checkpoint), dtype="fp8"))
 
 
 def test_make_vlm_picks_the_backend(tiny_checkpoint: Path) -> None:
@@ -165,7 +158,7 @@ def test_cli_check_in_process(tiny_checkpoint: Path, capsys: pytest.CaptureFixtu
     from plugnav.cli import main
 
     args = ["vlm", "check", "--vlm", "hf", "--model", str(tiny_checkpoint), "--max-new-tokens", "24"]
-    assert main([*args, "--set", "vlm.min_pixels=50176"]) == 0
+    assert main([*args, "--set", "hf.min_pixels=50176"]) == 0
     out = capsys.readouterr().out
     assert "frames:      2 as video" in out
     assert "structured:  on" in out
@@ -182,7 +175,7 @@ def test_cpu_threads_sets_torchs_thread_count(tiny_checkpoint: Path) -> None:
 
     before = torch.get_num_threads()
     try:
-        HFVisionLanguageModel(VLMConfig(model=str(tiny_checkpoint), cpu_threads=1))
+        HFVisionLanguageModel(VLMConfig(model=str(tiny_checkpoint)), HFConfig(cpu_threads=1))
         assert torch.get_num_threads() == 1
     finally:
         torch.set_num_threads(before)

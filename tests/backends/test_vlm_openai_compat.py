@@ -14,7 +14,7 @@ from PIL import Image
 from vlm_stub_server import chat_reply, error_reply, stub_server
 
 from plugnav.bench.server import free_port
-from plugnav.config import Config, VLMConfig
+from plugnav.config import Config, OpenAIConfig, VLMConfig
 from plugnav.core import GenerationSettings, ImagePart, Message, VideoPart
 from plugnav.errors import PlugnavError
 
@@ -33,8 +33,10 @@ BACKOFF_S = 0.02  # first retry wait in these tests
 def _model(base_url: str, **overrides):
     from plugnav.vlm.openai_compat import OpenAIVisionLanguageModel
 
-    fields = {"backend": "openai", "model": "stub-model", "base_url": base_url, "retry_backoff_s": BACKOFF_S}
-    return OpenAIVisionLanguageModel(VLMConfig(**{**fields, **overrides}))
+    fields = {"base_url": base_url, "retry_backoff_s": BACKOFF_S}
+    return OpenAIVisionLanguageModel(
+        VLMConfig(backend="openai", model="stub-model"), OpenAIConfig(**fields, **overrides)
+    )
 
 
 def _frames(seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
@@ -259,7 +261,7 @@ def test_make_vlm_builds_the_openai_backend_without_connecting() -> None:
     from plugnav.vlm import make_vlm
     from plugnav.vlm.openai_compat import OpenAIVisionLanguageModel
 
-    model = make_vlm(Config(vlm=VLMConfig(backend="openai", base_url="http://127.0.0.1:9/v1")))
+    model = make_vlm(Config(vlm=VLMConfig(backend="openai"), openai=OpenAIConfig(base_url="http://127.0.0.1:9/v1")))
     assert isinstance(model, OpenAIVisionLanguageModel)
     assert model.prefers_visual_input == "images"
 
@@ -282,6 +284,6 @@ def test_cli_check_reports_an_unreachable_server(capsys: pytest.CaptureFixture[s
     from plugnav.cli import main
 
     url = f"http://127.0.0.1:{free_port()}/v1"
-    assert main(["vlm", "check", "--vlm", "openai", "--base-url", url, "--set", "vlm.max_retries=0"]) == 2
+    assert main(["vlm", "check", "--vlm", "openai", "--base-url", url, "--set", "openai.max_retries=0"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("plugnav: error: ") and url in err and err.count("\n") == 1

@@ -8,7 +8,7 @@ import logging
 import numpy as np
 import pytest
 
-from plugnav.config import VLMConfig
+from plugnav.config import HFConfig, OpenAIConfig, VLMConfig
 from plugnav.core import GenerationSettings, ImagePart, Message
 from plugnav.testing import check_vlm_backend
 
@@ -22,8 +22,10 @@ SIDE = 256
 def _model(server, **overrides):
     from plugnav.vlm.openai_compat import OpenAIVisionLanguageModel
 
-    fields = {"backend": "openai", "model": server.model, "base_url": server.base_url, "retry_backoff_s": 0.05}
-    return OpenAIVisionLanguageModel(VLMConfig(**{**fields, **overrides}))
+    fields = {"base_url": server.base_url, "retry_backoff_s": 0.05}
+    return OpenAIVisionLanguageModel(
+        VLMConfig(backend="openai", model=server.model), OpenAIConfig(**fields, **overrides)
+    )
 
 
 def _conversation(i: int) -> list[Message]:
@@ -50,7 +52,7 @@ def test_twenty_two_frame_requests_return_text_and_usage(tiny_server, tiny_check
         assert c.latency_s > 0
     # The server applies the checkpoint's chat template and processor settings, as the in-process backend does
     # with the default pixel bounds (the checkpoint's): the same prompt tokens, one- and two-digit step numbers.
-    local = HFVisionLanguageModel(VLMConfig(model=str(tiny_checkpoint)))
+    local = HFVisionLanguageModel(VLMConfig(model=str(tiny_checkpoint)), HFConfig())
     for i in (0, 10):
         (expected,) = local.generate([batch[i]], GenerationSettings(max_new_tokens=1, temperature=0.0))
         assert completions[i].prompt_tokens == expected.prompt_tokens

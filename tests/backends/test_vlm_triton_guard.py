@@ -18,7 +18,7 @@ SCRIPT = textwrap.dedent(
     import os, sys
     os.environ["HF_HUB_OFFLINE"] = "1"
     import numpy as np
-    from plugnav.config import SimConfig, VLMConfig
+    from plugnav.config import HFConfig, SimConfig, VLMConfig
     from plugnav.core import GenerationSettings, AgentSpec, Message, VideoPart
     from plugnav.sim.factory import make_simulator
     from plugnav.sim.house.episodes import make_episodes
@@ -27,7 +27,7 @@ SCRIPT = textwrap.dedent(
     obs = sim.reset(make_episodes("val_unseen", 1)[0])  # renders: Mesa's llvmpipe is loaded now
     from plugnav.vlm.hf import HFVisionLanguageModel
 
-    model = HFVisionLanguageModel(VLMConfig(model=sys.argv[1], min_pixels=50176))
+    model = HFVisionLanguageModel(VLMConfig(model=sys.argv[1]), HFConfig(min_pixels=50176))
     settings = GenerationSettings(max_new_tokens=4, temperature=0.0)
     (c,) = model.generate([[Message("user", ("go", VideoPart((obs.rgb, obs.rgb))))]], settings)
     print("generated", c.completion_tokens, "triton blocked:", sys.modules.get("triton", 0) is None)

@@ -221,10 +221,10 @@ def test_model_server_down_records_errors_and_summarizes(tmp_path: Path) -> None
         **{
             "vlm.backend": "openai",
             "vlm.model": "nobody",
-            "vlm.base_url": f"http://127.0.0.1:{port}/v1",
-            "vlm.max_retries": 1,
-            "vlm.retry_backoff_s": 0.01,
-            "vlm.timeout_s": 2.0,
+            "openai.base_url": f"http://127.0.0.1:{port}/v1",
+            "openai.max_retries": 1,
+            "openai.retry_backoff_s": 0.01,
+            "openai.timeout_s": 2.0,
         },
     )
     result = evaluate(config, tmp_path, command=["t"], progress=False)

@@ -33,7 +33,7 @@ pytestmark = [pytest.mark.slow, pytest.mark.miniworld]
 
 ROOT = Path(__file__).resolve().parents[2]
 EPISODES = "embedded:val_unseen:6"
-RAY_SETTINGS = {"run.executor": "ray", "run.ray_workers": "2", "run.ray_actor_cpus": "0.5"}
+RAY_SETTINGS = {"run.executor": "ray", "ray.workers": "2", "ray.actor_cpus": "0.5"}
 INTERRUPT_WAIT_S = 120.0  # the first record must arrive by then
 ACTOR_RELEASE_WAIT_S = 10.0  # killed actors give their CPUs back by then
 ORACLE = {"run.episodes": EPISODES, "agent.kind": "oracle", "run.max_steps": "60", "run.save_frames": "off"}
@@ -115,7 +115,7 @@ def test_tiny_vlm_on_ray_equals_the_sequential_run(
         "agent.kind": "vlm",
         "vlm.backend": "hf",
         "vlm.model": str(checkpoint),
-        "vlm.device": "cpu",
+        "hf.device": "cpu",
         # A short budget and reply keep it quick: each step of this model is a full transformers generate.
         "run.max_steps": "2",
         "agent.max_new_tokens": "24",

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from plugnav.config import VLMConfig
+from plugnav.config import OpenAIConfig, VLMConfig
 from plugnav.core import ImagePart, Message, VideoPart
 from plugnav.vlm import openai_compat
 from plugnav.vlm.openai_compat import FrameEncoder, OpenAIVisionLanguageModel, encode_jpeg_base64
@@ -29,7 +29,7 @@ def _frame(value: int) -> np.ndarray:
 
 
 def test_a_frame_seen_in_consecutive_steps_is_encoded_once(encodes: list[int]) -> None:
-    client = OpenAIVisionLanguageModel(VLMConfig(backend="openai"))
+    client = OpenAIVisionLanguageModel(VLMConfig(backend="openai"), OpenAIConfig())
     try:
         a, b, c = _frame(10), _frame(20), _frame(30)
         step1 = [[Message("user", ("frames", ImagePart(a), ImagePart(b)))]]

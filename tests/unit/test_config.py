@@ -1,14 +1,24 @@
+import dataclasses
 import json
 
 import pytest
 
 from plugnav.config import (
     PRESETS,
+    RENAMED,
+    SECTIONS,
     Config,
+    HFConfig,
+    OpenAIConfig,
+    RayConfig,
+    RunConfig,
+    VLMConfig,
     apply_overrides,
     build_config,
     diff_configs,
+    flatten,
     from_dict,
+    migrate_keys,
     parse_set_args,
     to_dict,
     valid_keys,
@@ -105,7 +115,8 @@ def test_to_dict_round_trips_through_json():
         ("run.max_steps", "0", "'run.max_steps' must be at least 1; got 0"),
         ("run.batch", "0", "'run.batch' must be at least 1"),
         ("agent.random_stop_prob", "2", "'agent.random_stop_prob' must be between 0 and 1; got 2.0"),
-        ("vlm.jpeg_quality", "101", "between 1 and 100"),
+        ("openai.jpeg_quality", "101", "between 1 and 100"),
+        ("ray.workers", "-2", "'ray.workers' must be at least 0; got -2"),
         ("spec.hfov_deg", "180", "between 1 and 179"),
     ],
 )
@@ -119,3 +130,90 @@ def test_every_ranged_key_exists():
     from plugnav.config import RANGES
 
     assert set(RANGES) <= set(valid_keys())
+
+
+def test_every_section_of_config_is_validated_under_its_own_name():
+    for f in dataclasses.fields(Config):
+        if f.name != "spec":  # core.AgentSpec: apply_overrides checks its ranges
+            assert SECTIONS[type(getattr(Config(), f.name)).__name__] == f.name
+
+
+@pytest.mark.parametrize(
+    ("make", "expected"),
+    [
+        (lambda: VLMConfig(top_p=1.5), "'vlm.top_p' must be between 0 and 1; got 1.5"),
+        (lambda: HFConfig(min_pixels=0), "'hf.min_pixels' must be at least 1; got 0"),
+        (lambda: HFConfig(cpu_threads=-1), "'hf.cpu_threads' must be at least 0; got -1"),
+        (lambda: HFConfig(repetition_penalty=0.0), "'hf.repetition_penalty' must be at least 0.001; got 0.0"),
+        (lambda: HFConfig(dtype="fp8"), "'hf.dtype' must be one of auto, bfloat16, float16, float32; got 'fp8'"),
+        (lambda: OpenAIConfig(concurrency=0), "'openai.concurrency' must be at least 1; got 0"),
+        (lambda: OpenAIConfig(jpeg_quality=101), "'openai.jpeg_quality' must be between 1 and 100; got 101"),
+        (lambda: OpenAIConfig(timeout_s=0.0), "'openai.timeout_s' must be at least 0.001; got 0.0"),
+        (lambda: OpenAIConfig(max_retries=-1), "'openai.max_retries' must be at least 0; got -1"),
+        (lambda: OpenAIConfig(retry_backoff_s=-0.5), "'openai.retry_backoff_s' must be at least 0; got -0.5"),
+        (lambda: OpenAIConfig(structured_output_style="xml"), "'openai.structured_output_style' must be one of"),
+        (lambda: RayConfig(workers=-1), "'ray.workers' must be at least 0; got -1"),
+        (lambda: RayConfig(actor_cpus=-0.5), "'ray.actor_cpus' must be at least 0; got -0.5"),
+        (lambda: RayConfig(actor_gpus=-1.0), "'ray.actor_gpus' must be at least 0; got -1.0"),
+        (lambda: RayConfig(episode_retries=-1), "'ray.episode_retries' must be at least 0; got -1"),
+        (lambda: RunConfig(executor="slurm"), "'run.executor' must be one of local, ray; got 'slurm'"),
+    ],
+)
+def test_constructing_an_invalid_config_directly_names_the_key(make, expected):
+    with pytest.raises(ConfigError) as err:
+        make()
+    assert expected in str(err.value)
+
+
+def test_the_ends_of_a_range_are_valid():
+    assert OpenAIConfig(jpeg_quality=1).jpeg_quality == 1 and OpenAIConfig(jpeg_quality=100).jpeg_quality == 100
+    assert RayConfig(workers=0, actor_cpus=0.0, actor_gpus=0.0, episode_retries=0).workers == 0
+    assert VLMConfig(top_p=0.0).top_p == 0.0
+
+
+def test_renamed_keys_point_at_keys_that_exist():
+    assert not set(RENAMED) & set(valid_keys())
+    assert set(RENAMED.values()) <= set(valid_keys())
+    assert len(set(RENAMED.values())) == len(RENAMED)
+
+
+@pytest.mark.parametrize(("old", "new"), sorted(RENAMED.items()))
+def test_a_renamed_key_in_set_names_the_new_one(old, new):
+    with pytest.raises(ConfigError, match=f"--set: '{old}' is now '{new}'$"):
+        apply_overrides(Config(), {old: "1"})
+
+
+def test_a_renamed_key_in_a_config_file_names_the_new_one(tmp_path):
+    path = tmp_path / "cfg.toml"
+    path.write_text('[vlm]\nbase_url = "http://gpu1:8000/v1"\n')
+    with pytest.raises(ConfigError, match=r"cfg\.toml: 'vlm\.base_url' is now 'openai\.base_url'"):
+        build_config(config_file=path)
+    path.write_text('[openai]\nbase_url = "http://gpu1:8000/v1"\n')
+    assert build_config(config_file=path).openai.base_url == "http://gpu1:8000/v1"
+
+
+def _with_old_names(nested):
+    """``nested`` as the version before the renames wrote it."""
+    old_name = {new: old for old, new in RENAMED.items()}
+    out: dict = {}
+    for key, value in flatten(nested).items():
+        section, name = old_name.get(key, key).split(".")
+        out.setdefault(section, {})[name] = value
+    return out
+
+
+def test_a_saved_configuration_with_the_old_names_loads_only_as_legacy():
+    cfg = build_config(
+        overrides={"openai.base_url": "http://a/v1", "hf.dtype": "bfloat16", "ray.workers": "3", "vlm.top_p": "0.9"}
+    )
+    old = _with_old_names(to_dict(cfg))
+    assert old["vlm"]["base_url"] == "http://a/v1" and old["run"]["ray_workers"] == 3 and "ray" not in old
+    assert migrate_keys(old) == to_dict(cfg)
+    assert from_dict(old, source="runs/x/config.json", legacy=True) == cfg
+    with pytest.raises(ConfigError, match=r"runs/x/config\.json: 'vlm\.(device|base_url)' is now"):
+        from_dict(old, source="runs/x/config.json")
+
+
+def test_migrating_keeps_a_new_name_given_alongside_its_old_one():
+    migrated = migrate_keys({"vlm": {"base_url": "http://old/v1"}, "openai": {"base_url": "http://new/v1"}})
+    assert migrated == {"openai": {"base_url": "http://new/v1"}}

@@ -14,9 +14,9 @@ from plugnav.eval.executors import ray as ray_executor
     ("overrides", "message"),
     [
         ({"run.batch": "4"}, "run.batch = 4"),
-        ({"run.ray_workers": "-1"}, "run.ray_workers"),
-        ({"run.ray_actor_cpus": "-0.5"}, "run.ray_actor_cpus"),
-        ({"run.ray_episode_retries": "-1"}, "run.ray_episode_retries"),
+        ({"ray.workers": "-1"}, "ray.workers"),
+        ({"ray.actor_cpus": "-0.5"}, "ray.actor_cpus"),
+        ({"ray.episode_retries": "-1"}, "ray.episode_retries"),
     ],
 )
 def test_bad_ray_settings_are_refused_before_anything_runs(overrides: dict[str, str], message: str, tmp_path) -> None:
@@ -26,8 +26,10 @@ def test_bad_ray_settings_are_refused_before_anything_runs(overrides: dict[str, 
 
 
 def test_each_actor_starts_its_round_robin_at_another_server() -> None:
-    config = build_config(overrides={"vlm.backend": "openai", "vlm.base_url": "http://a/v1, http://b/v1,http://c/v1"})
-    urls = [ray_executor._actor_config(config, k).vlm.base_url for k in range(4)]
+    config = build_config(
+        overrides={"vlm.backend": "openai", "openai.base_url": "http://a/v1, http://b/v1,http://c/v1"}
+    )
+    urls = [ray_executor._actor_config(config, k).openai.base_url for k in range(4)]
     assert urls == [
         "http://a/v1,http://b/v1,http://c/v1",
         "http://b/v1,http://c/v1,http://a/v1",
@@ -38,7 +40,7 @@ def test_each_actor_starts_its_round_robin_at_another_server() -> None:
 
 
 def test_one_server_or_an_in_process_model_is_left_alone() -> None:
-    single = build_config(overrides={"vlm.backend": "openai", "vlm.base_url": "http://a/v1"})
-    in_process = build_config(overrides={"vlm.backend": "hf", "vlm.base_url": "http://a/v1,http://b/v1"})
+    single = build_config(overrides={"vlm.backend": "openai", "openai.base_url": "http://a/v1"})
+    in_process = build_config(overrides={"vlm.backend": "hf", "openai.base_url": "http://a/v1,http://b/v1"})
     assert ray_executor._actor_config(single, 3) is single
     assert ray_executor._actor_config(in_process, 3) is in_process

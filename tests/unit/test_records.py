@@ -4,22 +4,24 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict
+from dataclasses import asdict, replace
 
 import pytest
 from runner_doubles import GoalSeekingAgent, PlaneSimulator, RaisingAgent, make_episode
 
-from plugnav.config import AgentConfig, Config, RunConfig, SimConfig, VLMConfig
+from plugnav.config import RENAMED, AgentConfig, Config, OpenAIConfig, RayConfig, RunConfig, SimConfig, flatten
 from plugnav.core import Action, CallTrace
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.metrics import METRIC_KEYS
 from plugnav.eval.records import EpisodeRecord, StepDecision, compute_metrics
 from plugnav.eval.run_folder import (
+    CONFIG_FILE,
     EPISODES_FILE,
     RecordWriter,
     config_document,
     load_run_config,
     prepare_run_folder,
+    read_config_document,
     read_records,
     safe_name,
     scrub_secrets,
@@ -108,19 +110,53 @@ def test_a_folder_without_finished_episodes_takes_a_new_configuration(tmp_path) 
 def test_a_run_resumes_with_other_execution_settings(tmp_path) -> None:
     prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=50)), None)
     (tmp_path / EPISODES_FILE).write_text(_record(0).to_json() + "\n")
-    faster = Config(run=RunConfig(max_steps=50, batch=8, executor="ray", ray_workers=4), sim=SimConfig(workers=2))
+    faster = Config(
+        run=RunConfig(max_steps=50, batch=8, executor="ray"), ray=RayConfig(workers=4), sim=SimConfig(workers=2)
+    )
     prepare_run_folder(tmp_path, faster, None)  # how episodes run is not what is evaluated
     assert load_run_config(tmp_path).run.batch == 1  # config.json keeps the first session's values
 
 
+def _save_with_old_key_names(run_dir) -> dict:
+    """Rewrite ``config.json`` as the version before the renames wrote it (``vlm.base_url``, ``run.ray_workers``)."""
+    old_name = {new: old for old, new in RENAMED.items()}
+    path = run_dir / CONFIG_FILE
+    document = json.loads(path.read_text())
+    old: dict = {}
+    for key, value in flatten(document["config"]).items():
+        section, name = old_name.get(key, key).split(".")
+        old.setdefault(section, {})[name] = value
+    path.write_text(json.dumps({**document, "config": old}))
+    return old
+
+
+def test_a_folder_saved_with_the_old_key_names_loads_and_resumes(tmp_path) -> None:
+    config = Config(
+        run=RunConfig(max_steps=50), openai=OpenAIConfig(base_url="http://gpu1:8000/v1"), ray=RayConfig(workers=2)
+    )
+    prepare_run_folder(tmp_path, config, None)
+    (tmp_path / EPISODES_FILE).write_text(_record(0).to_json() + "\n")
+    old = _save_with_old_key_names(tmp_path)
+    assert old["vlm"]["base_url"] == "http://gpu1:8000/v1" and old["run"]["ray_workers"] == 2
+
+    assert load_run_config(tmp_path) == config
+    assert read_config_document(tmp_path)["config"]["openai"]["base_url"] == "http://gpu1:8000/v1"
+    # Other execution settings (under their new names) are still no change to what is evaluated.
+    prepare_run_folder(tmp_path, replace(config, ray=RayConfig(workers=4), sim=SimConfig(workers=2)), None)
+    assert json.loads((tmp_path / CONFIG_FILE).read_text())["config"] == old  # the folder keeps what it was made with
+    with pytest.raises(ConfigError) as info:
+        prepare_run_folder(tmp_path, replace(config, openai=OpenAIConfig(base_url="http://gpu2:8000/v1")), None)
+    assert "1 key(s) differ: openai.base_url: 'http://gpu1:8000/v1' in the folder" in str(info.value)
+
+
 def test_secrets_are_scrubbed() -> None:
     doc = config_document(
-        Config(vlm=VLMConfig(base_url="https://bob:hunter2@example.com/v1")),
+        Config(openai=OpenAIConfig(base_url="https://bob:hunter2@example.com/v1")),
         ["plugnav", "eval", "--base-url", "http://u:p@10.0.0.1:8000/v1"],
     )
     text = json.dumps(doc)
     assert "hunter2" not in text and "u:p@" not in text
-    assert doc["config"]["vlm"]["api_key_env"] == "OPENAI_API_KEY"  # a variable's name, not a secret
+    assert doc["config"]["openai"]["api_key_env"] == "OPENAI_API_KEY"  # a variable's name, not a secret
     assert doc["config"]["agent"]["max_new_tokens"] == 128
     assert scrub_secrets({"api_key": "sk-123", "hf_token": "hf_x", "n": {"secret": "s"}}) == {
         "api_key": "<redacted>",

@@ -31,7 +31,7 @@ from typing import Any
 
 from plugnav.bench.instant import InstantModel
 from plugnav.bench.loop import bench_episodes, measure_lockstep, measure_overhead, warm_up_houses
-from plugnav.config import AgentConfig, VLMConfig
+from plugnav.config import AgentConfig, Config, OpenAIConfig, VLMConfig
 from plugnav.core import AgentSpec
 from plugnav.errors import ConfigError
 
@@ -226,7 +226,7 @@ def _overhead(settings: BenchSettings, spec: AgentSpec, agent_cfg: AgentConfig) 
         )
 
     # The OpenAI-compatible backend's own payload encoding (JPEG + base64 per frame); no server is contacted.
-    client = make_vlm(VLMConfig(backend="openai"))
+    client = make_vlm(Config(vlm=VLMConfig(backend="openai")))
     try:
         encoded = overhead(InstantModel(on_batch=client.encode_batch, prefers_visual_input="images"), "images")
     finally:
@@ -252,8 +252,8 @@ def _hf_model(folder: Path) -> Any:
     from plugnav.vlm import make_vlm
 
     os.environ.setdefault("HF_HUB_OFFLINE", "1")  # a local folder: nothing may come from the hub
-    # VLMConfig's min/max pixels are Qwen2.5-VL-7B's: the visual token counts are the 7B's.
-    return make_vlm(VLMConfig(backend="hf", model=str(folder)))
+    # HFConfig's min/max pixels are Qwen2.5-VL-7B's: the visual token counts are the 7B's.
+    return make_vlm(Config(vlm=VLMConfig(backend="hf", model=str(folder))))
 
 
 def _tokens(model: Any, agent_cfg: AgentConfig, spec: AgentSpec, instruction: str) -> dict[str, Any]:
@@ -320,13 +320,14 @@ def _server_lockstep(
     from plugnav.vlm import make_vlm
 
     client = make_vlm(
-        VLMConfig(
-            backend="openai",
-            base_url=url,
-            model=model,
-            concurrency=SERVER_CONCURRENCY,
-            timeout_s=600.0,
-            max_retries=0,  # a failure should show, not be retried into the timing
+        Config(
+            vlm=VLMConfig(backend="openai", model=model),
+            openai=OpenAIConfig(
+                base_url=url,
+                concurrency=SERVER_CONCURRENCY,
+                timeout_s=600.0,
+                max_retries=0,  # a failure should show, not be retried into the timing
+            ),
         )
     )
     try:

@@ -1,7 +1,7 @@
 """Prompt and completion tokens per step, counted by the transformers backend on the tiny checkpoint.
 
 The tiny checkpoint's image and video processors are Qwen2.5-VL's with the 7B's settings (patch 14,
-merge 2, temporal patch 2) and the backend passes ``VLMConfig.min_pixels``/``max_pixels`` to both, so
+merge 2, temporal patch 2) and the backend passes ``HFConfig.min_pixels``/``max_pixels`` to both, so
 the visual token counts are the 7B's exactly. Its tokenizer is a ~1,000-token BPE trained on navigation
 prose (``plugnav.vlm.tiny_corpus``), not Qwen's 151k vocabulary: text costs about 1.1-1.25 tokens per
 word piece here where Qwen's costs about one, so the visual counts are reported on their own too (the

@@ -270,7 +270,7 @@ def resolve_run_config(
     """The configuration ``plugnav eval`` runs with.
 
     ``workers`` (``--workers N``) counts worker processes of the resolved executor: Ray actors
-    (``run.ray_workers``) with ``run.executor = "ray"``, simulator processes (``sim.workers``) otherwise.
+    (``ray.workers``) with ``run.executor = "ray"``, simulator processes (``sim.workers``) otherwise.
 
     Defaults, then the preset, the file and the explicit overrides — on top of the run folder's saved
     configuration when ``resume`` is set, so ``plugnav eval --resume --out RUN`` needs no other flag
@@ -282,7 +282,7 @@ def resolve_run_config(
     cfg = _resolve(out_dir, preset, config_file, overrides, resume)
     if workers is None:
         return cfg
-    key = "run.ray_workers" if cfg.run.executor == "ray" else "sim.workers"
+    key = "ray.workers" if cfg.run.executor == "ray" else "sim.workers"
     return apply_overrides(cfg, {key: workers}, source="--workers")
 
 

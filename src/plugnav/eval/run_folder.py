@@ -29,7 +29,7 @@ from pathlib import Path
 from typing import Any, TextIO
 
 from plugnav import __version__
-from plugnav.config import Config, diff_configs, flatten, from_dict, to_dict
+from plugnav.config import Config, diff_configs, flatten, from_dict, migrate_keys, to_dict
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.records import END_ERROR, EpisodeRecord
 
@@ -75,6 +75,13 @@ def config_document(config: Config, command: Sequence[str] | None, *, label: str
 
 
 def read_config_document(run_dir: str | Path) -> dict[str, Any]:
+    """A run folder's ``config.json``, its ``config`` section under today's key names (see :func:`migrate_keys`).
+
+    So folders written before a key was renamed still resume, merge, compare and report.
+
+    Raises:
+        PlugnavError: the file is missing or not a config document.
+    """
     path = Path(run_dir) / CONFIG_FILE
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
@@ -84,24 +91,24 @@ def read_config_document(run_dir: str | Path) -> dict[str, Any]:
         raise PlugnavError(f"{path}: not valid JSON ({exc})") from None
     if not isinstance(data, dict) or not isinstance(data.get("config"), dict):
         raise PlugnavError(f"{path}: expected an object with a 'config' section")
-    return data
+    return {**data, "config": migrate_keys(data["config"])}
 
 
 def load_run_config(run_dir: str | Path) -> Config:
     """The ``Config`` a run folder was made with (for ``--resume`` without repeating the flags)."""
     path = Path(run_dir) / CONFIG_FILE
-    return from_dict(read_config_document(run_dir)["config"], source=str(path))
+    return from_dict(read_config_document(run_dir)["config"], source=str(path), legacy=True)
 
 
 # Keys that say how episodes are executed, not what is evaluated: a run may be resumed (and shards merged)
 # with other values. Lockstep batches and simulator processes give the same records (tested).
 EXECUTION_KEYS: tuple[str, ...] = (
     "run.executor",
-    "run.ray_address",
-    "run.ray_workers",
-    "run.ray_actor_cpus",
-    "run.ray_actor_gpus",
-    "run.ray_episode_retries",
+    "ray.address",
+    "ray.workers",
+    "ray.actor_cpus",
+    "ray.actor_gpus",
+    "ray.episode_retries",
     "run.batch",
     "run.retry_errors",
     "sim.workers",
@@ -113,7 +120,8 @@ def prepare_run_folder(
 ) -> None:
     """Create the folder and ``config.json``, or check that an existing run used the same configuration.
 
-    The check ignores :data:`EXECUTION_KEYS`; ``config.json`` keeps the values of the session that made it.
+    The check ignores :data:`EXECUTION_KEYS` and compares today's key names (an older folder's renamed keys are
+    read under their new names); ``config.json`` keeps the values, and names, of the session that made it.
     A folder without any finished episode (a start that failed) takes the new configuration.
 
     Raises:

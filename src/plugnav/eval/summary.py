@@ -14,14 +14,14 @@ from typing import Any
 
 from plugnav.errors import PlugnavError
 from plugnav.eval.metrics import aggregate
-from plugnav.eval.records import EpisodeRecord, finite_json, compute_metrics
+from plugnav.eval.records import EpisodeRecord, compute_metrics, finite_json
 from plugnav.eval.run_folder import (
     CONFIG_FILE,
     EPISODES_FILE,
     SUMMARY_FILE,
-    write_atomic,
     read_config_document,
     read_records,
+    write_atomic,
 )
 
 # --- summary.json -----------------------------------------------------------------------------------

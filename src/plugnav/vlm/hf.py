@@ -4,7 +4,7 @@ A batch of conversations is rendered with the processor's chat template, padded 
 ``model.generate`` call. Greedy decoding at temperature 0; sampling parameters go to ``generate`` otherwise.
 With a JSON schema, decoding is constrained by an xgrammar logits processor, one matcher per batch row.
 
-Pixels per image and per video frame are bounded by ``VLMConfig.min_pixels``/``max_pixels`` for both the image
+Pixels per image and per video frame are bounded by ``HFConfig.min_pixels``/``max_pixels`` for both the image
 and the video processor. transformers 5's Qwen video processor can additionally cap each frame at an even share of
 a whole-video token budget (qwen-vl-utils' behaviour, ``cap_pixels_per_frame``); plugnav sends two to a few
 frames per step, far below that budget, so it turns the extra cap off explicitly: every frame gets exactly the
@@ -21,7 +21,7 @@ from typing import Any
 import numpy as np
 
 from plugnav._optional import require
-from plugnav.config import Config, VLMConfig
+from plugnav.config import Config, HFConfig, VLMConfig
 from plugnav.core import Completion, GenerationSettings, ImagePart, Message, VideoPart
 from plugnav.errors import ConfigError
 from plugnav.vlm.triton_guard import block_triton_if_mesa_llvm_loaded
@@ -32,15 +32,13 @@ FEATURE = "the transformers VLM backend (vlm.backend = hf)"
 # rotary positions of successive temporal patches; two frames form a single patch, so it only matters for k > 2.
 VIDEO_FPS = 2.0
 
-DTYPES = ("auto", "bfloat16", "float16", "float32")  # accepted values of vlm.dtype
-
 
 class HFVisionLanguageModel:
     """``core.VisionLanguageModel`` backed by transformers, loaded from a local folder or the Hugging Face cache.
 
     Args:
-        config: ``model`` (hub id or folder), ``device``, ``dtype``, ``min_pixels``, ``max_pixels``, ``top_p``
-            and ``repetition_penalty`` are used.
+        vlm: ``model`` (hub id or folder) and ``top_p`` are used.
+        hf: everything: ``device``, ``dtype``, ``min_pixels``, ``max_pixels``, ``cpu_threads``, ``repetition_penalty``.
 
     Raises:
         ConfigError: the weights are neither a local folder nor available offline.
@@ -50,17 +48,18 @@ class HFVisionLanguageModel:
 
     @classmethod
     def from_config(cls, config: Config) -> HFVisionLanguageModel:
-        return cls(config.vlm)
+        return cls(config.vlm, config.hf)
 
-    def __init__(self, config: VLMConfig) -> None:
+    def __init__(self, vlm: VLMConfig, hf: HFConfig) -> None:
         block_triton_if_mesa_llvm_loaded()  # before transformers imports torch._dynamo (and with it triton)
         self._torch = require("torch", feature=FEATURE)
         self._transformers = require("transformers", feature=FEATURE)
         require("torchvision", feature=FEATURE)  # Qwen's video processor is torchvision-only
-        self.config = config
-        if config.cpu_threads > 0:
-            self._torch.set_num_threads(config.cpu_threads)
-        self.processor, self.model = _load(config, self._torch, self._transformers)
+        self.vlm = vlm
+        self.hf = hf
+        if hf.cpu_threads > 0:
+            self._torch.set_num_threads(hf.cpu_threads)
+        self.processor, self.model = _load(vlm.model, hf, self._torch, self._transformers)
         self.processor.tokenizer.padding_side = "left"  # new tokens continue every row at the same column
         generation = self.model.generation_config
         eos = generation.eos_token_id if generation.eos_token_id is not None else self.processor.tokenizer.eos_token_id
@@ -69,7 +68,7 @@ class HFVisionLanguageModel:
         if pad is None:
             pad = self.processor.tokenizer.pad_token_id
         self._pad_id: int = int(pad) if pad is not None else self._eos_ids[0]
-        pixels = {"shortest_edge": config.min_pixels, "longest_edge": config.max_pixels}
+        pixels = {"shortest_edge": hf.min_pixels, "longest_edge": hf.max_pixels}
         self._images_kwargs = {"size": pixels}
         self._videos_kwargs = {"size": pixels, "cap_pixels_per_frame": False}
         self._grammar_compiler: Any = None
@@ -137,13 +136,13 @@ class HFVisionLanguageModel:
     def _sampling_kwargs(self, temperature: float) -> dict[str, Any]:
         """Decoding knobs set explicitly, so a checkpoint's generation_config (the 7B: top_k=1) cannot leak in."""
         if temperature <= 0.0:
-            return {"do_sample": False, "repetition_penalty": self.config.repetition_penalty}
+            return {"do_sample": False, "repetition_penalty": self.hf.repetition_penalty}
         return {
             "do_sample": True,
             "temperature": temperature,
-            "top_p": self.config.top_p,
+            "top_p": self.vlm.top_p,
             "top_k": 0,  # 0 = no top-k filter
-            "repetition_penalty": self.config.repetition_penalty,
+            "repetition_penalty": self.hf.repetition_penalty,
         }
 
     def _compiled_grammar(self, schema: dict) -> Any:
@@ -185,23 +184,21 @@ def _completion_length(row: np.ndarray, eos_ids: tuple[int, ...]) -> int:
     return int(ends[0]) + 1 if ends.size else len(row)
 
 
-def _load(config: VLMConfig, torch: Any, transformers: Any) -> tuple[Any, Any]:
+def _load(model_name: str, hf: HFConfig, torch: Any, transformers: Any) -> tuple[Any, Any]:
     """Processor and model, or a one-line ``ConfigError`` saying what to pass when the weights are not here."""
     cuda = torch.cuda.is_available()
-    device_map = ("auto" if cuda else None) if config.device == "auto" else config.device
+    device_map = ("auto" if cuda else None) if hf.device == "auto" else hf.device
     # On the CPU, float32: bfloat16 matmuls are slow there and batched rows would not match single ones.
-    if config.dtype not in DTYPES:
-        raise ConfigError(f"vlm.dtype: expected one of {', '.join(DTYPES)}; got {config.dtype!r}")
-    dtype = ("auto" if cuda else torch.float32) if config.dtype == "auto" else getattr(torch, config.dtype)
+    dtype = ("auto" if cuda else torch.float32) if hf.dtype == "auto" else getattr(torch, hf.dtype)
     model_class = getattr(transformers, "AutoModelForImageTextToText", None) or (
         transformers.Qwen2_5_VLForConditionalGeneration
     )
     try:
-        processor = transformers.AutoProcessor.from_pretrained(config.model)
-        model = model_class.from_pretrained(config.model, dtype=dtype, device_map=device_map)
+        processor = transformers.AutoProcessor.from_pretrained(model_name)
+        model = model_class.from_pretrained(model_name, dtype=dtype, device_map=device_map)
     except OSError as exc:
         raise ConfigError(
-            f"vlm.model: cannot load '{config.model}': it is not a local checkpoint folder and its weights are not "
+            f"vlm.model: cannot load '{model_name}': it is not a local checkpoint folder and its weights are not "
             f"in the Hugging Face cache ({type(exc).__name__}). Pass a local folder (e.g. one written by "
             "`plugnav vlm make-tiny --out DIR`), download the model where there is internet, "
             "or use `--vlm openai` with a server"

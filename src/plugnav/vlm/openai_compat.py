@@ -2,10 +2,10 @@
 
 Frames travel as base64 JPEG data URLs: one ``image_url`` part per ``ImagePart``, or, for a ``VideoPart``, one
 ``video_url`` part ``data:video/jpeg;base64,<f1>,<f2>,...`` (vLLM's form for a list of frames). A batch is sent as
-concurrent requests (at most ``VLMConfig.concurrency`` in flight), which servers with continuous batching run as one
+concurrent requests (at most ``OpenAIConfig.concurrency`` in flight), which servers with continuous batching run as one
 batch. Connection errors, timeouts, 429 and 5xx are retried with exponential backoff and jitter; other 4xx are not.
 
-The API key is read from the environment variable named by ``VLMConfig.api_key_env`` each time a request is signed
+The API key is read from the environment variable named by ``OpenAIConfig.api_key_env`` each time a request is signed
 (``"EMPTY"`` when unset, which local servers accept); it is never logged and never kept on this object.
 """
 
@@ -29,7 +29,7 @@ import numpy as np
 from PIL import Image
 
 from plugnav._optional import require
-from plugnav.config import Config, VLMConfig
+from plugnav.config import Config, OpenAIConfig, VLMConfig
 from plugnav.core import Completion, GenerationSettings, ImagePart, Message, VideoPart
 from plugnav.errors import ConfigError, PlugnavError
 
@@ -49,9 +49,13 @@ class OpenAIVisionLanguageModel:
     """``core.VisionLanguageModel`` that talks to one or more OpenAI-compatible ``/v1`` endpoints.
 
     Args:
-        config: ``base_url`` (comma-separated for round-robin per request), ``model``, ``api_key_env``,
-            ``timeout_s``, ``max_retries``, ``retry_backoff_s``, ``concurrency``, ``jpeg_quality``, ``top_p`` and
-            ``structured_output_style`` are used.
+        vlm: ``model`` (the server's name for it) and ``top_p`` are used.
+        openai: everything: ``base_url`` (comma-separated for round-robin per request), ``api_key_env``,
+            ``timeout_s``, ``max_retries``, ``retry_backoff_s``, ``concurrency``, ``jpeg_quality`` and
+            ``structured_output_style``.
+
+    Raises:
+        ConfigError: ``openai.base_url`` names no URL.
 
     Attributes:
         structured_output_degraded: True once a server rejected the structured-output field and requests went on
@@ -62,39 +66,38 @@ class OpenAIVisionLanguageModel:
 
     @classmethod
     def from_config(cls, config: Config) -> OpenAIVisionLanguageModel:
-        return cls(config.vlm)
+        return cls(config.vlm, config.openai)
 
-    def __init__(self, config: VLMConfig) -> None:
-        openai = require("openai", feature=FEATURE)
-        self._openai = openai
-        self.config = config
-        self.base_urls = tuple(url.strip().rstrip("/") for url in config.base_url.split(",") if url.strip())
+    def __init__(self, vlm: VLMConfig, openai: OpenAIConfig) -> None:
+        sdk = require("openai", feature=FEATURE)
+        self._sdk = sdk
+        self.vlm = vlm
+        self.openai = openai
+        self.base_urls = tuple(url.strip().rstrip("/") for url in openai.base_url.split(",") if url.strip())
         if not self.base_urls:
-            raise ConfigError("vlm.base_url: expected one URL or a comma-separated list; got an empty value")
-        if config.concurrency < 1:
-            raise ConfigError(f"vlm.concurrency: expected at least 1; got {config.concurrency}")
-        env = config.api_key_env
+            raise ConfigError("openai.base_url: expected one URL or a comma-separated list; got an empty value")
+        env = openai.api_key_env
         self._clients = [
-            openai.OpenAI(
+            sdk.OpenAI(
                 base_url=url,
                 api_key=lambda: os.environ.get(env) or DUMMY_API_KEY,
-                timeout=config.timeout_s,
+                timeout=openai.timeout_s,
                 max_retries=0,  # retries are ours: backoff with jitter, and a clear error naming the URL
             )
             for url in self.base_urls
         ]
         self._next_client = itertools.count()
         self._lock = threading.Lock()
-        self._pool = ThreadPoolExecutor(max_workers=config.concurrency, thread_name_prefix="plugnav-vlm")
+        self._pool = ThreadPoolExecutor(max_workers=openai.concurrency, thread_name_prefix="plugnav-vlm")
         self.structured_output_degraded = False
-        self._frames = FrameEncoder(config.jpeg_quality)
+        self._frames = FrameEncoder(openai.jpeg_quality)
 
     def generate(self, batch: Sequence[Sequence[Message]], settings: GenerationSettings) -> list[Completion]:
         """One request per conversation, run concurrently; completions come back in batch order."""
         payloads = self.encode_batch(batch)
         params: dict[str, Any] = {"max_tokens": settings.max_new_tokens, "temperature": settings.temperature}
         if settings.temperature > 0.0:
-            params["top_p"] = self.config.top_p
+            params["top_p"] = self.vlm.top_p
             if settings.seed is not None:
                 params["seed"] = settings.seed
         schema = dict(settings.json_schema) if settings.json_schema is not None else None
@@ -121,7 +124,7 @@ class OpenAIVisionLanguageModel:
         if structured:
             try:
                 response = self._with_retries(index, {**params, **structured}, messages)
-            except self._openai.APIStatusError as exc:
+            except self._sdk.APIStatusError as exc:
                 if exc.status_code not in STRUCTURED_REJECTED:
                     raise self._status_error(index, exc) from None
                 response = self._with_retries_or_raise(index, params, messages)
@@ -139,42 +142,40 @@ class OpenAIVisionLanguageModel:
     def _with_retries_or_raise(self, index: int, params: dict[str, Any], messages: list[dict]) -> Any:
         try:
             return self._with_retries(index, params, messages)
-        except self._openai.APIStatusError as exc:
+        except self._sdk.APIStatusError as exc:
             raise self._status_error(index, exc) from None
 
     def _with_retries(self, index: int, params: dict[str, Any], messages: list[dict]) -> Any:
         """The response; raises ``APIStatusError`` for a non-retryable status, ``PlugnavError`` after the last try."""
-        openai = self._openai
-        tries = 1 + max(self.config.max_retries, 0)
+        sdk = self._sdk
+        tries = 1 + self.openai.max_retries
         reason = ""
         for attempt in range(tries):
             if attempt:
-                wait = self.config.retry_backoff_s * 2 ** (attempt - 1)
+                wait = self.openai.retry_backoff_s * 2 ** (attempt - 1)
                 time.sleep(wait + random.uniform(0.0, wait))
             try:
-                return self._clients[index].chat.completions.create(
-                    model=self.config.model, messages=messages, **params
-                )
-            except openai.APITimeoutError:
-                reason = f"timed out after {self.config.timeout_s:g} s"
-            except openai.APIConnectionError as exc:
+                return self._clients[index].chat.completions.create(model=self.vlm.model, messages=messages, **params)
+            except sdk.APITimeoutError:
+                reason = f"timed out after {self.openai.timeout_s:g} s"
+            except sdk.APIConnectionError as exc:
                 reason = f"connection failed ({_root_cause(exc)})"
-            except openai.APIStatusError as exc:
+            except sdk.APIStatusError as exc:
                 if exc.status_code != RETRYABLE_STATUS and exc.status_code < 500:
                     raise
                 reason = f"HTTP {exc.status_code}: {_error_detail(exc)}"
         raise PlugnavError(
-            f"vlm.base_url {self.base_urls[index]}: chat request failed after {tries} tries; last: {reason}"
+            f"openai.base_url {self.base_urls[index]}: chat request failed after {tries} tries; last: {reason}"
         )
 
     def _status_error(self, index: int, exc: Any) -> PlugnavError:
         return PlugnavError(
-            f"vlm.base_url {self.base_urls[index]}: the server refused the chat request with HTTP "
-            f"{exc.status_code}: {_error_detail(exc)} (model {self.config.model!r})"
+            f"openai.base_url {self.base_urls[index]}: the server refused the chat request with HTTP "
+            f"{exc.status_code}: {_error_detail(exc)} (model {self.vlm.model!r})"
         )
 
     def _structured_params(self, json_schema: dict | None) -> dict[str, Any]:
-        style = self.config.structured_output_style
+        style = self.openai.structured_output_style
         if json_schema is None or style == "none" or self.structured_output_degraded:
             return {}
         if style == "vllm":
@@ -195,7 +196,7 @@ class OpenAIVisionLanguageModel:
             "%s rejected structured output (%s, HTTP %d); sending requests without it from now on, "
             "so replies are not constrained to the schema",
             self.base_urls[index],
-            self.config.structured_output_style,
+            self.openai.structured_output_style,
             status,
         )
 

@@ -2,14 +2,14 @@
 
 Each actor (:class:`EpisodeWorker`) owns one simulator, one agent and — for the transformers
 backend — the VLM, built once and reused for every episode it is given; with the OpenAI-compatible
-backend the actors share servers (``vlm.base_url`` lists them; actor ``k`` starts its round-robin at
+backend the actors share servers (``openai.base_url`` lists them; actor ``k`` starts its round-robin at
 the ``k``-th). An actor runs :func:`plugnav.eval.runner.run_episode`, the function the local runner
 uses, and returns the record; the driver takes records as they complete (``ray.wait``) and appends
 them to the folder's ``episodes.jsonl``, so progress, resume (finished ids are skipped) and the
 report work as for a local run.
 
 Lost actors: an actor that dies (``RayActorError``: a crash, ``os._exit``, its node going away) is
-killed for good and replaced, and its episode is queued again, up to ``run.ray_episode_retries``
+killed for good and replaced, and its episode is queued again, up to ``ray.episode_retries``
 times; after that the episode is recorded with ``end_reason = "error"``. An actor that dies while
 starting is not replaced, and one that cannot be placed within :data:`ACTOR_START_TIMEOUT_S` is
 given up; when no actor is left the run stops with an error (resume it later) instead of waiting.
@@ -135,13 +135,13 @@ def evaluate_ray(
 ) -> RunResult:
     """:func:`~plugnav.eval.evaluation.evaluate` with the episodes run on Ray actors (same arguments and result).
 
-    Connects to ``run.ray_address`` (or the Ray this process already initialised); ``""`` starts a
+    Connects to ``ray.address`` (or the Ray this process already initialised); ``""`` starts a
     private Ray on this machine and shuts it down at the end. ``components`` are sent to the actors,
     so they must be picklable (module-level functions).
 
     Raises:
         MissingDependency: Ray is not installed.
-        ConfigError: an invalid ``run.ray_*`` setting, ``run.batch`` > 1, or another configuration in the folder.
+        ConfigError: ``run.batch`` > 1, or another configuration in the folder.
         PlugnavError: an actor failed to set up, or no actor is left to run the remaining episodes.
         KeyboardInterrupt: after the actors are killed and the summary is updated.
     """
@@ -153,7 +153,7 @@ def evaluate_ray(
     todo = [_Task(i, e) for i, e in opened.todo]
     ran = 0
     if todo:
-        started_here = _init_ray(ray, config.run.ray_address)
+        started_here = _init_ray(ray, config.ray.address)
         try:
             ran = _Driver(ray, config, run_dir, components, len(episode_list), finished, progress, label).run(todo)
         except BaseException:
@@ -172,16 +172,8 @@ def _check_settings(config: Config) -> None:
     if run.batch != 1:
         raise ConfigError(
             f"run.batch = {run.batch}: lockstep batching is for the local executor; with run.executor = ray each "
-            "actor runs one episode at a time, so set run.batch = 1 and scale with run.ray_workers"
+            "actor runs one episode at a time, so set run.batch = 1 and scale with ray.workers"
         )
-    if run.ray_workers < 0:
-        raise ConfigError(f"run.ray_workers: expected 0 (as many as fit) or a positive count; got {run.ray_workers}")
-    if run.ray_actor_cpus < 0 or run.ray_actor_gpus < 0:
-        raise ConfigError(
-            f"run.ray_actor_cpus / run.ray_actor_gpus: expected >= 0; got {run.ray_actor_cpus} / {run.ray_actor_gpus}"
-        )
-    if run.ray_episode_retries < 0:
-        raise ConfigError(f"run.ray_episode_retries: expected >= 0; got {run.ray_episode_retries}")
 
 
 def _init_ray(ray: Any, address: str) -> bool:
@@ -193,7 +185,7 @@ def _init_ray(ray: Any, address: str) -> bool:
     try:
         ray.init(address=address or None, include_dashboard=False, log_to_driver=LOG_TO_DRIVER, logging_level="WARNING")
     except (ConnectionError, RuntimeError, ValueError) as exc:
-        raise ConfigError(f"run.ray_address = {address!r}: cannot connect to Ray ({exc})") from None
+        raise ConfigError(f"ray.address = {address!r}: cannot connect to Ray ({exc})") from None
     log.info("ray.init(address=%r) took %.2f s", address or None, time.perf_counter() - start)
     return True
 
@@ -267,15 +259,15 @@ class _Driver:
         return ran
 
     def _actor_count(self, episodes: int) -> int:
-        run = self.config.run
-        if run.ray_workers > 0:
-            return min(run.ray_workers, episodes)
+        ray = self.config.ray
+        if ray.workers > 0:
+            return min(ray.workers, episodes)
         available = self.ray.available_resources()
         fit = []
-        if run.ray_actor_cpus > 0:
-            fit.append(math.floor(available.get("CPU", 0.0) / run.ray_actor_cpus + 1e-9))
-        if run.ray_actor_gpus > 0:
-            fit.append(math.floor(available.get("GPU", 0.0) / run.ray_actor_gpus + 1e-9))
+        if ray.actor_cpus > 0:
+            fit.append(math.floor(available.get("CPU", 0.0) / ray.actor_cpus + 1e-9))
+        if ray.actor_gpus > 0:
+            fit.append(math.floor(available.get("GPU", 0.0) / ray.actor_gpus + 1e-9))
         count = max(1, min(fit)) if fit else 1
         log.info("ray: %d actor(s) fit the available resources %s", count, available)
         return min(count, episodes)
@@ -286,8 +278,8 @@ class _Driver:
         name = f"{ACTOR_NAME_PREFIX}-{self.run_id}-{number}"
         handle = self.actor_class.options(
             name=name,
-            num_cpus=self.config.run.ray_actor_cpus,
-            num_gpus=self.config.run.ray_actor_gpus,
+            num_cpus=self.config.ray.actor_cpus,
+            num_gpus=self.config.ray.actor_gpus,
             max_restarts=0,  # a dead actor is replaced by the driver, with a fresh setup
         ).remote(_actor_config(self.config, number), str(self.run_dir), self.components, self.save_frames)
         worker = _Worker(name=name, handle=handle, started=time.monotonic())
@@ -336,7 +328,7 @@ class _Driver:
         if task is None:
             return []
         task.lost += 1
-        if task.lost <= self.config.run.ray_episode_retries:
+        if task.lost <= self.config.ray.episode_retries:
             queue.appendleft(task)
             return []
         return [_lost_record(task, f"ray worker: {task.lost} actor(s) died running this episode; last: {reason}")]
@@ -362,12 +354,12 @@ class _Driver:
 
 def _actor_config(config: Config, number: int) -> Config:
     """Actor ``number``'s configuration: its round-robin over several servers starts at server ``number``."""
-    urls = [u.strip() for u in config.vlm.base_url.split(",") if u.strip()]
+    urls = [u.strip() for u in config.openai.base_url.split(",") if u.strip()]
     if config.vlm.backend != "openai" or len(urls) < 2:
         return config
     shift = number % len(urls)
     rotated = ",".join(urls[shift:] + urls[:shift])
-    return dataclasses.replace(config, vlm=dataclasses.replace(config.vlm, base_url=rotated))
+    return dataclasses.replace(config, openai=dataclasses.replace(config.openai, base_url=rotated))
 
 
 def _lost_record(task: _Task, message: str) -> EpisodeRecord:
