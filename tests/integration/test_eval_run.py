@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 import pytest
+from tests.old_configs import save_with_old_key_names
 
 from plugnav.config import build_config
 from plugnav.eval.evaluation import evaluate
@@ -200,6 +201,30 @@ def test_resume_refuses_another_configuration(tmp_path: Path) -> None:
     )
     assert done.returncode == 2
     assert "run.max_steps: 50 in the folder, 77 now" in done.stderr
+
+
+def test_resume_a_folder_whose_config_has_the_old_key_names(tmp_path: Path) -> None:
+    evaluate(_config("zero", episodes="embedded:val_unseen:2"), tmp_path, command=["t"], progress=False)
+    episodes = tmp_path / "episodes.jsonl"
+    first, _ = episodes.read_text().splitlines()
+    episodes.write_text(first + "\n")  # one episode is left to run
+    old = save_with_old_key_names(tmp_path)
+    assert "base_url" in old["vlm"] and "ray_workers" in old["run"]
+    done = subprocess.run([*PLUGNAV, "eval", "--resume", "--out", str(tmp_path)], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert len(read_records(tmp_path)) == 2 and read_summary(tmp_path)["episodes"] == 2
+    assert json.loads((tmp_path / "config.json").read_text())["config"] == old  # kept as the folder was made
+    page = write_report(tmp_path).read_text(encoding="utf-8")
+    assert page.count('class="episode-row"') == 2 and "openai.base_url" in page  # the config under today's names
+
+
+def test_a_renamed_set_key_names_the_new_one(tmp_path: Path) -> None:
+    done = subprocess.run(
+        [*PLUGNAV, "eval", "--set", "run.ray_workers=2", "--out", str(tmp_path / "x")], capture_output=True, text=True
+    )
+    assert done.returncode == 2
+    assert "'run.ray_workers' is now 'ray.workers'" in done.stderr
+    assert not (tmp_path / "x").exists()
 
 
 def test_unknown_set_key_lists_the_valid_keys(tmp_path: Path) -> None:

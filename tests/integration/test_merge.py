@@ -11,6 +11,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+from tests.old_configs import save_with_old_key_names
 
 from plugnav.cli import main
 from plugnav.config import build_config
@@ -115,6 +116,19 @@ def test_merge_refuses_shards_of_different_configurations(runs: Path, tmp_path: 
     message = str(err.value)
     assert "run.max_steps: 60 vs 40" in message
     assert "run.shard" not in message  # shards differ in it by design
+
+
+def test_merge_reads_a_shard_saved_with_the_old_key_names(runs: Path, tmp_path: Path) -> None:
+    old_shard = tmp_path / "shard1"
+    shutil.copytree(runs / "shard1", old_shard)
+    # How it was executed, under an old name, is ignored as ray.workers is.
+    old = save_with_old_key_names(old_shard, **{"run.ray_workers": 4})
+    assert "base_url" in old["vlm"] and "openai" not in old and "ray" not in old
+    out = tmp_path / "merged"
+    summary = merge_runs([old_shard, *_shards(runs, 2, 3)], out)
+    assert without_timing(summary) == without_timing(json.loads((runs / "full" / SUMMARY_FILE).read_text()))
+    merged = json.loads((out / CONFIG_FILE).read_text())["config"]
+    assert "base_url" not in merged["vlm"] and merged["openai"]["base_url"] == "http://127.0.0.1:8000/v1"
 
 
 def test_merge_refuses_an_output_folder_that_holds_a_run(runs: Path) -> None:

@@ -2,6 +2,7 @@ import dataclasses
 import json
 
 import pytest
+from tests.old_configs import with_old_key_names
 
 from plugnav.config import (
     PRESETS,
@@ -16,7 +17,6 @@ from plugnav.config import (
     apply_overrides,
     build_config,
     diff_configs,
-    flatten,
     from_dict,
     migrate_keys,
     parse_set_args,
@@ -192,21 +192,11 @@ def test_a_renamed_key_in_a_config_file_names_the_new_one(tmp_path):
     assert build_config(config_file=path).openai.base_url == "http://gpu1:8000/v1"
 
 
-def _with_old_names(nested):
-    """``nested`` as the version before the renames wrote it."""
-    old_name = {new: old for old, new in RENAMED.items()}
-    out: dict = {}
-    for key, value in flatten(nested).items():
-        section, name = old_name.get(key, key).split(".")
-        out.setdefault(section, {})[name] = value
-    return out
-
-
 def test_a_saved_configuration_with_the_old_names_loads_only_as_legacy():
     cfg = build_config(
         overrides={"openai.base_url": "http://a/v1", "hf.dtype": "bfloat16", "ray.workers": "3", "vlm.top_p": "0.9"}
     )
-    old = _with_old_names(to_dict(cfg))
+    old = with_old_key_names(to_dict(cfg))
     assert old["vlm"]["base_url"] == "http://a/v1" and old["run"]["ray_workers"] == 3 and "ray" not in old
     assert migrate_keys(old) == to_dict(cfg)
     assert from_dict(old, source="runs/x/config.json", legacy=True) == cfg

@@ -8,8 +8,9 @@ from dataclasses import asdict, replace
 
 import pytest
 from runner_doubles import GoalSeekingAgent, PlaneSimulator, RaisingAgent, make_episode
+from tests.old_configs import save_with_old_key_names
 
-from plugnav.config import RENAMED, AgentConfig, Config, OpenAIConfig, RayConfig, RunConfig, SimConfig, flatten
+from plugnav.config import AgentConfig, Config, OpenAIConfig, RayConfig, RunConfig, SimConfig
 from plugnav.core import Action, CallTrace
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.metrics import METRIC_KEYS
@@ -117,26 +118,13 @@ def test_a_run_resumes_with_other_execution_settings(tmp_path) -> None:
     assert load_run_config(tmp_path).run.batch == 1  # config.json keeps the first session's values
 
 
-def _save_with_old_key_names(run_dir) -> dict:
-    """Rewrite ``config.json`` as the version before the renames wrote it (``vlm.base_url``, ``run.ray_workers``)."""
-    old_name = {new: old for old, new in RENAMED.items()}
-    path = run_dir / CONFIG_FILE
-    document = json.loads(path.read_text())
-    old: dict = {}
-    for key, value in flatten(document["config"]).items():
-        section, name = old_name.get(key, key).split(".")
-        old.setdefault(section, {})[name] = value
-    path.write_text(json.dumps({**document, "config": old}))
-    return old
-
-
 def test_a_folder_saved_with_the_old_key_names_loads_and_resumes(tmp_path) -> None:
     config = Config(
         run=RunConfig(max_steps=50), openai=OpenAIConfig(base_url="http://gpu1:8000/v1"), ray=RayConfig(workers=2)
     )
     prepare_run_folder(tmp_path, config, None)
     (tmp_path / EPISODES_FILE).write_text(_record(0).to_json() + "\n")
-    old = _save_with_old_key_names(tmp_path)
+    old = save_with_old_key_names(tmp_path)
     assert old["vlm"]["base_url"] == "http://gpu1:8000/v1" and old["run"]["ray_workers"] == 2
 
     assert load_run_config(tmp_path) == config
