@@ -52,7 +52,8 @@ def _type_hints(cls: type) -> dict[str, Any]:
 class SimConfig(_Validated):
     backend: str = "house"  # a name in plugnav.tables.SIMULATORS; the embedded MiniWorld houses need no GPU
     depth: bool = False  # also render depth (metres) into each observation
-    workers: int = 0  # >0: the lockstep simulators live in this many spawned processes, stepped in parallel
+    # >= 0; > 0: the lockstep simulators live in this many spawned processes, stepped in parallel.
+    workers: int = 0
     scenes_dir: str = "data/scene_datasets"  # Habitat: folder that scene_id paths are relative to
     gpu_device_id: int = 0  # Habitat: CUDA/EGL device used for rendering
     habitat_lab_config: str = "benchmark/nav/vln_r2r.yaml"  # habitat-lab cross-check: task config path
@@ -72,20 +73,20 @@ class AgentConfig(_Validated):
 
     kind: str = "vlm"  # who acts: vlm, zero, random, forward, oracle (plugnav.tables.AGENTS) or module:Class
     strategy: str = "seed"  # how agent.kind = vlm decides: seed (plugnav.tables.STRATEGIES) or module:Class
-    history_window: int = 5  # W: last W (step, action, reflection) entries in the prompt; 0 = none
-    frames: int = 2  # frames per step: the last k frames (2 = before the last action + now)
+    history_window: int = 5  # W: last W (step, action, reflection) entries in the prompt; >= 0, 0 = none
+    frames: int = 2  # frames per step: the last k frames; >= 1 (2 = before the last action + now)
     visual_input: Literal["auto", "video", "images"] = "auto"  # auto: video for transformers, images for servers
     prompt: str = "default"  # name of a shipped prompt variant (agent/prompts/<name>/)
     prompt_dir: str = ""  # folder with your own system.j2 / user.j2; overrides `prompt`
-    parse_retries: int = 1  # re-ask this many times, with the parse error stated, before falling back
+    parse_retries: int = 1  # re-ask this many times, with the parse error stated, before falling back; >= 0
     fallback_action: Action = Action.TURN_LEFT  # used when no reply parses; turning changes the view
     structured_output: bool = True  # constrain decoding to the reply schema where the backend can
-    max_new_tokens: int = 128  # completion budget per call
-    reflection_max_chars: int = 300  # schema cap on the reflection, so constrained replies finish
-    temperature: float = 0.0  # 0 = greedy
+    max_new_tokens: int = 128  # completion budget per call; >= 1
+    reflection_max_chars: int = 300  # schema cap on the reflection, so constrained replies finish; >= 1
+    temperature: float = 0.0  # sampling temperature; >= 0, 0 = greedy
     random_seed: int = 0  # the random baseline's seed
-    random_stop_prob: float = 0.02  # the random baseline's chance to stop at each step
-    oracle_stop_m: float = 0.5  # the oracle stops this close to the goal (geodesic)
+    random_stop_prob: float = 0.02  # the random baseline's chance to stop at each step; 0-1
+    oracle_stop_m: float = 0.5  # the oracle stops this close to the goal (geodesic metres); >= 0
 
 
 @dataclass(frozen=True)
@@ -109,7 +110,8 @@ class HFConfig(_Validated):
     # torch's CPU threads; >= 0, 0 = torch's default (all cores). On a small CPU box that also renders, 1 avoids
     # OpenMP threads spinning against the renderer (measured: much faster there).
     cpu_threads: int = 0
-    # >= 0.001 (1.0 = off); set explicitly, since the 7B's generation_config has 1.05.
+    # Penalises tokens already in the sequence; >= 0.001 (1.0 = off). Set explicitly: the 7B's generation_config
+    # has 1.05.
     repetition_penalty: float = 1.0
 
 
@@ -133,11 +135,11 @@ class OpenAIConfig(_Validated):
 class RunConfig(_Validated):
     episodes: str = "embedded:val_unseen"  # an R2R VLN-CE file (.json/.json.gz) or embedded:SPLIT[:COUNT]
     gt_path: str = ""  # the split's *_gt.json.gz for nDTW on dense paths; "" = look beside the file
-    limit: int = 0  # evaluate the first N episodes in file order; 0 = all
-    max_steps: int = 500  # VLN-CE's step limit; the seed paper used 50
+    limit: int = 0  # evaluate the first N episodes in file order; >= 0, 0 = all
+    max_steps: int = 500  # VLN-CE's step limit; >= 1; the seed paper used 50
     stop_on_success: bool = False  # end an episode once within success distance (privileged!)
     save_frames: Literal["auto", "on", "off"] = "auto"  # JPEG per step; auto = on for runs up to 200 episodes
-    batch: int = 1  # K episodes stepped in lockstep, one batched model call per step
+    batch: int = 1  # K episodes stepped in lockstep, one batched model call per step; >= 1
     retry_errors: bool = False  # on resume, run again the episodes that ended in an error (a server was down)
     # This folder holds shard I of N ("I/N", 1-based; contiguous blocks of the episode list); "" = all episodes.
     shard: str = ""
