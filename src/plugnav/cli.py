@@ -151,10 +151,10 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def output_file(path: str, *, force: bool) -> Path:
+def output_file(path: str | Path, *, force: bool) -> Path:
     """Where a command may write a file, or a ``PlugnavError`` that says in one line why not."""
     out = Path(path)
-    if not path.strip():
+    if not str(path).strip():
         raise PlugnavError("--out: the path is empty")
     if out.is_dir():
         raise PlugnavError(f"--out {out}: is a folder; give a file name")
@@ -325,7 +325,7 @@ def _cmd_vlm_check(args: argparse.Namespace) -> int:
     from plugnav.config import build_config, parse_set_args
     from plugnav.errors import ConfigError
 
-    flags = {"vlm.backend": args.vlm, "vlm.model": args.model, "vlm.base_url": args.base_url}
+    flags = {"vlm.backend": args.vlm, "vlm.model": args.model, "openai.base_url": args.base_url}
     cfg = build_config(overrides={**parse_set_args(args.set), **{k: v for k, v in flags.items() if v is not None}})
     if args.image and len(args.image) != 2:
         raise ConfigError(f"--image: give exactly two frames (before the last action, now); got {len(args.image)}")
@@ -345,9 +345,9 @@ def _cmd_vlm_check(args: argparse.Namespace) -> int:
 
 
 def _add_evaluation(sub: argparse._SubParsersAction) -> None:
-    from plugnav.config import AgentConfig, RunConfig, VLMConfig
+    from plugnav.config import AgentConfig, OpenAIConfig, RunConfig, VLMConfig
 
-    run, agent, vlm = RunConfig(), AgentConfig(), VLMConfig()
+    run, agent, vlm, openai = RunConfig(), AgentConfig(), VLMConfig(), OpenAIConfig()
     ev = sub.add_parser(
         "eval",
         help="evaluate an agent on R2R VLN-CE episodes into a run folder (resumable)",
@@ -363,7 +363,7 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
     )
     ev.add_argument("--vlm", choices=names(VLM_BACKENDS), help=f"VLM backend: {describe(VLM_BACKENDS)} (default: hf)")
     ev.add_argument("--model", help=f"hub id, local folder or the server's model name (default: {vlm.model})")
-    ev.add_argument("--base-url", help=f"OpenAI-compatible endpoint(s), comma-separated (default: {vlm.base_url})")
+    ev.add_argument("--base-url", help=f"OpenAI-compatible endpoint(s), comma-separated (default: {openai.base_url})")
     ev.add_argument(
         "--limit", type=bounded(0, MAX_EPISODES), help="evaluate the first N episodes; 0 = all (default: 0; paper: 20)"
     )
@@ -429,14 +429,14 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         "agent.strategy": args.strategy,
         "vlm.backend": args.vlm,
         "vlm.model": args.model,
-        "vlm.base_url": args.base_url,
+        "openai.base_url": args.base_url,
         "run.limit": args.limit,
         "run.max_steps": args.max_steps,
         "run.batch": args.batch,
         "run.save_frames": args.save_frames,
         "run.shard": args.shard,
         "run.executor": args.executor,
-        "run.ray_address": args.ray_address,
+        "ray.address": args.ray_address,
         "run.retry_errors": True if args.retry_errors else None,
         "run.allow_off_map": True if args.allow_off_map else None,
     }

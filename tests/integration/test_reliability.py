@@ -83,7 +83,7 @@ def test_a_server_that_is_down_stops_the_run_after_three_errors_in_a_row(tmp_pat
     url = f"http://127.0.0.1:{free_port()}/v1"
     args = [
         *PLUGNAV, "eval", "--episodes", "embedded:val_unseen:8", "--agent", "vlm", "--vlm", "openai",
-        "--base-url", url, "--set", "vlm.max_retries=0", "--max-steps", "5", "--save-frames", "off",
+        "--base-url", url, "--set", "openai.max_retries=0", "--max-steps", "5", "--save-frames", "off",
         "--out", str(tmp_path),
     ]  # fmt: skip
     done = subprocess.run(args, capture_output=True, text=True, timeout=WAIT_S)
@@ -102,7 +102,7 @@ def test_a_finished_run_with_errors_says_so_and_exits_non_zero(tmp_path: Path) -
     url = f"http://127.0.0.1:{free_port()}/v1"
     args = [
         *PLUGNAV, "eval", "--episodes", "embedded:val_unseen:2", "--agent", "vlm", "--vlm", "openai",
-        "--base-url", url, "--set", "vlm.max_retries=0", "--set", "run.max_consecutive_errors=0",
+        "--base-url", url, "--set", "openai.max_retries=0", "--set", "run.max_consecutive_errors=0",
         "--max-steps", "5", "--save-frames", "off", "--out", str(tmp_path),
     ]  # fmt: skip
     done = subprocess.run(args, capture_output=True, text=True, timeout=WAIT_S)

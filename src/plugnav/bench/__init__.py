@@ -31,7 +31,7 @@ from typing import Any
 
 from plugnav.bench.instant import InstantModel
 from plugnav.bench.loop import bench_episodes, measure_lockstep, measure_overhead, warm_up_houses
-from plugnav.config import AgentConfig, Config, VLMConfig
+from plugnav.config import AgentConfig, Config, OpenAIConfig, VLMConfig
 from plugnav.core import AgentSpec
 from plugnav.errors import ConfigError
 
@@ -251,7 +251,7 @@ def _tiny_checkpoint(scratch: str, say: Callable[[str], None]) -> Path:
 def _hf_model(folder: Path) -> Any:
     from plugnav.vlm import make_vlm
 
-    # VLMConfig's min/max pixels are Qwen2.5-VL-7B's: the visual token counts are the 7B's.
+    # HFConfig's min/max pixels are Qwen2.5-VL-7B's: the visual token counts are the 7B's.
     return make_vlm(Config(vlm=VLMConfig(backend="hf", model=str(folder))))
 
 
@@ -320,14 +320,13 @@ def _server_lockstep(
 
     client = make_vlm(
         Config(
-            vlm=VLMConfig(
-                backend="openai",
+            vlm=VLMConfig(backend="openai", model=model),
+            openai=OpenAIConfig(
                 base_url=url,
-                model=model,
                 concurrency=SERVER_CONCURRENCY,
                 timeout_s=600.0,
                 max_retries=0,  # a failure should show, not be retried into the timing
-            )
+            ),
         )
     )
     try:
