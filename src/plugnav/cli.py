@@ -33,7 +33,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.environ.setdefault(name, value)
     _log_warnings_to_stderr()
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # --help, --version, or a bad flag (already said in one line)
+        return int(exc.code or 0)
     if not hasattr(args, "handler"):
         parser.print_help()
         return 2

@@ -62,11 +62,10 @@ def test_bad_input_is_one_line_and_status_2(
     for name, path in places.items():
         argv = [a.replace(name, path) for a in argv]
         expected = expected.replace(name, path)
-    with pytest.raises(SystemExit) as raised:
-        raise SystemExit(main(argv))
+    code = main(argv)
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if not line.startswith(("plugnav: warning:", "plugnav: starting"))]
-    assert raised.value.code == 2, err
+    assert code == 2, err
     assert len(lines) == 1 and lines[0].startswith("plugnav: error: "), err
     assert expected in lines[0]
     assert "Traceback" not in err
