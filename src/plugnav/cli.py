@@ -46,6 +46,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PlugnavError as exc:
         print(f"plugnav: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader went away (plugnav ... | head): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except Terminated:
         print("plugnav: terminated", file=sys.stderr)
         return EXIT_TERMINATED
@@ -195,7 +198,7 @@ def _add_episodes(sub: argparse._SubParsersAction) -> None:
     group = sub.add_parser("episodes", help="inspect and build R2R VLN-CE episode files")
     cmds = group.add_subparsers(title="episodes commands", metavar="COMMAND")
     info = cmds.add_parser("info", help="count, scenes, geodesic distances and instruction lengths of a file")
-    info.add_argument("file", help="an R2R VLN-CE episode file (.json or .json.gz)")
+    info.add_argument("file", help="an R2R VLN-CE episode file (.json or .json.gz), or embedded:SPLIT[:COUNT]")
     info.add_argument("--gt", default=None, help="the split's *_gt.json.gz (default: none)")
     info.set_defaults(handler=_cmd_episodes_info)
     build = cmds.add_parser("build", help="write an embedded split (procedural houses) as an R2R VLN-CE file")
@@ -225,9 +228,10 @@ def _cmd_episodes_build(args: argparse.Namespace) -> int:
 
 
 def _cmd_episodes_info(args: argparse.Namespace) -> int:
-    from plugnav.data.r2r import format_summary, load_episodes, summarize_episodes
+    from plugnav.data.r2r import format_summary, summarize_episodes
+    from plugnav.eval.sources import load_episode_source
 
-    episodes = load_episodes(args.file, gt_path=args.gt)
+    episodes = load_episode_source(args.file, gt_path=args.gt)
     print(format_summary(args.file, summarize_episodes(episodes)))
     return 0
 
@@ -398,6 +402,9 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
         "--retry-errors", action="store_true", help="run again the episodes that ended in an error (default: keep)"
     )
     ev.add_argument(
+        "--episode-ids", metavar="ID,ID,...", help="run only these episodes; run them again if the folder holds them"
+    )
+    ev.add_argument(
         "--allow-off-map", action="store_true", help="run episodes whose start or goal is off the navigable floor"
     )
     ev.add_argument("--label", default="", help="the run's name in tables and reports (default: the folder name)")
@@ -442,6 +449,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         "ray.address": args.ray_address,
         "run.retry_errors": True if args.retry_errors else None,
         "run.allow_off_map": True if args.allow_off_map else None,
+        "run.episode_ids": args.episode_ids,
     }
     overrides = {**parse_set_args(args.set), **{k: v for k, v in flags.items() if v is not None}}
     cfg = resolve_run_config(

@@ -9,6 +9,7 @@ are errors that list the valid ones, and a renamed key is an error that names th
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import functools
 import json
 import math
@@ -150,6 +151,9 @@ class RunConfig(_Validated):
     max_consecutive_errors: int = 3
     score_errors: bool = False  # count episodes that ended in an error in the metric means (they are always counted)
     allow_off_map: bool = False  # run episodes whose start or goal is off the navigable floor (warn, not refuse)
+    # Comma-separated episode ids: run only these (again, if the folder holds them: their records are replaced).
+    # "" = every episode of the run. Each id must be in the run's episode list.
+    episode_ids: str = ""
     # This folder holds shard I of N ("I/N", 1-based; contiguous blocks of the episode list); "" = all episodes.
     shard: str = ""
     executor: Literal["local", "ray"] = "local"  # where episodes run: this process, or Ray actors (section ray)
@@ -352,7 +356,9 @@ def apply_overrides(cfg: Config, overrides: Mapping[str, Any], *, source: str = 
         if key in RENAMED:
             raise ConfigError(f"{source}: '{key}' is now '{RENAMED[key]}'")
         if key not in keys:
-            raise ConfigError(f"{source}: unknown key '{key}'. Valid keys: {', '.join(keys)}")
+            close = difflib.get_close_matches(key, keys, n=3, cutoff=0.6)
+            hint = f" Did you mean {' or '.join(repr(k) for k in close)}?" if close else ""
+            raise ConfigError(f"{source}: unknown key '{key}'.{hint} Valid keys: {', '.join(keys)}")
         try:
             cfg = _replace_path(cfg, key.split("."), raw, key, source)
         except ConfigError as exc:

@@ -207,3 +207,13 @@ def test_a_saved_configuration_with_the_old_names_loads_only_as_legacy():
 def test_migrating_keeps_a_new_name_given_alongside_its_old_one():
     migrated = migrate_keys({"vlm": {"base_url": "http://old/v1"}, "openai": {"base_url": "http://new/v1"}})
     assert migrated == {"openai": {"base_url": "http://new/v1"}}
+
+
+def test_a_misspelt_key_gets_a_did_you_mean() -> None:
+    from plugnav.config import Config, apply_overrides
+
+    with pytest.raises(ConfigError, match=r"unknown key 'run.max_step'\. Did you mean 'run.max_steps'\?"):
+        apply_overrides(Config(), {"run.max_step": "5"})
+    with pytest.raises(ConfigError) as info:
+        apply_overrides(Config(), {"zzz.qqq": "5"})
+    assert "Did you mean" not in str(info.value)

@@ -10,6 +10,7 @@ from runner_doubles import GoalSeekingAgent, PlaneSimulator, RaisingAgent, Scrip
 
 from plugnav.config import Config, RunConfig, SimConfig
 from plugnav.core import Action
+from plugnav.errors import ConfigError
 from plugnav.eval.evaluation import Components, evaluate
 from plugnav.eval.run_folder import read_records
 from plugnav.eval.runner import Slot, run_episode, run_lockstep
@@ -264,3 +265,39 @@ def test_retry_errors_runs_the_failed_episodes_again_and_only_them(tmp_path) -> 
     )
     assert retried.ran == 2 and retried.summary["end_reasons"] == {"stopped": 2}
     assert sorted(r.episode_id for r in read_records(tmp_path)) == sorted(e.episode_id for e in episodes)
+
+
+def test_a_larger_limit_extends_a_finished_run_in_the_same_folder(tmp_path) -> None:
+    episodes = [make_episode(i) for i in range(4)]
+    config = Config(sim=PLANE, run=RunConfig(max_steps=40, save_frames="off", limit=2))
+    first = evaluate(config, tmp_path, episodes=episodes[:2], components=_components(GoalSeekingAgent))
+    assert first.ran == 2
+    more = replace(config, run=replace(config.run, limit=4))
+    again = evaluate(more, tmp_path, episodes=episodes, components=_components(GoalSeekingAgent))
+    assert (again.ran, again.skipped) == (2, 2)
+    assert json.loads((tmp_path / "config.json").read_text())["config"]["run"]["limit"] == 4
+    fewer = replace(config, run=replace(config.run, limit=1))
+    with pytest.raises(ConfigError, match=r"run\.limit"):
+        evaluate(fewer, tmp_path, episodes=episodes[:1], components=_components(GoalSeekingAgent))
+
+
+def test_a_label_given_on_resume_is_kept(tmp_path) -> None:
+    episodes = [make_episode(i) for i in range(2)]
+    config = Config(sim=PLANE, run=RunConfig(max_steps=40, save_frames="off"))
+    evaluate(config, tmp_path, episodes=episodes[:1], components=_components(GoalSeekingAgent), label="first")
+    evaluate(config, tmp_path, episodes=episodes, components=_components(GoalSeekingAgent), label="renamed")
+    assert json.loads((tmp_path / "config.json").read_text())["label"] == "renamed"
+
+
+def test_episode_ids_run_only_the_chosen_episodes_and_rerun_them(tmp_path) -> None:
+    episodes = [make_episode(i) for i in range(3)]
+    config = Config(sim=PLANE, run=RunConfig(max_steps=40, save_frames="off"))
+    evaluate(config, tmp_path, episodes=episodes, components=_components(GoalSeekingAgent))
+    before = {r.episode_id: r.started_at for r in read_records(tmp_path)}
+    chosen = replace(config, run=replace(config.run, episode_ids="ep1"))
+    result = evaluate(chosen, tmp_path, episodes=episodes, components=_components(GoalSeekingAgent))
+    assert result.ran == 1
+    after = {r.episode_id: r.started_at for r in read_records(tmp_path)}
+    assert sorted(after) == ["ep0", "ep1", "ep2"] and after["ep1"] > before["ep1"] and after["ep0"] == before["ep0"]
+    with pytest.raises(ConfigError, match=r"run\.episode_ids: not in this run's episodes: nope"):
+        evaluate(replace(config, run=replace(config.run, episode_ids="ep0,nope")), tmp_path, episodes=episodes)

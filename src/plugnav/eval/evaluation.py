@@ -29,6 +29,7 @@ from plugnav.eval.run_folder import (
     RunLock,
     clear_frames,
     drop_error_records,
+    drop_records,
     load_run_config,
     make_run_dir,
     prepare_run_folder,
@@ -138,6 +139,15 @@ def check_episodes(config: Config, episodes: Sequence[Episode]) -> list[str]:
     return warnings
 
 
+def chosen_ids(text: str, episodes: Sequence[Episode]) -> set[str]:
+    """The ids ``run.episode_ids`` names (empty: all); each must be one of the run's episodes."""
+    ids = {part.strip() for part in text.split(",") if part.strip()}
+    unknown = sorted(ids - {e.episode_id for e in episodes})
+    if unknown:
+        raise ConfigError(f"run.episode_ids: not in this run's episodes: {', '.join(unknown[:20])}")
+    return ids
+
+
 def load_run_episodes(config: Config) -> list[Episode]:
     """The run's episode list in ``run.order``, its first ``run.limit`` (only shard ``run.shard`` when set).
 
@@ -196,9 +206,14 @@ def open_run(
         prepare_run_folder(run_dir, config, command, label=label)
         if config.run.retry_errors:
             drop_error_records(run_dir, lock=lock)
+        chosen = chosen_ids(config.run.episode_ids, episode_list)
+        if chosen:
+            drop_records(run_dir, chosen, lock=lock)
         finished = read_records(run_dir, repair=True, lock=lock)
         done_ids = {r.episode_id for r in finished}
         todo = [(i, e) for i, e in enumerate(episode_list) if e.episode_id not in done_ids]
+        if chosen:
+            todo = [(i, e) for i, e in todo if e.episode_id in chosen]
         for _, episode in todo:  # frames of an attempt cut short by a crash
             clear_frames(run_dir, episode.episode_id)
     except BaseException:

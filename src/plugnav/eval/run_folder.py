@@ -108,6 +108,8 @@ def load_run_config(run_dir: str | Path) -> Config:
 # Keys that say how episodes are executed, not what is evaluated: a run may be resumed (and shards merged)
 # with other values. Lockstep batches and simulator processes give the same records (tested).
 EXECUTION_KEYS: tuple[str, ...] = (
+    "run.episode_ids",
+    "run.max_consecutive_errors",
     "run.executor",
     "ray.address",
     "ray.workers",
@@ -141,6 +143,12 @@ def make_run_dir(run_dir: str | Path) -> Path:
     return path
 
 
+def _extends(saved_limit: Any, new_limit: int) -> bool:
+    """A new ``run.limit`` that takes in more of the same episode list (0 = all of it)."""
+    old = int(saved_limit or 0)
+    return old != 0 and (new_limit == 0 or new_limit > old)
+
+
 def _added_since_at_its_default(key: str, saved: Mapping[str, Any], current: Mapping[str, Any]) -> bool:
     """A key the folder's (older) plugnav did not have, set to its default now: the folder ran with that behaviour."""
     old, new = flatten(saved), flatten(current)
@@ -154,7 +162,9 @@ def prepare_run_folder(
 
     The check ignores :data:`EXECUTION_KEYS` and compares today's key names (an older folder's renamed keys are
     read under their new names); ``config.json`` keeps the values, and names, of the session that made it.
-    A folder without any finished episode (a start that failed) takes the new configuration.
+    Two changes extend a run instead of changing it, and are written into ``config.json``: a larger
+    ``run.limit`` (or 0, all episodes: the folder's episodes are the first ones of the longer list) and a new
+    ``label``. A folder without any finished episode (a start that failed) takes the new configuration.
 
     Raises:
         ConfigError: the folder holds a run with a different configuration (the keys are listed).
@@ -166,9 +176,13 @@ def prepare_run_folder(
     episodes_file = run_dir / EPISODES_FILE
     holds_records = episodes_file.exists() and episodes_file.stat().st_size > 0
     if path.exists() and holds_records:
-        saved = read_config_document(run_dir)["config"]
+        saved_document = read_config_document(run_dir)
+        saved = saved_document["config"]
         differing = [k for k in diff_configs(saved, document["config"]) if k not in EXECUTION_KEYS]
         differing = [k for k in differing if not _added_since_at_its_default(k, saved, document["config"])]
+        extended = "run.limit" in differing and _extends(flatten(saved).get("run.limit"), config.run.limit)
+        if extended:
+            differing.remove("run.limit")
         if differing:
             old, new = flatten(saved), flatten(document["config"])
             changes = "; ".join(f"{k}: {old.get(k)!r} in the folder, {new.get(k)!r} now" for k in differing)
@@ -176,6 +190,14 @@ def prepare_run_folder(
                 f"{path}: this run folder was made with a different configuration, so it cannot be resumed "
                 f"({len(differing)} key(s) differ: {changes}). Use another --out folder, or the folder's settings."
             )
+        relabelled = bool(label) and label != saved_document.get("label")
+        if extended or relabelled:
+            on_disk = json.loads(path.read_text(encoding="utf-8"))  # as written: older key names stay as they were
+            if extended:
+                on_disk["config"].setdefault("run", {})["limit"] = config.run.limit
+            if relabelled:
+                on_disk["label"] = label
+            write_atomic(path, json.dumps(on_disk, indent=2, ensure_ascii=False) + "\n")
         return
     write_atomic(path, json.dumps(document, indent=2, ensure_ascii=False) + "\n")
 
@@ -225,12 +247,18 @@ def read_records(run_dir: str | Path, *, repair: bool = False, lock: RunLock | N
 
 def drop_error_records(run_dir: str | Path, *, lock: RunLock | None = None) -> list[str]:
     """Rewrite ``episodes.jsonl`` without the episodes that ended in an error; return their ids."""
+    records = read_records(run_dir, repair=True, lock=lock)
+    return drop_records(run_dir, {r.episode_id for r in records if r.end_reason == END_ERROR}, lock=lock)
+
+
+def drop_records(run_dir: str | Path, episode_ids: set[str], *, lock: RunLock | None = None) -> list[str]:
+    """Rewrite ``episodes.jsonl`` without the records of ``episode_ids`` (to run them again); return those dropped."""
     path = Path(run_dir) / EPISODES_FILE
     records = read_records(run_dir, repair=True, lock=lock)
-    dropped = [r.episode_id for r in records if r.end_reason == END_ERROR]
+    dropped = [r.episode_id for r in records if r.episode_id in episode_ids]
     if dropped:
         with _held(run_dir, lock):
-            write_atomic(path, "".join(r.to_json() + "\n" for r in records if r.end_reason != END_ERROR))
+            write_atomic(path, "".join(r.to_json() + "\n" for r in records if r.episode_id not in episode_ids))
     return dropped
 
 
