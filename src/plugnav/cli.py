@@ -157,6 +157,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def refuse_ignored_flags(cfg: Any, model_flags: dict[str, str | None]) -> None:
+    """Flags that the configured run would not use are errors, not silently dropped settings."""
+    given = [flag for flag, value in model_flags.items() if value is not None]
+    if given and cfg.agent.kind != "vlm":
+        raise PlugnavError(f"{', '.join(given)}: only used with --agent vlm; this run's agent is {cfg.agent.kind}")
+    if model_flags.get("--base-url") is not None and cfg.vlm.backend != "openai":
+        raise PlugnavError(f"--base-url: only used with --vlm openai; this run's backend is {cfg.vlm.backend}")
+
+
 def output_file(path: str | Path, *, force: bool) -> Path:
     """Where a command may write a file, or a ``PlugnavError`` that says in one line why not."""
     out = Path(path)
@@ -460,6 +469,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         resume=args.resume,
         workers=args.workers,
     )
+    refuse_ignored_flags(cfg, {"--vlm": args.vlm, "--model": args.model, "--base-url": args.base_url})
     try:
         result = evaluate_with_executor(cfg, args.out, command=sys.argv, label=args.label)
     except Terminated:

@@ -16,7 +16,7 @@ from vlm_stub_server import chat_reply, error_reply, stub_server
 from plugnav.bench.server import free_port
 from plugnav.config import Config, OpenAIConfig, VLMConfig
 from plugnav.core import GenerationSettings, ImagePart, Message, VideoPart
-from plugnav.errors import PlugnavError
+from plugnav.errors import ConfigError, PlugnavError
 
 pytestmark = pytest.mark.server
 
@@ -289,3 +289,9 @@ def test_cli_check_reports_an_unreachable_server(capsys: pytest.CaptureFixture[s
     assert main(["vlm", "check", "--vlm", "openai", "--base-url", url, "--set", "openai.max_retries=0"]) == 2
     err = capsys.readouterr().err
     assert err.startswith("plugnav: error: ") and url in err and err.count("\n") == 1
+
+
+@pytest.mark.parametrize("url", ["127.0.0.1:8000/v1", "ftp://host/v1", "http:///v1", "localhost"])
+def test_a_malformed_base_url_is_refused_before_any_request(url: str) -> None:
+    with pytest.raises(ConfigError, match=r"openai\.base_url: .* is not an http\(s\) URL"):
+        _model(url)

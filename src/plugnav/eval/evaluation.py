@@ -274,15 +274,8 @@ def _run(opened: OpenedRun, components: Components, show_progress: bool | None, 
     slots: list[Slot] = []
     model: VisionLanguageModel | None = None
     pool = None  # worker processes (sim.workers; Habitat batches: one per simulator) host the simulators
-    frames = FrameWriter(run_dir) if frames_enabled(config.run.save_frames, total) else None
-    progress = Progress(
-        len(todo),
-        done=len(finished),
-        successes=sum(r.metrics.get("success", 0.0) > 0 for r in finished),
-        enabled=show_progress,
-        label=label,
-        where=str(run_dir),
-    )
+    frames: FrameWriter | None = None
+    progress: Progress | None = None
     ran = 0
     try:
         model = components.model(config)
@@ -294,6 +287,15 @@ def _run(opened: OpenedRun, components: Components, show_progress: bool | None, 
         for _ in range(max(1, min(config.run.batch, len(todo)))):
             simulator = pool.simulator() if pool is not None else components.simulator(config)
             slots.append(Slot(simulator, components.agent(config, simulator, model)))
+        frames = FrameWriter(run_dir) if frames_enabled(config.run.save_frames, total) else None
+        progress = Progress(
+            len(todo),
+            done=len(finished),
+            successes=sum(r.metrics.get("success", 0.0) > 0 for r in finished),
+            enabled=show_progress,
+            label=label,
+            where=str(run_dir),
+        )
         with RecordWriter(run_dir, lock=opened.lock) as writer:
             for record in run_lockstep(
                 slots,
@@ -310,7 +312,8 @@ def _run(opened: OpenedRun, components: Components, show_progress: bool | None, 
                 progress.episode(record.metrics.get("success", 0.0) > 0)
                 breaker.check(record)
     finally:
-        progress.close()
+        if progress is not None:
+            progress.close()
         for slot in slots:
             with contextlib.suppress(Exception):
                 slot.simulator.close()

@@ -24,6 +24,7 @@ from plugnav._optional import require
 from plugnav.config import Config, HFConfig, VLMConfig
 from plugnav.core import Completion, GenerationSettings, ImagePart, Message, VideoPart
 from plugnav.errors import ConfigError
+from plugnav.vlm.model_source import resolve_model_source
 from plugnav.vlm.triton_guard import block_triton_if_mesa_llvm_loaded
 
 FEATURE = "the transformers VLM backend (vlm.backend = hf)"
@@ -193,9 +194,10 @@ def _load(model_name: str, hf: HFConfig, torch: Any, transformers: Any) -> tuple
     model_class = getattr(transformers, "AutoModelForImageTextToText", None) or (
         transformers.Qwen2_5_VLForConditionalGeneration
     )
+    local_only = resolve_model_source(model_name)
     try:
-        processor = transformers.AutoProcessor.from_pretrained(model_name)
-        model = model_class.from_pretrained(model_name, dtype=dtype, device_map=device_map)
+        processor = transformers.AutoProcessor.from_pretrained(model_name, local_files_only=local_only)
+        model = model_class.from_pretrained(model_name, dtype=dtype, device_map=device_map, local_files_only=local_only)
     except OSError as exc:
         raise ConfigError(
             f"vlm.model: cannot load '{model_name}': it is not a local checkpoint folder and its weights are not "

@@ -19,6 +19,7 @@ import os
 import random
 import threading
 import time
+import urllib.parse
 import weakref
 from collections import OrderedDict
 from collections.abc import Sequence
@@ -76,6 +77,12 @@ class OpenAIVisionLanguageModel:
         self.base_urls = tuple(url.strip().rstrip("/") for url in openai.base_url.split(",") if url.strip())
         if not self.base_urls:
             raise ConfigError("openai.base_url: expected one URL or a comma-separated list; got an empty value")
+        for url in self.base_urls:
+            parts = urllib.parse.urlsplit(url)
+            if parts.scheme not in ("http", "https") or not parts.hostname:
+                raise ConfigError(
+                    f"openai.base_url: {url!r} is not an http(s) URL; expected e.g. http://127.0.0.1:8000/v1"
+                )
         env = openai.api_key_env
         self._clients = [
             sdk.OpenAI(

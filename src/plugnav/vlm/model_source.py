@@ -1,0 +1,68 @@
+"""Where a ``vlm.model`` comes from, decided before transformers tries: a checkpoint folder, the cache, or the hub.
+
+transformers, given a name it cannot find, retries the hub for minutes when there is no network and then
+fails with a traceback. These checks answer at once, in one line, with what to pass instead.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from plugnav.errors import ConfigError
+
+CHECKPOINT_FILES = ("config.json", "adapter_config.json")  # a model's, or a LoRA adapter's
+HUB_PROBE_TIMEOUT_S = 10.0  # how long to wait for the hub before saying it cannot be reached
+
+
+def looks_like_path(name: str) -> bool:
+    """``name`` is meant as a folder: it exists, or is written like a path (absolute, ./, ~, deeper than org/name)."""
+    written_as_path = name.startswith(("/", ".", "~")) or name.count("/") > 1 or "\\" in name
+    return written_as_path or Path(name).expanduser().exists()
+
+
+def resolve_model_source(name: str) -> bool:
+    """Check that ``name`` can be loaded; True when it must come from the local cache only (no hub to reach).
+
+    Raises:
+        ConfigError: a folder that holds no checkpoint, a path that does not exist, or a hub id that is neither in
+            the local cache nor reachable (or ``HF_HUB_OFFLINE`` is set).
+    """
+    if looks_like_path(name):
+        folder = Path(name).expanduser()
+        if not folder.exists():
+            raise ConfigError(f"vlm.model: {folder} does not exist; pass a checkpoint folder or a hub id")
+        if not folder.is_dir() or not any((folder / f).is_file() for f in CHECKPOINT_FILES):
+            raise ConfigError(
+                f"vlm.model: {folder} is not a checkpoint folder (it has no config.json or adapter_config.json); "
+                "pass a folder written by save_pretrained (e.g. `plugnav vlm make-tiny --out DIR`) or a hub id"
+            )
+        return False
+    from huggingface_hub import constants, try_to_load_from_cache
+
+    cached = try_to_load_from_cache(name, "config.json")
+    if isinstance(cached, str):
+        return constants.HF_HUB_OFFLINE or not _hub_reachable(name)
+    if constants.HF_HUB_OFFLINE:
+        raise ConfigError(
+            f"vlm.model: '{name}' is not in the local Hugging Face cache and HF_HUB_OFFLINE is set; download it "
+            "where there is internet (huggingface-cli download NAME), pass a local folder, or use --vlm openai"
+        )
+    if not _hub_reachable(name):
+        raise ConfigError(
+            f"vlm.model: '{name}' is not in the local Hugging Face cache and the hub cannot be reached within "
+            f"{HUB_PROBE_TIMEOUT_S:g} s; download it where there is internet, pass a local folder, or use --vlm openai"
+        )
+    return False
+
+
+def _hub_reachable(name: str) -> bool:
+    from huggingface_hub import HfApi
+    from huggingface_hub.errors import HfHubHTTPError, RepositoryNotFoundError
+
+    try:
+        HfApi().model_info(name, timeout=HUB_PROBE_TIMEOUT_S)
+    except RepositoryNotFoundError:
+        raise ConfigError(f"vlm.model: the hub has no model '{name}' (or it is private)") from None
+    except (OSError, HfHubHTTPError):
+        return False
+    return True

@@ -1,0 +1,78 @@
+"""Soak: 200 random-agent episodes interrupted by SIGKILL, SIGTERM and SIGINT at random moments, then resumed,
+end in the same folder an uninterrupted run writes."""
+
+from __future__ import annotations
+
+import random
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from plugnav.eval.merge import without_timing
+from plugnav.eval.run_folder import LOCK_FILE, read_records
+from plugnav.eval.summary import read_summary
+
+pytestmark = [pytest.mark.slow, pytest.mark.miniworld]
+
+PLUGNAV = [sys.executable, "-m", "plugnav.cli"]
+EPISODES = 200
+INTERRUPTIONS = 6  # signals sent before the run is left to finish
+SIGNALS = (signal.SIGKILL, signal.SIGTERM, signal.SIGINT)
+EXPECTED_STATUS = {signal.SIGKILL: -signal.SIGKILL, signal.SIGTERM: 143, signal.SIGINT: 130}
+RUN_TIMEOUT_S = 600.0
+
+
+def _command(out: Path) -> list[str]:
+    return [
+        *PLUGNAV, "eval", "--episodes", f"embedded:val_unseen:{EPISODES}", "--agent", "random",
+        "--max-steps", "50", "--save-frames", "off", "--out", str(out),
+    ]  # fmt: skip
+
+
+def _lines(path: Path) -> int:
+    return path.read_bytes().count(b"\n") if path.exists() else 0
+
+
+def _view(folder: Path) -> list[tuple]:
+    return [
+        (r.episode_id, r.index, r.end_reason, r.actions, r.positions, r.metrics)
+        for r in sorted(read_records(folder), key=lambda r: r.index)
+    ]
+
+
+def test_a_run_interrupted_by_every_kind_of_signal_ends_as_an_uninterrupted_one(tmp_path: Path) -> None:
+    rng = random.Random(20261215)
+    soaked = tmp_path / "soaked"
+    statuses = []
+    for number in range(INTERRUPTIONS):
+        process = subprocess.Popen(_command(soaked), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        start_lines = _lines(soaked / "episodes.jsonl")
+        deadline = time.monotonic() + RUN_TIMEOUT_S
+        # Let it get going (at least one new record), then strike at a random moment within the next seconds.
+        while _lines(soaked / "episodes.jsonl") == start_lines and process.poll() is None:
+            assert time.monotonic() < deadline, "no episode finished in time"
+            time.sleep(0.02)
+        time.sleep(rng.uniform(0.0, 1.5))
+        if process.poll() is not None:
+            break  # finished on its own
+        chosen = SIGNALS[number % len(SIGNALS)] if number < len(SIGNALS) else rng.choice(SIGNALS)
+        process.send_signal(chosen)
+        _, err = process.communicate(timeout=RUN_TIMEOUT_S)
+        statuses.append((chosen, process.returncode))
+        assert process.returncode in (EXPECTED_STATUS[chosen], 0), err[-2000:]
+    assert {s for s, code in statuses if code != 0} >= set(SIGNALS), statuses  # each kind struck at least once
+    finish = subprocess.run(_command(soaked), capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert finish.returncode == 0, finish.stderr[-2000:]
+
+    straight = tmp_path / "straight"
+    done = subprocess.run(_command(straight), capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    assert done.returncode == 0, done.stderr[-2000:]
+
+    assert len(read_records(soaked)) == EPISODES
+    assert _view(soaked) == _view(straight)
+    assert without_timing(read_summary(soaked)) == without_timing(read_summary(straight))
+    assert not (soaked / LOCK_FILE).exists()
