@@ -95,7 +95,7 @@ def test_the_preflight_lists_missing_navmeshes(fake_habitat_sim, episodes, tmp_p
     write_scenes(tmp_path, [episodes[0].scene_id])
     [bare] = write_scenes(tmp_path, [episodes[1].scene_id], navmesh=False)
     with pytest.raises(ConfigError) as info:
-        check_backend_ready(SimConfig(backend="habitat", scenes_dir=str(tmp_path)), episodes[:2])
+        check_backend_ready(SimConfig(backend="habitat", scenes_dir=str(tmp_path)), episodes[:2], AgentSpec())
     assert "1 of 2 scenes have no navigation mesh" in str(info.value)
     assert str(navmesh_path(bare)) in str(info.value)
 
