@@ -1,4 +1,4 @@
-"""The project's given test data: ``../shared/`` beside the repository (the contract), else the copy in tests/data/."""
+"""The project's given test data: ``../shared/`` beside the repository (the contract), else the copy in tests/data."""
 
 from __future__ import annotations
 
@@ -7,14 +7,24 @@ from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
 COPY_DIR = REPO / "tests" / "data"
+MARKER = "metric_vectors.json"  # a folder holding it is a copy of the shared contract
 
 
 def shared_dir() -> Path | None:
-    """The shared folder beside the repository, or ``$PLUGNAV_SHARED``, where it exists."""
-    for folder in (Path(os.environ.get("PLUGNAV_SHARED", "")), REPO.parent / "shared"):
-        if str(folder) and (folder / "metric_vectors.json").is_file():
-            return folder
-    return None
+    """``$PLUGNAV_SHARED`` when it is set, else the shared folder beside the repository where it exists.
+
+    Raises:
+        FileNotFoundError: ``$PLUGNAV_SHARED`` is set but holds no shared contract (a typo must not
+            silently fall back to the copy in tests/data).
+    """
+    configured = os.environ.get("PLUGNAV_SHARED", "")
+    if configured:
+        folder = Path(configured)
+        if not (folder / MARKER).is_file():
+            raise FileNotFoundError(f"PLUGNAV_SHARED={configured!r} has no {MARKER}")
+        return folder
+    beside = REPO.parent / "shared"
+    return beside if (beside / MARKER).is_file() else None
 
 
 def shared_file(name: str) -> Path:

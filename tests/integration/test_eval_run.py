@@ -10,6 +10,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -47,15 +48,17 @@ def _check_run(run_dir: Path, *, episodes: int, max_steps: int) -> list:
     records = read_records(run_dir)
     assert sorted(r.episode_id for r in records) == sorted({r.episode_id for r in records})
     assert len(records) == episodes
+    errors = {r.episode_id: r.error for r in records if r.end_reason == "error"}
+    assert not errors, f"episodes that ended in an error: {errors}"
     for record in records:
         assert set(record.metrics) == set(METRIC_KEYS)
-        assert 1 <= record.steps <= max_steps or record.end_reason == "error"
+        assert 1 <= record.steps <= max_steps
         assert len(record.positions) == len(record.headings) == len(record.distances)
         assert record.scene_id.startswith("house/")
         assert (run_dir / "frames" / record.episode_id / "0.jpg").exists()
     summary = read_summary(run_dir)
     assert summary["episodes"] == episodes
-    assert sum(summary["end_reasons"].values()) == episodes
+    assert summary["end_reasons"] == dict(Counter(r.end_reason for r in records))
     page = write_report(run_dir).read_text(encoding="utf-8")
     assert page.count('class="episode-row"') == episodes
     return records
@@ -101,7 +104,8 @@ def test_tiny_vlm_runs_three_episodes(tiny_checkpoint: Path, tmp_path: Path) -> 
     assert all(d.prompt_tokens and d.prompt_tokens > 0 for d in decisions)
     assert all(d.latency_s > 0 for d in decisions)
     summary = read_summary(tmp_path)
-    assert summary["tokens_per_step"] > 0 and 0.0 <= summary["parse_error_share"] <= 1.0
+    assert summary["tokens_per_step"] > 0
+    assert summary["parse_error_share"] == 0.0  # decoding under the reply schema: every reply parses
 
 
 @pytest.mark.hf
@@ -232,8 +236,10 @@ def test_model_server_down_records_errors_and_summarizes(tmp_path: Path) -> None
     records = read_records(tmp_path)
     # The first model call fails: the episode ends before any decision, at its start.
     assert all(r.steps == 0 and r.decisions == () and len(r.positions) == 1 for r in records)
-    assert all(f"127.0.0.1:{port}" in r.error or "onnect" in r.error for r in records)
-    assert (tmp_path / "summary.json").exists()
+    for record in records:
+        assert f"vlm.base_url http://127.0.0.1:{port}/v1" in record.error, record.error
+        assert "connection failed" in record.error, record.error
+    assert read_summary(tmp_path)["end_reasons"] == {"error": 2}  # the summary on disk, not only the one returned
 
 
 def test_lockstep_batch_gives_the_same_records(tmp_path: Path) -> None:

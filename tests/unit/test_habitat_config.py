@@ -119,9 +119,10 @@ def test_paper_preset_reaches_the_camera():
 
 
 def test_moving_actions_map_to_habitat_names_and_back():
-    for action in (Action.MOVE_FORWARD, Action.TURN_LEFT, Action.TURN_RIGHT):
+    names = {Action.MOVE_FORWARD: "move_forward", Action.TURN_LEFT: "turn_left", Action.TURN_RIGHT: "turn_right"}
+    for action, name in names.items():  # habitat-sim's action names
         key = action_key(action)
-        assert key == {"move_forward": "move_forward", "turn_left": "turn_left", "turn_right": "turn_right"}[key]
+        assert key == name
         assert action_from_habitat(key) is action
         assert action_from_habitat(action.habitat_id) is action
     assert action_from_habitat("stop") is Action.STOP
