@@ -187,11 +187,23 @@ def test_aggregate_over_an_unreachable_episode_has_no_nan() -> None:
     assert summary["success"] == 0.5
 
 
+def test_unreachable_goal_measures_the_straight_line_from_the_final_position() -> None:
+    path = [(0.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 0.0, -2.0)]
+    result = episode_metrics(path, (0.0, 0.0, -6.0), True, path, distance=unreachable)
+    assert result["distance_to_goal"] == 4.0  # from the last position, not the start (6) or the first move (5)
+
+
 def test_empty_path_or_reference_is_a_programming_error() -> None:
-    with pytest.raises(ValueError, match="start"):
+    with pytest.raises(ValueError, match=r"^the path needs at least the start position$"):
         episode_metrics([], (0.0, 0.0, 0.0), True, [(0.0, 0.0, 0.0)])
-    with pytest.raises(ValueError, match="reference"):
+    with pytest.raises(ValueError, match=r"^nDTW needs a non-empty reference path$"):
         episode_metrics([(0.0, 0.0, 0.0)], (0.0, 0.0, 0.0), True, [])
+
+
+@pytest.mark.parametrize(("a", "b"), [([], [(0.0, 0.0, 0.0)]), ([(0.0, 0.0, 0.0)], []), ([], [])])
+def test_dtw_of_an_empty_sequence_is_refused(a, b) -> None:
+    with pytest.raises(ValueError, match=rf"^DTW needs two non-empty sequences, got lengths {len(a)} and {len(b)}$"):
+        dtw_distance(a, b)
 
 
 # --- aggregate and the Wilson interval ------------------------------------------------------------
@@ -219,14 +231,23 @@ def test_aggregate_of_nothing() -> None:
 
 def test_aggregate_names_an_incomplete_record() -> None:
     good = dict.fromkeys(METRIC_KEYS, 0.0)
-    with pytest.raises(ValueError, match=r"#1 lacks the metric\(s\) ndtw"):
-        aggregate([good, {k: v for k, v in good.items() if k != "ndtw"}])
+    with pytest.raises(ValueError, match=r"^episode record #1 lacks the metric\(s\) ndtw, sdtw$"):
+        aggregate([good, {k: v for k, v in good.items() if k not in ("ndtw", "sdtw")}])
+    with pytest.raises(ValueError, match=r"^episode record #0 lacks the metric\(s\) success$"):  # named once
+        aggregate([{k: v for k, v in good.items() if k != "success"}])
 
 
 def test_aggregate_of_chosen_keys() -> None:
     summary = aggregate([{"success": 1.0, "steps": 10}, {"success": 0.0, "steps": 30}], keys=("success", "steps"))
     assert summary["steps"] == 20.0
     assert summary["episodes"] == 2
+
+
+def test_aggregate_of_keys_without_success_still_needs_it_for_the_interval() -> None:
+    summary = aggregate([{"success": 1.0, "steps": 10}, {"success": 0.0, "steps": 30}], keys=("steps",))
+    assert summary == {"steps": 20.0, "episodes": 2, "sr_ci95": list(wilson_interval(1, 2))}
+    with pytest.raises(ValueError, match=r"^episode record #1 lacks the metric\(s\) success$"):
+        aggregate([{"success": 1.0, "steps": 10}, {"steps": 30}], keys=("steps",))
 
 
 def test_wilson_one_success_in_twenty_spans_zero_to_a_quarter() -> None:
@@ -251,7 +272,18 @@ def test_wilson_interval_narrows_with_more_episodes() -> None:
     assert widths[0] > widths[1] > widths[2]
 
 
-def test_wilson_rejects_impossible_counts() -> None:
-    with pytest.raises(ValueError):
-        wilson_interval(3, 2)
+@pytest.mark.parametrize("n", [3, 6, 7, 12, 48])  # sizes where centre - half rounds to a tiny positive number
+def test_wilson_bounds_are_exact_at_no_or_all_successes(n: int) -> None:
+    assert wilson_interval(0, n)[0] == 0.0
+    assert wilson_interval(n, n)[1] == 1.0
+
+
+@pytest.mark.parametrize(("successes", "n"), [(3, 2), (-1, 4), (0, -1)])
+def test_wilson_rejects_impossible_counts(successes: int, n: int) -> None:
+    message = rf"^need 0 <= successes <= n, got successes={successes}, n={n}$"
+    with pytest.raises(ValueError, match=message):
+        wilson_interval(successes, n)
+
+
+def test_wilson_of_no_episodes_is_the_whole_range() -> None:
     assert wilson_interval(0, 0) == (0.0, 1.0)
