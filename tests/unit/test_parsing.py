@@ -8,6 +8,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from plugnav.agent import parsing
 from plugnav.agent.parsing import REPLY_SCHEMA, normalize_action, parse_reply, reply_schema
 from plugnav.core import Action, Decision
 
@@ -59,16 +60,62 @@ GOOD_REPLIES: list[tuple[str, Action, str | None]] = [
     ("reflection: the door is ahead, action: stop", S, None),
 ]
 
+_NEITHER = "the reply is not a JSON object and not a bare action name (stop, move_forward, turn_left, turn_right)"
+_NO_OBJECT = "the reply has no complete JSON object with an 'action' key"
+
+# (reply, the parse error it gets)
 BAD_REPLIES: list[tuple[str, str]] = [
-    ("", "empty"),
-    ("   \n ", "empty"),
-    ("I am not sure what to do here.", "not a JSON object"),
-    ('{"action": "jump", "reflection": "x"}', "'jump' is not one of"),
-    ('{"action": 1, "reflection": "x"}', "is not one of"),
-    ('{"reflection": "no action here"}', "no complete JSON object"),
-    ('{"action": "move_for', "cut off"),
-    ("{{{{", "no complete JSON object"),
-    ("I will turn left and then move forward to the door.", "not a JSON object"),
+    ("", "the reply is empty"),
+    ("   \n ", "the reply is empty"),
+    ("I am not sure what to do here.", _NEITHER),
+    ('{"action": "jump", "reflection": "x"}', "action 'jump' is not one of stop, move_forward, turn_left, turn_right"),
+    ('{"action": 1, "reflection": "x"}', "action 1 is not one of stop, move_forward, turn_left, turn_right"),
+    ('{"reflection": "no action here"}', _NO_OBJECT),
+    ('{"action": "move_for', "the reply has an 'action' key but its value is missing, cut off or not quoted"),
+    ("{{{{", _NO_OBJECT),
+    ("I will turn left and then move forward to the door.", _NEITHER),
+    ("turn" + " " * 23 + "left", _NEITHER),  # 31 characters: prose, not a bare action name
+]
+
+# Replies whose reflection holds JSON escapes: only reading the object itself (not the recovery from
+# broken text, which keeps the raw characters) gives the decoded reflection.
+EXIT = 'the \\"exit\\" sign'  # as the model writes it inside a JSON string
+DECODED = 'the "exit" sign'
+OBJECT_REPLIES: list[tuple[str, Action, str]] = [
+    (f'{{"decision": {{"action": "stop", "reflection": "{EXIT}"}}}}', S, DECODED),
+    (f'{{"meta": {{"step": 3}}, "answer": {{"action": "stop", "reflection": "{EXIT}"}}}}', S, DECODED),
+    (f'{{"a": {{"b": {{"c": {{"d": {{"action": "stop", "reflection": "{EXIT}"}}}}}}}}}}', S, DECODED),  # 4 deep
+    ('{"action": "stop", "reflection": "a \\" } b"}', S, 'a " } b'),  # an escaped quote does not end the string
+    (f'{{"action": "turn_left", "reflection": "{EXIT} {{left}}"}}', L, DECODED + " {left}"),  # braces in a string
+    (f'{{"action": "stop", "reflection": "{EXIT}"}}.', S, DECODED),
+    (f'{{"action": "turn_left", "reflection": "{EXIT}"}} {{"confidence": 0.8}}', L, DECODED),
+    ('{"action": "stop", "reflection": "tab\there \\"x\\"", "sure": true}', S, 'tab\there "x"'),  # raw tab, JSON true
+    (f'{{"action": "stop", "reflection": "{EXIT}", "sure": true,}}', S, DECODED),  # trailing comma and JSON true
+    ("{'action': 'stop', 'reflection': 'I\\'m at the \\'exit\\''}", S, "I'm at the 'exit'"),  # a Python dict
+    ("{'reflection': 'I'm lost'\n}\n" + f'{{"action": "turn_left", "reflection": "{EXIT}"}}', L, DECODED),
+    ('{"action": "stop", "reflection": null}', S, ""),
+    ('{"action": "stop", "reflection": ["door", "café"]}', S, '["door", "café"]'),
+    ("{'action': 'stop', 'reflection': {3, 1}}", S, "{1, 3}"),  # a Python set: no JSON for it
+]
+
+# Replies cut off or broken, read by recovery; words inside the reflection are not the action.
+RECOVERED_REPLIES: list[tuple[str, Action, str | None]] = [
+    ('{"action": "stop", "reflection": "at the door", "confid', S, "at the door"),
+    ('{"action": "stop", "reflection": "at the door"', S, "at the door"),
+    ("{action: stop, reflection: at the door}", S, "at the door"),
+    ("{action: stop, reflection: the door marked X}", S, "the door marked X"),
+    ("{'action': 'stop', 'reflection': 'the door marked X", S, "the door marked X"),
+    ("reflection: the door is ahead\naction: turn left", L, None),  # a newline ends an unquoted reflection
+    ('{"action": "move_forward", "reflection": "past the door, next action: stop at the ta', F, None),
+    ('{"action": "turn_left", "reflection": "the action: stop is near", "conf', L, "the action: stop is near"),
+    ('{"action": "turn_left", "reflection": "action: stop would be too early', L, "action: stop would be too early"),
+    ("I looked around the hall. action: turn left", L, ""),
+    ("I see the kitchen door. Action: left because the kitchen is there", L, ""),
+    ("Final answer: move forward", F, ""),
+    ("Decision - stop", S, ""),
+    ("```\nturn_left\n```", L, ""),
+    ("turn" + " " * 22 + "left", L, ""),  # 30 characters: still a bare action name
+    ("*" * 10 + " `move forward` " + "*" * 10, F, ""),  # markdown does not count towards the 30
 ]
 
 
@@ -86,12 +133,41 @@ def test_realistic_replies_parse(reply: str, action: Action, reflection: str | N
 def test_unusable_replies_fall_back_with_a_reason(reply: str, why: str) -> None:
     decision = parse_reply(reply, fallback=Action.TURN_RIGHT)
     assert decision.action is Action.TURN_RIGHT
-    assert decision.parse_error is not None and why in decision.parse_error
+    assert decision.parse_error == why
     assert decision.raw_text == reply
 
 
-def test_the_table_is_big_enough() -> None:
-    assert len(GOOD_REPLIES) + len(BAD_REPLIES) >= 30
+@pytest.mark.parametrize(("reply", "action", "reflection"), OBJECT_REPLIES)
+def test_the_object_itself_is_read_escapes_decoded(reply: str, action: Action, reflection: str) -> None:
+    parsed = parse_reply(reply, fallback=FALLBACK)
+    assert (parsed.action, parsed.reflection, parsed.parse_error) == (action, reflection, None)
+
+
+@pytest.mark.parametrize(("reply", "action", "reflection"), RECOVERED_REPLIES)
+def test_broken_replies_are_recovered(reply: str, action: Action, reflection: str | None) -> None:
+    parsed = parse_reply(reply, fallback=R)
+    assert (parsed.action, parsed.parse_error) == (action, None)
+    if reflection is not None:
+        assert parsed.reflection == reflection
+
+
+def test_an_action_nested_deeper_than_four_objects_is_not_looked_for() -> None:
+    value = '"st\\u006fp"'  # "stop" with a JSON escape: only the parsed object can read it
+    four = '{"a": {"b": {"c": {"d": {"action": VALUE}}}}}'.replace("VALUE", value)
+    five = '{"a": {"b": {"c": {"d": {"e": {"action": VALUE}}}}}}'.replace("VALUE", value)
+    assert parse_reply(four, fallback=L).action is S
+    deep = parse_reply(five, fallback=L)
+    assert deep.action is L
+    assert deep.parse_error == "the reply has an 'action' key but its value is missing, cut off or not quoted"
+
+
+def test_a_parser_bug_becomes_a_parse_error(monkeypatch: pytest.MonkeyPatch) -> None:
+    def broken(text: str, fallback: Action) -> object:
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(parsing, "_parse", broken)
+    parsed = parse_reply('{"action": "stop"}', fallback=R)
+    assert (parsed.action, parsed.parse_error) == (R, "parser failed: RuntimeError: boom")
 
 
 @pytest.mark.parametrize(
@@ -177,4 +253,5 @@ def test_schema_shape_and_action_first() -> None:
     assert schema["properties"]["reflection"] == {"type": "string", "maxLength": 120}
     assert schema["required"] == ["action", "reflection"]
     assert schema["additionalProperties"] is False
+    assert schema["type"] == "object"
     assert REPLY_SCHEMA["properties"]["reflection"]["maxLength"] == 300

@@ -259,7 +259,11 @@ def _recover(text: str) -> tuple[Action, str] | None:
 
 
 def _reflection_spans(text: str) -> list[tuple[int, int]]:
-    """Character spans of every reflection value: to its closing quote, or to the end when cut off."""
+    """Character spans of every reflection value: to its closing quote, or to the end when cut off.
+
+    A span starts at the opening quote: an ``action`` pattern may start with a quote, so a reflection that
+    begins with "action: stop ..." would otherwise start just outside its own span.
+    """
     spans = []
     for match in _REFLECTION_VALUE.finditer(text):
         opener = text[match.end() - 1] if text[match.end() - 1] in "\"'" else ""
@@ -268,7 +272,7 @@ def _reflection_spans(text: str) -> list[tuple[int, int]]:
         close = re.search(pattern, text[match.end() :])
         if close is not None:
             end = match.end() + close.start()
-        spans.append((match.end(), end))
+        spans.append((match.end() - len(opener), end))
     return spans
 
 
