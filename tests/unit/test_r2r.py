@@ -406,3 +406,221 @@ def test_summary_of_nothing() -> None:
     assert summary["count"] == 0
     assert summary["geodesic_distance"] is None
     assert "episodes: 0" in format_summary("none.json", summary)
+
+
+# --- exact messages: what a user reads when a file is wrong ----------------------------------------
+
+_POSITION = "a position [x, y, z] of 3 finite numbers (metres)"
+_QUATERNION = "a unit quaternion [x, y, z, w] of 4 finite numbers (norm within 0.001 of 1)"
+_SCENE = "'mp3d/<scan>/<scan>.glb'"
+
+
+def _drop(*path):
+    def edit(raw: dict[str, Any]) -> None:
+        for key in path[:-1]:
+            raw = raw[key]
+        del raw[path[-1]]
+
+    return edit
+
+
+def _set(*path_and_value):
+    *path, value = path_and_value
+
+    def edit(raw: dict[str, Any]) -> None:
+        for key in path[:-1]:
+            raw = raw[key]
+        raw[path[-1]] = value
+
+    return edit
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        (
+            _drop("episode_id"),
+            "episode #0 (episode_id unknown): field 'episode_id': expected an int or a non-empty string, it is missing",
+        ),
+        (
+            _set("episode_id", [1]),
+            "episode #0 (episode_id [1]): field 'episode_id': expected an int or a non-empty string, got list [1]",
+        ),
+        (_drop("scene_id"), f"field 'scene_id': expected a scene path such as {_SCENE}, it is missing"),
+        (_set("scene_id", 5), f"field 'scene_id': expected a non-empty string such as {_SCENE}, got int 5"),
+        (_drop("start_position"), "field 'start_position': expected [x, y, z], it is missing"),
+        (_set("start_position", [1.0, 2.0]), f"field 'start_position': expected {_POSITION}, got list [1.0, 2.0]"),
+        (
+            _set("start_position", [float("nan"), 0, 0]),
+            f"field 'start_position': expected {_POSITION}, got list [NaN, 0, 0]",
+        ),
+        (_drop("start_rotation"), "field 'start_rotation': expected a unit quaternion [x, y, z, w], it is missing"),
+        (
+            _set("start_rotation", [0.0, 0.0, 1.0]),
+            f"field 'start_rotation': expected {_QUATERNION}, got list [0.0, 0.0, 1.0]",
+        ),
+        (
+            _set("start_rotation", [0.0, 0.0, 0.0, 2.0]),
+            f"field 'start_rotation': expected {_QUATERNION}, got list [0.0, 0.0, 0.0, 2.0] (norm 2)",
+        ),
+        (_drop("goals"), "field 'goals': expected a non-empty list of goals {'position', 'radius'}, it is missing"),
+        (_set("goals", []), "field 'goals': expected a non-empty list of goals {'position', 'radius'}, got list []"),
+        (_set("goals", [[1, 2, 3]]), "field 'goals[0]': expected a JSON object, got list [1, 2, 3]"),
+        (_drop("goals", 0, "position"), "field 'goals[0].position': expected [x, y, z], it is missing"),
+        (_set("goals", 0, "radius", "3"), "field 'goals[0].radius': expected a finite number, got str \"3\""),
+        (_set("goals", 0, "radius", 0), "field 'goals[0].radius': expected a positive number of metres, got int 0"),
+        (_drop("instruction"), "field 'instruction': expected an object {'instruction_text', ...}, it is missing"),
+        (_set("instruction", "go"), "field 'instruction': expected a JSON object, got str \"go\""),
+        (
+            _drop("instruction", "instruction_text"),
+            "field 'instruction.instruction_text': expected a string, it is missing",
+        ),
+        (
+            _set("instruction", "instruction_text", 12),
+            "field 'instruction.instruction_text': expected a string, got int 12",
+        ),
+        (
+            _set("instruction", "instruction_tokens", ["go"]),
+            "field 'instruction.instruction_tokens': expected a list of ints (word_list indices), got list [\"go\"]",
+        ),
+        (
+            _set("reference_path", {"0": [0, 0, 0]}),
+            "field 'reference_path': expected a list of positions [x, y, z], got dict {\"0\": [0, 0, 0]}",
+        ),
+        (_set("info", [6.4]), "field 'info': expected a JSON object, got list [6.4]"),
+        (
+            _set("info", "geodesic_distance", -1.0),
+            "field 'info.geodesic_distance': expected a finite number >= 0.0, got float -1.0",
+        ),
+        (_set("trajectory_id", "4"), "field 'trajectory_id': expected an int or null, got str \"4\""),
+        (_set("trajectory_id", "x" * 78), f"field 'trajectory_id': expected an int or null, got str \"{'x' * 78}\""),
+        (  # values are quoted up to 80 characters
+            _set("trajectory_id", "x" * 79),
+            f"field 'trajectory_id': expected an int or null, got str \"{'x' * 76}...",
+        ),
+    ],
+)
+def test_each_bad_field_gets_its_own_message(tmp_path: Path, example_document: dict[str, Any], edit, message) -> None:
+    file, got = broken(tmp_path, example_document, edit)
+    prefix = f"{file}: episode #0 (episode_id 1): "
+    assert got == (f"{file}: {message}" if message.startswith("episode #") else prefix + message)
+
+
+@pytest.mark.parametrize(
+    ("document", "message"),
+    [
+        ([1, 2], "expected a JSON object with an 'episodes' list at the top level, got list [1, 2]"),
+        ({"episodes": {"0": {}}}, "field 'episodes': expected a list, got dict {\"0\": {}}"),
+        ({"episodes": ["x"]}, 'episode #0: expected a JSON object, got str "x"'),
+    ],
+)
+def test_a_file_of_the_wrong_shape_gets_its_own_message(tmp_path: Path, document: Any, message: str) -> None:
+    path = write(tmp_path / "e.json", document)
+    with pytest.raises(EpisodeFormatError) as caught:
+        load_episodes(path)
+    assert str(caught.value) == f"{path}: {message}"
+
+
+def test_unreadable_files_say_why(tmp_path: Path) -> None:
+    with pytest.raises(EpisodeFormatError) as caught:
+        load_episodes(tmp_path)  # a folder
+    assert str(caught.value) == f"{tmp_path}: cannot be read (Is a directory)"
+    path = tmp_path / "e.json"
+    path.write_bytes(b'{"episodes": ["\xff"]}')
+    with pytest.raises(EpisodeFormatError) as caught:
+        load_episodes(path)
+    assert str(caught.value).startswith(f"{path}: expected UTF-8 JSON text (or gzip of it), got undecodable bytes (")
+    with pytest.raises(ValueError, match=r"^limit must be >= 0 or None, got -1$"):
+        load_episodes(shared_file("r2r_vlnce_example.json"), limit=-1)
+
+
+@pytest.mark.parametrize(
+    ("gt", "message"),
+    [
+        ([1, 2], "expected a JSON object mapping episode ids to {'locations', ...}, got list [1, 2]"),
+        ({"1": [1, 2]}, "episode #0 (episode_id '1'): field '['1']': expected a JSON object, got list [1, 2]"),
+        (
+            {"1": {}},
+            "episode #0 (episode_id '1'): field '['1'].locations': expected a list of positions [x, y, z], "
+            "it is missing",
+        ),
+    ],
+)
+def test_a_bad_gt_file_gets_its_own_message(tmp_path: Path, example_path: Path, gt: Any, message: str) -> None:
+    path = write(tmp_path / "e_gt.json", gt)
+    with pytest.raises(EpisodeFormatError) as caught:
+        load_episodes(example_path, gt_path=path)
+    assert str(caught.value) == f"{path}: {message}"
+
+
+@pytest.mark.parametrize(("count", "shown"), [(5, "'0', '1', '2', '3', '4'"), (6, "'0', '1', '2', '3', '4', ...")])
+def test_missing_gt_entries_are_counted_and_the_first_five_named(tmp_path: Path, count: int, shown: str) -> None:
+    episodes = [replace(rich_episodes()[1], episode_id=str(i)) for i in range(count)]
+    path = tmp_path / "e.json"
+    save_episodes(episodes, path)
+    gt = write(tmp_path / "e_gt.json", {})
+    with pytest.raises(EpisodeFormatError) as caught:
+        load_episodes(path, gt_path=gt)
+    assert str(caught.value) == (
+        f"{gt}: expected an entry for every episode of {path}; its episode ids do not match: "
+        f"{count} of {count} missing ({shown})"
+    )
+
+
+def test_optional_fields_may_be_null(tmp_path: Path, example_document: dict[str, Any]) -> None:
+    raw = example_document["episodes"][0]
+    raw.update(reference_path=None, info=None, trajectory_id=None)
+    raw["instruction"]["instruction_tokens"] = None
+    raw["goals"][0]["radius"] = 0.5  # a small radius is still a radius
+    (episode,) = load_episodes(write(tmp_path / "e.json", example_document))
+    assert (episode.reference_path, episode.geodesic_distance, episode.trajectory_id) == ((), None, None)
+    assert episode.instruction_tokens == ()
+    assert episode.success_distance == 0.5
+
+
+def test_gt_naming_for_each_suffix(tmp_path: Path) -> None:
+    assert default_gt_path(tmp_path / "val_unseen.json") == tmp_path / "val_unseen_gt.json"
+    assert default_gt_path(tmp_path / "val_unseen.json.gz") == tmp_path / "val_unseen_gt.json.gz"
+    assert default_gt_path(tmp_path / "episodes.txt") == tmp_path / "episodes.txt_gt.json.gz"  # no JSON suffix
+
+
+def test_find_gt_path_prefers_the_same_suffix_then_takes_the_other(tmp_path: Path) -> None:
+    plain, packed = tmp_path / "split_gt.json", tmp_path / "split_gt.json.gz"
+    plain.write_text("{}")
+    assert find_gt_path(tmp_path / "split.json.gz") == plain
+    packed.write_text("{}")
+    assert find_gt_path(tmp_path / "split.json") == plain  # both there: the episode file's own suffix
+    plain.unlink()
+    assert find_gt_path(tmp_path / "split.json") == packed
+
+
+def test_saved_files_are_reproducible_and_refuse_non_finite_numbers(tmp_path: Path) -> None:
+    path = tmp_path / "new" / "folder" / "split.json.gz"  # folders are created
+    save_episodes(rich_episodes(), path)
+    assert path.read_bytes()[4:8] == b"\0\0\0\0"  # gzip mtime 0: the same episodes give the same bytes
+    bad = replace(rich_episodes()[0], geodesic_distance=float("nan"))
+    with pytest.raises(ValueError, match="Out of range float values are not JSON compliant"):
+        save_episodes([bad], tmp_path / "nan.json")
+    assert not (tmp_path / "nan.json").exists()
+
+
+def test_save_names_the_target_of_duplicate_ids(tmp_path: Path) -> None:
+    episode = rich_episodes()[0]
+    for save, name in ((save_episodes, "e.json"), (save_gt, "e_gt.json")):
+        with pytest.raises(EpisodeFormatError) as caught:
+            save([episode, episode], tmp_path / name)
+        assert str(caught.value) == (
+            f"{tmp_path / name}: episode #1 (episode_id '17'): field 'episode_id': expected ids unique in the file, "
+            "episode #0 has the same id"
+        )
+
+
+def test_summary_text_of_nothing_and_of_one() -> None:
+    assert format_summary("none.json", summarize_episodes([])) == (
+        "file: none.json\nepisodes: 0\nscenes: 0\ngeodesic distance (m): not in the file\n"
+        "instruction length (words): no episodes"
+    )
+    assert format_summary("x.json", summarize_episodes(rich_episodes()[1:2])) == (
+        "file: x.json\nepisodes: 1\nscenes: 1\n  house/3  1\ngeodesic distance (m): not in the file\n"
+        "instruction length (words): mean 7.0, range 7 - 7"
+    )
