@@ -9,8 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from plugnav.agent import parsing
-from plugnav.agent.parsing import REPLY_SCHEMA, normalize_action, parse_reply, reply_schema
-from plugnav.core import Action, Decision
+from plugnav.agent.parsing import REPLY_SCHEMA, ParsedReply, normalize_action, parse_reply, reply_schema
+from plugnav.core import Action
 
 F, L, R, S = Action.MOVE_FORWARD, Action.TURN_LEFT, Action.TURN_RIGHT, Action.STOP
 FALLBACK = Action.TURN_LEFT
@@ -124,7 +124,6 @@ def test_realistic_replies_parse(reply: str, action: Action, reflection: str | N
     decision = parse_reply(reply, fallback=FALLBACK)
     assert decision.parse_error is None, decision.parse_error
     assert decision.action is action
-    assert decision.raw_text == reply
     if reflection is not None:
         assert decision.reflection == reflection
 
@@ -134,7 +133,7 @@ def test_unusable_replies_fall_back_with_a_reason(reply: str, why: str) -> None:
     decision = parse_reply(reply, fallback=Action.TURN_RIGHT)
     assert decision.action is Action.TURN_RIGHT
     assert decision.parse_error == why
-    assert decision.raw_text == reply
+    assert decision.reflection == ""
 
 
 @pytest.mark.parametrize(("reply", "action", "reflection"), OBJECT_REPLIES)
@@ -187,9 +186,8 @@ def test_unknown_spelling_is_none() -> None:
 @given(st.text(max_size=400))
 def test_never_raises_on_arbitrary_text(text: str) -> None:
     decision = parse_reply(text, fallback=FALLBACK)
-    assert isinstance(decision, Decision)
+    assert isinstance(decision, ParsedReply)
     assert decision.action in Action
-    assert decision.raw_text == text
 
 
 @settings(max_examples=100, deadline=None)
