@@ -6,7 +6,7 @@ EXTRAS ?= hf,serve,ray,dev
 APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 chromium
 DEMO_OUT ?= runs/demo
 
-.PHONY: setup system-packages demo test lint bench clean
+.PHONY: setup system-packages demo test lint bench mutation clean
 
 setup: system-packages $(VENV)/.installed
 
@@ -32,8 +32,8 @@ demo: setup
 	$(BIN)/plugnav demo --out $(DEMO_OUT)
 
 lint: setup
-	$(BIN)/ruff check src tests bench
-	$(BIN)/ruff format --check src tests bench
+	$(BIN)/ruff check src tests tools
+	$(BIN)/ruff format --check src tests tools
 	$(BIN)/lint-imports
 
 test: lint
@@ -42,5 +42,16 @@ test: lint
 bench: setup
 	$(BIN)/plugnav bench
 
+# Mutation testing of the modules that decide results ([tool.mutmut] in pyproject.toml; docs/testing.md).
+# Not part of `make test`: about 10 minutes on 2 cores with one worker. Always from scratch, so the scores
+# printed are those of the tree as it is. MUTATION_JOBS=2 runs two mutants at a time.
+MUTATION_JOBS ?= 1
+mutation: setup
+	rm -rf mutants && mkdir mutants
+	@echo "mutmut run (log: mutants/run.log) ..."
+	@PLUGNAV_HYPOTHESIS_PROFILE=mutation nice -n 10 $(BIN)/mutmut run --max-children $(MUTATION_JOBS) > mutants/run.log 2>&1 \
+	  || { tail -n 40 mutants/run.log; exit 1; }
+	$(BIN)/python tools/mutation_scores.py
+
 clean:
-	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis .import_linter_cache
+	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis .import_linter_cache mutants
