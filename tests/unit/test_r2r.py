@@ -118,9 +118,11 @@ def test_shared_example_summary(example_path: Path) -> None:
     assert summary["count"] == 1
     assert summary["scenes"] == {"mp3d/7y3sRwLe3Va/7y3sRwLe3Va.glb": 1}
     assert summary["geodesic_distance"]["mean"] == pytest.approx(6.425291538238525)
-    text = format_summary(example_path, summary)
-    assert "episodes: 1" in text
-    assert "mp3d/7y3sRwLe3Va/7y3sRwLe3Va.glb" in text
+    assert format_summary(example_path, summary) == (
+        f"file: {example_path}\nepisodes: 1\nscenes: 1\n  mp3d/7y3sRwLe3Va/7y3sRwLe3Va.glb  1\n"
+        "geodesic distance (m): mean 6.43, range 6.43 - 6.43 (1 episodes)\n"
+        "instruction length (words): mean 13.0, range 13 - 13"
+    )
 
 
 def test_missing_radius_defaults_to_three_metres(tmp_path: Path, example_document: dict[str, Any]) -> None:
@@ -154,6 +156,11 @@ def test_saved_file_is_what_habitat_lab_reads(tmp_path: Path) -> None:
         assert set(raw) == HABITAT_EPISODE_KEYS
         assert set(raw["instruction"]) == {"instruction_text", "instruction_tokens"}
         assert set(raw["goals"][0]) == {"position", "radius"}
+    assert [raw["info"] for raw in document["episodes"]] == [
+        {"geodesic_distance": 6.425291538238525},
+        {},
+        {"geodesic_distance": 0.0},
+    ]
     # VLN-CE stores numeric ids as ints; other strings stay strings.
     assert [raw["episode_id"] for raw in document["episodes"]] == [17, "house-3", "007"]
 

@@ -12,7 +12,7 @@ from runner_doubles import GoalSeekingAgent, PlaneSimulator, RaisingAgent, make_
 from plugnav.config import AgentConfig, Config, RunConfig, SimConfig, VLMConfig
 from plugnav.core import Action, CallTrace
 from plugnav.errors import ConfigError, PlugnavError
-from plugnav.eval.metrics import METRIC_KEYS
+from plugnav.eval.metrics import METRIC_KEYS, wilson_interval
 from plugnav.eval.records import RECORD_FORMAT, EpisodeRecord, StepDecision, compute_metrics
 from plugnav.eval.run_folder import (
     EPISODES_FILE,
@@ -64,9 +64,10 @@ def test_truncated_last_line_is_dropped_and_repaired(tmp_path) -> None:
         writer.append(_record(1))
     path = tmp_path / EPISODES_FILE
     intact = path.read_bytes()
-    path.write_bytes(intact + _record(2).to_json().encode()[:57])  # a crash in the middle of a write
+    cut = _record(2).to_json().encode()[:57]
+    path.write_bytes(intact + cut)  # a crash in the middle of a write
     assert [r.episode_id for r in read_records(tmp_path)] == ["ep0", "ep1"]
-    assert path.read_bytes() != intact  # reading alone does not rewrite
+    assert path.read_bytes() == intact + cut  # reading alone does not rewrite
     assert [r.episode_id for r in read_records(tmp_path, repair=True)] == ["ep0", "ep1"]
     assert path.read_bytes() == intact
     with RecordWriter(tmp_path) as writer:
@@ -140,7 +141,7 @@ def test_summary_keys_and_values(tmp_path) -> None:
     assert summary["episodes"] == 4
     assert summary["success"] == pytest.approx(0.75)
     assert summary["end_reasons"] == {"stopped": 3, "error": 1}
-    assert 0.0 <= summary["sr_ci95"][0] < 0.75 < summary["sr_ci95"][1] <= 1.0
+    assert summary["sr_ci95"] == list(wilson_interval(3, 4))
     assert summary["mean_steps"] == pytest.approx(sum(r.steps for r in [*good, failed]) / 4)
     assert summary["stop_on_success"] is False and "privileged" not in summary
     assert summary["protocol"]["max_steps"] == 40

@@ -1,0 +1,146 @@
+"""summary.json: every figure recomputed from hand-made records, and the folder it is written to."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import pytest
+
+from plugnav.core import CallTrace
+from plugnav.errors import PlugnavError
+from plugnav.eval.metrics import METRIC_KEYS, wilson_interval
+from plugnav.eval.records import EpisodeRecord, StepDecision
+from plugnav.eval.run_folder import CONFIG_FILE, EPISODES_FILE, SUMMARY_FILE, RecordWriter
+from plugnav.eval.summary import read_summary, summarize, write_summary
+
+GOAL = (0.0, 0.0, -1.0)
+
+
+def _record(episode_id: str, decisions=(), *, scene: str = "house/1", stop: bool = True, **changes) -> EpisodeRecord:
+    return EpisodeRecord(
+        episode_id=episode_id,
+        scene_id=scene,
+        instruction="go",
+        goal_position=GOAL,
+        end_reason="stopped" if stop else "max_steps",
+        stop_called=stop,
+        steps=len(decisions),
+        positions=((0.0, 0.0, 0.0),),
+        headings=(0.0,),
+        distances=(1.0,),
+        decisions=tuple(decisions),
+        reference_path=((0.0, 0.0, 0.0), GOAL),
+        **changes,
+    )
+
+
+def _call(prompt: int | None, completion: int | None, latency: float, error: str | None = None) -> CallTrace:
+    return CallTrace("decide", "p", "r", prompt, completion, latency, parse_error=error)
+
+
+def _two_runs() -> list[EpisodeRecord]:
+    a = _record(
+        "a",
+        [
+            StepDecision("turn_left", calls=(_call(100, 10, 0.5, "no JSON"),)),
+            StepDecision("move_forward", calls=(_call(200, None, 0.25),)),
+            StepDecision("stop"),  # no model call: a baseline's or a strategy's own stop
+        ],
+        started_at=100.0,
+        wall_time_s=10.0,
+    )
+    b = _record("b", [StepDecision("stop", calls=(_call(None, 20, 1.0),))], scene="house/2", stop=False)
+    return [a, replace(b, started_at=200.0, wall_time_s=30.0)]
+
+
+def test_timing_and_token_figures() -> None:
+    summary = summarize(_two_runs())
+    assert summary["mean_steps"] == 2.0 and summary["total_steps"] == 4
+    assert summary["parse_error_share"] == 0.25  # one step of four ended on a reply that did not parse
+    assert summary["prompt_tokens_per_step"] == 150.0  # steps whose backend reported prompt tokens
+    assert summary["completion_tokens_per_step"] == 15.0
+    assert summary["tokens_per_step"] == 110.0  # steps that reported both
+    assert summary["model_s_per_step"] == pytest.approx((0.5 + 0.25 + 1.0) / 4)
+    assert summary["wall_time_s"] == 40.0
+    assert summary["s_per_step"] == 10.0
+    assert summary["episodes_per_hour"] == 3600.0 * 2 / 40.0
+
+
+def test_metrics_counts_and_protocol() -> None:
+    summary = summarize(_two_runs(), {"run": {"episodes": "x.json", "max_steps": 40}})
+    assert summary["success"] == 0.5  # a stopped 1 m from the goal; b ran out of steps there
+    assert summary["sr_ci95"] == list(wilson_interval(1, 2))
+    assert summary["episodes"] == 2
+    assert summary["end_reasons"] == {"stopped": 1, "max_steps": 1}
+    assert summary["protocol"] == {"episodes_source": "x.json", "episodes": 2, "max_steps": 40, "scenes": 2}
+    assert summary["stop_on_success"] is False and "privileged" not in summary
+    timing = {"mean_steps", "total_steps", "parse_error_share", "prompt_tokens_per_step"}
+    timing |= {"completion_tokens_per_step", "tokens_per_step", "model_s_per_step", "wall_time_s", "s_per_step"}
+    expected = {*METRIC_KEYS, "episodes", "sr_ci95", "end_reasons", "stop_on_success", "protocol", "episodes_per_hour"}
+    assert set(summary) == expected | timing
+
+
+def test_a_privileged_run_says_so() -> None:
+    summary = summarize(_two_runs(), {"run": {"stop_on_success": True}})
+    assert summary["stop_on_success"] is True
+    assert summary["privileged"] == (
+        "stop_on_success: episodes were ended by the runner once within the success distance"
+    )
+
+
+def test_no_steps_or_no_reported_tokens_give_none_not_zero() -> None:
+    summary = summarize([_record("a", [StepDecision("stop")])])  # a step, no model call
+    assert summary["parse_error_share"] == 0.0 and summary["model_s_per_step"] == 0.0
+    assert (summary["prompt_tokens_per_step"], summary["completion_tokens_per_step"]) == (None, None)
+    assert summary["tokens_per_step"] is None
+    empty = summarize([_record("a")])  # an episode that failed before its first decision
+    assert (empty["mean_steps"], empty["total_steps"]) == (0.0, 0)
+    for key in ("parse_error_share", "model_s_per_step", "s_per_step", "episodes_per_hour"):
+        assert empty[key] is None, key
+    assert summarize([])["mean_steps"] is None
+
+
+def test_a_run_shorter_than_a_second_still_has_a_rate() -> None:
+    summary = summarize([_record("a", [StepDecision("stop")], wall_time_s=0.5)])
+    assert summary["episodes_per_hour"] == 7200.0
+
+
+def test_wall_time_counts_overlaps_once_and_nested_episodes_not_at_all() -> None:
+    spans = [(0.0, 10.0), (2.0, 3.0), (5.0, 10.0), (20.0, 25.0)]  # nested, ending together, after a pause
+    records = [_record(str(i), started_at=lo, wall_time_s=hi - lo) for i, (lo, hi) in enumerate(spans)]
+    assert summarize(records)["wall_time_s"] == 15.0
+
+
+# --- the folder ----------------------------------------------------------------------------------
+
+
+def test_write_summary_needs_records_or_a_configuration(tmp_path: Path) -> None:
+    with pytest.raises(PlugnavError) as caught:
+        write_summary(tmp_path)
+    assert str(caught.value) == f"{tmp_path}: not a run folder (it has neither {CONFIG_FILE} nor {EPISODES_FILE})"
+    with RecordWriter(tmp_path) as writer:  # records without config.json (copied by hand): still summarized
+        writer.append(_two_runs()[0])
+    summary = write_summary(tmp_path)
+    assert summary["episodes"] == 1 and summary["protocol"]["max_steps"] is None
+    text = (tmp_path / SUMMARY_FILE).read_text()
+    assert text.startswith('{\n  "') and text.endswith("}\n")  # indented for people to read
+    assert json.loads(text) == summary == read_summary(tmp_path)
+
+
+def test_a_configuration_without_records_gives_an_empty_summary(tmp_path: Path) -> None:
+    (tmp_path / CONFIG_FILE).write_text(json.dumps({"config": {"run": {"max_steps": 7}}}))
+    summary = write_summary(tmp_path)
+    assert summary["episodes"] == 0 and summary["protocol"]["max_steps"] == 7
+
+
+def test_read_summary_says_what_is_wrong(tmp_path: Path) -> None:
+    path = tmp_path / SUMMARY_FILE
+    with pytest.raises(PlugnavError) as caught:
+        read_summary(tmp_path)
+    assert str(caught.value) == f"{path}: no summary; run `plugnav report {tmp_path}` to write it"
+    path.write_text("{oops")
+    with pytest.raises(PlugnavError) as caught:
+        read_summary(tmp_path)
+    assert str(caught.value).startswith(f"{path}: not valid JSON (")
