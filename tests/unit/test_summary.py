@@ -74,11 +74,14 @@ def test_metrics_counts_and_protocol() -> None:
     assert summary["sr_ci95"] == list(wilson_interval(1, 2))
     assert summary["episodes"] == 2
     assert summary["end_reasons"] == {"stopped": 1, "max_steps": 1}
-    assert summary["protocol"] == {"episodes_source": "x.json", "episodes": 2, "max_steps": 40, "scenes": 2}
+    assert (summary["errors"], summary["scored_episodes"], summary["score_errors"]) == (0, 2, False)
+    protocol = {"episodes_source": "x.json", "episodes": 2, "max_steps": 40, "scenes": 2}
+    assert summary["protocol"] == {**protocol, "order": "file", "dtw": "exact"}
     assert summary["stop_on_success"] is False and "privileged" not in summary
     timing = {"mean_steps", "total_steps", "parse_error_share", "prompt_tokens_per_step"}
     timing |= {"completion_tokens_per_step", "tokens_per_step", "model_s_per_step", "wall_time_s", "s_per_step"}
     expected = {*METRIC_KEYS, "episodes", "sr_ci95", "end_reasons", "stop_on_success", "protocol", "episodes_per_hour"}
+    expected |= {"errors", "scored_episodes", "score_errors"}
     assert set(summary) == expected | timing
 
 

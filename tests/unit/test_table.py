@@ -7,17 +7,20 @@ import io
 import pytest
 from runner_doubles import GoalSeekingAgent, PlaneSimulator, make_episode
 
-from plugnav.config import Config, RunConfig
+from plugnav.config import Config, RunConfig, SimConfig
 from plugnav.eval.evaluation import Components, evaluate
 from plugnav.eval.progress import Progress
 from plugnav.report.table import COLUMNS, compare, published_rows, run_protocol
+from plugnav.testing import PLANE_BACKEND
+
+PLANE = SimConfig(backend=PLANE_BACKEND)  # the plane's scenes are no embedded houses
 
 
 def test_columns_start_with_the_papers() -> None:
     headers = [c.header for c in COLUMNS]
     assert headers[:3] == ["DTG (m)", "SR (%)", "SPL (%)"]
     assert headers[3:8] == ["TL (m)", "NE (m)", "OS (%)", "nDTW (%)", "sDTW (%)"]
-    assert headers[8:] == ["steps", "SR 95% CI", "parse err (%)", "tokens/step", "s/step", "episodes/h"]
+    assert headers[8:] == ["steps", "SR 95% CI", "parse err (%)", "tokens/step", "s/step", "episodes/h", "errors"]
 
 
 def test_published_rows_hold_the_cited_numbers() -> None:
@@ -42,7 +45,7 @@ def test_compare_marks_published_rows_and_warns(tmp_path) -> None:
     components = Components(
         simulator=lambda c: PlaneSimulator(), model=lambda c: None, agent=lambda c, s, m: GoalSeekingAgent()
     )
-    config = Config(run=RunConfig(max_steps=50, save_frames="off"))
+    config = Config(sim=PLANE, run=RunConfig(max_steps=50, save_frames="off"))
     evaluate(config, tmp_path / "mine", episodes=[make_episode(i) for i in range(2)], components=components)
     text = compare([tmp_path / "mine"], published=True)
     lines = text.splitlines()
@@ -58,17 +61,76 @@ def test_compare_marks_published_rows_and_warns(tmp_path) -> None:
     assert "published" not in plain and len(plain.splitlines()) == 3
 
 
-def test_progress_line_and_quiet_off_a_terminal() -> None:
+def test_off_a_terminal_a_line_comes_every_ten_episodes() -> None:
     stream = io.StringIO()
-    progress = Progress(4, done=1, successes=1, stream=stream)
-    assert progress.enabled is False  # StringIO is not a terminal
+    progress = Progress(25, stream=stream)
+    for _ in range(25):
+        progress.episode(False)
+    assert ["10/25" in line for line in stream.getvalue().splitlines()].count(True) == 1
+    assert any(line.startswith("plugnav: 20/25 episodes") for line in stream.getvalue().splitlines())
+
+
+def test_progress_line_and_log_lines_off_a_terminal() -> None:
+    stream = io.StringIO()
+    progress = Progress(4, done=1, successes=1, stream=stream, where="runs/x")
+    assert progress.enabled is False and progress.logging is True  # StringIO is not a terminal
     progress.step(10)
     progress.episode(True)
     progress.close()
-    assert stream.getvalue() == ""
+    lines = stream.getvalue().splitlines()
+    assert lines[0] == "plugnav: starting: 4 episode(s) to run, 1 already done, in runs/x"
+    assert lines[-1].startswith("plugnav: finished this session: 1 episode(s) in ") and "2/5 episodes" in lines[-1]
+    assert "\r" not in stream.getvalue()  # no bar
+    quiet = io.StringIO()
+    silent = Progress(3, stream=quiet, enabled=False)
+    silent.episode(True)
+    silent.close()
+    assert quiet.getvalue() == ""
     line = progress.line()
     assert "2/5" in line and "SR 100.0%" in line and "steps/s" in line and "ETA" in line
     loud = Progress(2, stream=stream, enabled=True)
     loud.episode(False)
     loud.close()
     assert "1/2" in stream.getvalue() and stream.getvalue().endswith("\n")
+
+
+def _run_folder(path, config: Config, label: str = "") -> None:
+    from runner_doubles import GoalSeekingAgent, make_episode
+
+    from plugnav.eval.run_folder import RecordWriter, prepare_run_folder
+    from plugnav.eval.runner import run_episode
+    from plugnav.eval.summary import write_summary
+    from plugnav.testing import PlaneSimulator
+
+    prepare_run_folder(path, config, ["t"], label=label)
+    with RecordWriter(path) as writer:
+        for i in range(2):
+            writer.append(run_episode(PlaneSimulator(), GoalSeekingAgent(), make_episode(i), config.run, index=i))
+    write_summary(path)
+
+
+def test_compare_warns_when_runs_differ_in_protocol(tmp_path) -> None:
+    _run_folder(tmp_path / "a", Config(run=RunConfig(max_steps=50)), label="short")
+    _run_folder(tmp_path / "b", Config(run=RunConfig(max_steps=500)), label="long")
+    _run_folder(tmp_path / "c", Config(run=RunConfig(max_steps=500)), label="same")
+    text = compare([tmp_path / "a", tmp_path / "b"])
+    assert "warning: the runs differ in max steps" in text and "short: run.max_steps=50" in text
+    assert "differ in" not in compare([tmp_path / "b", tmp_path / "c"])
+
+
+def test_compare_recomputes_a_stale_summary(tmp_path) -> None:
+    import os
+
+    from runner_doubles import GoalSeekingAgent, make_episode
+
+    from plugnav.eval.run_folder import RecordWriter
+    from plugnav.eval.runner import run_episode
+    from plugnav.testing import PlaneSimulator
+
+    config = Config(run=RunConfig(max_steps=50))
+    _run_folder(tmp_path, config)
+    summary = tmp_path / "summary.json"
+    os.utime(summary, (1, 1))  # older than episodes.jsonl from now on
+    with RecordWriter(tmp_path) as writer:
+        writer.append(run_episode(PlaneSimulator(), GoalSeekingAgent(), make_episode(7), config.run, index=2))
+    assert "| 3 |" in compare([tmp_path])  # three episodes, though summary.json still says two

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import logging
 from collections import Counter
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
@@ -16,17 +17,20 @@ from pathlib import Path
 from typing import Any
 
 from plugnav.config import Config, apply_overrides, build_config
-from plugnav.core import Agent, Closeable, Episode, PrefersVisualInput, Simulator, VisionLanguageModel
-from plugnav.errors import ConfigError, PlugnavError
+from plugnav.core import Agent, AgentContext, Closeable, Episode, PrefersVisualInput, Simulator, VisionLanguageModel
+from plugnav.errors import ConfigError, PlugnavError, RunAborted
 from plugnav.eval.frames import FrameWriter, frames_enabled
-from plugnav.eval.progress import Progress
-from plugnav.eval.records import EpisodeRecord
+from plugnav.eval.order import order_episodes
+from plugnav.eval.progress import Progress, note_nothing_to_do
+from plugnav.eval.records import END_ERROR, EpisodeRecord
 from plugnav.eval.run_folder import (
     CONFIG_FILE,
     RecordWriter,
+    RunLock,
     clear_frames,
     drop_error_records,
     load_run_config,
+    make_run_dir,
     prepare_run_folder,
     read_records,
     save_episode_map,
@@ -36,6 +40,8 @@ from plugnav.eval.shards import select_shard
 from plugnav.eval.sources import load_episode_source
 from plugnav.eval.summary import write_summary
 from plugnav.tables import AGENTS, STRATEGIES, resolve
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -75,7 +81,7 @@ def _make_agent(config: Config, simulator: Simulator, model: VisionLanguageModel
     fallback = "video" if config.vlm.backend == "hf" else "images"
     preferred = model.prefers_visual_input if isinstance(model, PrefersVisualInput) else fallback
     visual_input = resolve_visual_input(config.agent.visual_input, preferred)
-    return agent_class(config).from_config(config, model=model, simulator=simulator, visual_input=visual_input)
+    return agent_class(config).from_config(config, AgentContext(model, simulator, visual_input))
 
 
 def with_agent_requirements(config: Config) -> Config:
@@ -104,10 +110,45 @@ class RunResult:
     skipped: int  # episodes the folder already held (resumed)
 
 
+def check_episodes(config: Config, episodes: Sequence[Episode]) -> list[str]:
+    """What must hold before a run starts and anything is written; the warnings to show.
+
+    Raises:
+        PlugnavError: no episodes; an instruction longer than ``agent.max_instruction_words``; a scene the
+            simulator cannot load; a start or goal off the navigable floor (a warning with ``run.allow_off_map``).
+    """
+    from plugnav.sim.factory import check_backend_ready
+
+    if not episodes:
+        raise PlugnavError(f"{config.run.episodes}: no episodes to run (after run.limit, run.shard and any filter)")
+    limit = config.agent.max_instruction_words
+    for episode in episodes:
+        words = len(episode.instruction_text.split())
+        if words > limit:
+            raise PlugnavError(
+                f"episode {episode.episode_id}: its instruction has {words} words, more than "
+                f"agent.max_instruction_words = {limit}"
+            )
+    warnings = check_backend_ready(config.sim, episodes, config.spec, allow_off_map=config.run.allow_off_map)
+    if not any(e.gt_locations for e in episodes) and not config.run.episodes.startswith("embedded:"):
+        warnings.append(
+            f"{config.run.episodes}: no dense ground-truth paths (no *_gt file found): nDTW and sDTW are scored "
+            "against the sparse reference path, which gives other values than VLN-CE's"
+        )
+    return warnings
+
+
 def load_run_episodes(config: Config) -> list[Episode]:
-    """The run's episode list, in order (only shard ``run.shard`` when set); ids must be unique (resume is by id)."""
+    """The run's episode list in ``run.order``, its first ``run.limit`` (only shard ``run.shard`` when set).
+
+    Episode ids must be unique (resume is by id).
+    """
     run = config.run
-    episodes = load_episode_source(run.episodes, gt_path=run.gt_path or None, limit=run.limit or None)
+    limit = run.limit or None
+    if run.order == "file":
+        episodes = load_episode_source(run.episodes, gt_path=run.gt_path or None, limit=limit)
+    else:  # the limit applies to the reordered list, as VLN-CE's "first N" do
+        episodes = order_episodes(load_episode_source(run.episodes, gt_path=run.gt_path or None), run.order)[:limit]
     repeated = sorted(k for k, n in Counter(e.episode_id for e in episodes).items() if n > 1)
     if repeated:
         raise PlugnavError(f"{run.episodes}: episode id(s) appear more than once: {', '.join(repeated[:20])}")
@@ -123,6 +164,7 @@ class OpenedRun:
     episodes: list[Episode]  # the whole episode list of the run, in order
     finished: list[EpisodeRecord]  # records already in episodes.jsonl (a cut-short last line dropped)
     todo: list[tuple[int, Episode]]  # (position in the list, episode) still to run
+    lock: RunLock  # held from the first look at the folder until the run ends: release it then
 
 
 def open_run(
@@ -133,26 +175,36 @@ def open_run(
     label: str = "",
     episodes: Sequence[Episode] | None = None,
 ) -> OpenedRun:
-    """Load the episodes, check the backend can run them, then create or check the folder; every executor's start.
+    """Load the episodes, check the backend can run them, then lock, check and repair the folder.
 
-    Nothing is written before the episodes loaded and the backend is ready, so a failed start does not
-    pin its configuration on the folder.
+    Every executor starts here. Nothing is written before the episodes loaded and the backend is ready, so
+    a failed start does not pin its configuration on the folder; and nothing in the folder is touched
+    before its lock is taken, so a second process on a folder being written is refused without harming it.
+    The returned run holds the lock: release it (``opened.lock.release()``) when the run ends.
     """
-    from plugnav.sim.factory import check_backend_ready
+    from plugnav.sim.process import worker_count
 
     run_dir = Path(out_dir)
     config = with_agent_requirements(config)
     episode_list = list(episodes) if episodes is not None else load_run_episodes(config)
-    check_backend_ready(config.sim, episode_list)
-    prepare_run_folder(run_dir, config, command, label=label)
-    if config.run.retry_errors:
-        drop_error_records(run_dir)
-    finished = read_records(run_dir, repair=True)
-    done_ids = {r.episode_id for r in finished}
-    todo = [(i, e) for i, e in enumerate(episode_list) if e.episode_id not in done_ids]
-    for _, episode in todo:  # frames of an attempt cut short by a crash
-        clear_frames(run_dir, episode.episode_id)
-    return OpenedRun(run_dir, config, episode_list, finished, todo)
+    for warning in check_episodes(config, episode_list):
+        log.warning("%s", warning)
+    worker_count(config.sim, config.run.batch)  # refuses a batch the backend cannot host (Habitat: one per process)
+    make_run_dir(run_dir)
+    lock = RunLock(run_dir)
+    try:
+        prepare_run_folder(run_dir, config, command, label=label)
+        if config.run.retry_errors:
+            drop_error_records(run_dir, lock=lock)
+        finished = read_records(run_dir, repair=True, lock=lock)
+        done_ids = {r.episode_id for r in finished}
+        todo = [(i, e) for i, e in enumerate(episode_list) if e.episode_id not in done_ids]
+        for _, episode in todo:  # frames of an attempt cut short by a crash
+            clear_frames(run_dir, episode.episode_id)
+    except BaseException:
+        lock.release()
+        raise
+    return OpenedRun(run_dir, config, episode_list, finished, todo, lock)
 
 
 def evaluate(
@@ -182,32 +234,31 @@ def evaluate(
     """
     opened = open_run(config, out_dir, command=command, label=label, episodes=episodes)
     config = opened.config
-    run_dir, episode_list, finished, todo = opened.run_dir, opened.episodes, opened.finished, opened.todo
+    run_dir, episode_list, todo = opened.run_dir, opened.episodes, opened.todo
     ran = 0
-    if todo:
-        try:
-            ran = _run(config, run_dir, todo, len(episode_list), finished, components, progress, label)
-        except BaseException:
-            with contextlib.suppress(Exception):  # keep summary.json in step with what is on disk
-                write_summary(run_dir)
-            raise
-    summary = write_summary(run_dir)
+    try:
+        if not todo and progress is not False:
+            note_nothing_to_do(len(episode_list), run_dir)
+        if todo:
+            try:
+                ran = _run(opened, components, progress, label)
+            except BaseException:
+                with contextlib.suppress(Exception):  # keep summary.json in step with what is on disk
+                    write_summary(run_dir)
+                raise
+        summary = write_summary(run_dir)
+    finally:
+        opened.lock.release()
     return RunResult(run_dir=run_dir, summary=summary, ran=ran, skipped=len(episode_list) - len(todo))
 
 
-def _run(
-    config: Config,
-    run_dir: Path,
-    todo: list[tuple[int, Episode]],
-    total: int,
-    finished: Sequence[Any],
-    components: Components,
-    show_progress: bool | None,
-    label: str,
-) -> int:
+def _run(opened: OpenedRun, components: Components, show_progress: bool | None, label: str) -> int:
+    config, run_dir, todo, finished = opened.config, opened.run_dir, opened.todo, opened.finished
+    total = len(opened.episodes)
+    breaker = ErrorBreaker(config.run.max_consecutive_errors, run_dir)
     slots: list[Slot] = []
     model: VisionLanguageModel | None = None
-    pool = None  # sim.workers > 0: the simulators live in spawned worker processes
+    pool = None  # worker processes (sim.workers; Habitat batches: one per simulator) host the simulators
     frames = FrameWriter(run_dir) if frames_enabled(config.run.save_frames, total) else None
     progress = Progress(
         len(todo),
@@ -215,18 +266,20 @@ def _run(
         successes=sum(r.metrics.get("success", 0.0) > 0 for r in finished),
         enabled=show_progress,
         label=label,
+        where=str(run_dir),
     )
     ran = 0
     try:
         model = components.model(config)
-        if config.sim.workers > 0:
-            from plugnav.sim.process import SimulatorPool
+        from plugnav.sim.process import SimulatorPool, worker_count
 
-            pool = SimulatorPool(config.sim, config.spec, config.sim.workers)
+        workers = worker_count(config.sim, config.run.batch)
+        if workers > 0:
+            pool = SimulatorPool(config.sim, config.spec, workers)
         for _ in range(max(1, min(config.run.batch, len(todo)))):
             simulator = pool.simulator() if pool is not None else components.simulator(config)
             slots.append(Slot(simulator, components.agent(config, simulator, model)))
-        with RecordWriter(run_dir) as writer:
+        with RecordWriter(run_dir, lock=opened.lock) as writer:
             for record in run_lockstep(
                 slots,
                 todo,
@@ -240,6 +293,7 @@ def _run(
                 writer.append(record)
                 ran += 1
                 progress.episode(record.metrics.get("success", 0.0) > 0)
+                breaker.check(record)
     finally:
         progress.close()
         for slot in slots:
@@ -253,6 +307,24 @@ def _run(
         if frames is not None:
             frames.close()
     return ran
+
+
+class ErrorBreaker:
+    """Stops a run once ``limit`` episodes in a row ended in an error (0 = never): raises ``RunAborted``."""
+
+    def __init__(self, limit: int, run_dir: Path) -> None:
+        self.limit = limit
+        self.run_dir = run_dir
+        self.in_a_row = 0
+
+    def check(self, record: EpisodeRecord) -> None:
+        self.in_a_row = self.in_a_row + 1 if record.end_reason == END_ERROR else 0
+        if self.limit and self.in_a_row >= self.limit:
+            raise RunAborted(
+                f"stopped after {self.in_a_row} episodes in a row ended in an error; the last, "
+                f"{record.episode_id}: {record.error}. Fix the cause, then resume with: "
+                f"plugnav eval --resume --retry-errors --out {self.run_dir}"
+            )
 
 
 def resume_hint(run_dir: str | Path) -> str:
@@ -273,7 +345,7 @@ def resolve_run_config(
     """The configuration ``plugnav eval`` runs with.
 
     ``workers`` (``--workers N``) counts worker processes of the resolved executor: Ray actors
-    (``run.ray_workers``) with ``run.executor = "ray"``, simulator processes (``sim.workers``) otherwise.
+    (``ray.workers``) with ``run.executor = "ray"``, simulator processes (``sim.workers``) otherwise.
 
     Defaults, then the preset, the file and the explicit overrides — on top of the run folder's saved
     configuration when ``resume`` is set, so ``plugnav eval --resume --out RUN`` needs no other flag
@@ -285,7 +357,7 @@ def resolve_run_config(
     cfg = _resolve(out_dir, preset, config_file, overrides, resume)
     if workers is None:
         return cfg
-    key = "run.ray_workers" if cfg.run.executor == "ray" else "sim.workers"
+    key = "ray.workers" if cfg.run.executor == "ray" else "sim.workers"
     return apply_overrides(cfg, {key: workers}, source="--workers")
 
 
