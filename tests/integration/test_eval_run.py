@@ -258,12 +258,12 @@ def test_model_server_down_records_errors_and_summarizes(tmp_path: Path) -> None
     )
     result = evaluate(config, tmp_path, command=["t"], progress=False)
     assert result.summary["end_reasons"] == {"error": 2}
-    assert result.summary["success"] == 0.0
+    assert result.summary["success"] is None and result.summary["scored_episodes"] == 0  # counted, not scored
     records = read_records(tmp_path)
     # The first model call fails: the episode ends before any decision, at its start.
     assert all(r.steps == 0 and r.decisions == () and len(r.positions) == 1 for r in records)
     for record in records:
-        assert f"vlm.base_url http://127.0.0.1:{port}/v1" in record.error, record.error
+        assert f"openai.base_url http://127.0.0.1:{port}/v1" in record.error, record.error
         assert "connection failed" in record.error, record.error
     assert read_summary(tmp_path)["end_reasons"] == {"error": 2}  # the summary on disk, not only the one returned
 
