@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from typing import Any
 
 import pytest
@@ -11,12 +12,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from tests.shared_files import shared_file
 
+from plugnav.errors import MissingDependency
 from plugnav.eval.metrics import (
     METRIC_KEYS,
     aggregate,
     drop_consecutive_duplicates,
     dtw_distance,
     episode_metrics,
+    fastdtw_distance,
     ndtw,
     path_length,
     wilson_interval,
@@ -34,7 +37,9 @@ def textbook_dtw(a, b) -> float:
     table[0][0] = 0.0
     for i in range(1, n + 1):
         for j in range(1, m + 1):
-            cost = math.sqrt(sum((x - y) ** 2 for x, y in zip(a[i - 1], b[j - 1], strict=True)))
+            # d * d, not d ** 2: Python's ** goes through libm's pow, which can be 1 ulp off the exact square
+            # (11.327797420244394 ** 2 is), while numpy's square of an array is the correctly rounded product.
+            cost = math.sqrt(sum((x - y) * (x - y) for x, y in zip(a[i - 1], b[j - 1], strict=True)))
             table[i][j] = cost + min(table[i - 1][j], table[i][j - 1], table[i - 1][j - 1])
     return table[n][m]
 
@@ -287,3 +292,47 @@ def test_wilson_rejects_impossible_counts(successes: int, n: int) -> None:
 
 def test_wilson_of_no_episodes_is_the_whole_range() -> None:
     assert wilson_interval(0, 0) == (0.0, 1.0)
+
+
+# --- fastdtw, VLN-CE's default DTW ---------------------------------------------------------------
+
+# A zig-zag on a 1 m grid where fastdtw's radius-1 window misses the best warping (exact DTW 49.6875).
+ZIGZAG = [
+    (float(x), 0.0, float(z)) for x, z in [(4, 7), (7, 5), (7, 6), (2, 0), (8, 1), (3, 6), (0, 0), (4, 3), (6, 1)]
+]
+ZIGZAG_REFERENCE = [
+    (float(x), 0.0, float(z)) for x, z in [(0, 0), (0, 8), (6, 8), (0, 7), (1, 6), (0, 5), (5, 6), (6, 6), (3, 3)]
+]
+
+
+@pytest.mark.parametrize("case", metric_vectors(), ids=lambda case: case["name"])
+def test_fastdtw_matches_the_golden_crosscheck(case: dict[str, Any]) -> None:
+    path = drop_consecutive_duplicates([tuple(p) for p in case["agent_path"]])
+    reference = [tuple(p) for p in case["reference_path"]]
+    expected = case["reference_impl_crosscheck"]
+    assert fastdtw_distance(path, reference) == pytest.approx(expected["fastdtw_0_3_4_radius1_distance"], abs=1e-9)
+    assert ndtw(path, reference, dtw="fastdtw") == pytest.approx(expected["ndtw_if_fastdtw"], abs=1e-9)
+
+
+def test_fastdtw_uses_radius_one_and_a_wide_window_is_exact() -> None:
+    assert fastdtw_distance(ZIGZAG, ZIGZAG_REFERENCE) == pytest.approx(50.4766, abs=1e-4)
+    wide = fastdtw_distance(ZIGZAG, ZIGZAG_REFERENCE, radius=len(ZIGZAG))
+    assert wide == pytest.approx(dtw_distance(ZIGZAG, ZIGZAG_REFERENCE), abs=1e-9)
+    approx = episode_metrics(ZIGZAG, ZIGZAG_REFERENCE[-1], True, ZIGZAG_REFERENCE, dtw="fastdtw")
+    assert approx["ndtw"] == pytest.approx(math.exp(-50.4766 / (9 * 3.0)), abs=1e-5)
+
+
+def test_the_dtw_choice_is_checked(monkeypatch: pytest.MonkeyPatch) -> None:
+    with pytest.raises(ValueError, match=r"^dtw: expected one of exact, fastdtw, got 'fast'$"):
+        ndtw(ZIGZAG, ZIGZAG, dtw="fast")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"^DTW needs two non-empty sequences, got lengths 0 and 9$"):
+        fastdtw_distance([], ZIGZAG)
+    monkeypatch.setitem(sys.modules, "fastdtw", None)  # not installed
+    with pytest.raises(MissingDependency, match=r"^metrics\.dtw = fastdtw needs the Python package 'fastdtw' \("):
+        fastdtw_distance(ZIGZAG, ZIGZAG)
+
+
+def test_dtw_squares_exactly() -> None:
+    # 11.327797420244394 ** 2 through libm's pow is 1 ulp above the correctly rounded product.
+    a, b = [(0.0, 1.0, 10.827797420244394)], [(0.0, 0.0, -0.5)]
+    assert dtw_distance(a, b) == textbook_dtw(a, b) == math.sqrt(1.0 + 11.327797420244394 * 11.327797420244394)
