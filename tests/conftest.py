@@ -3,13 +3,20 @@
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 from collections.abc import Iterator
 from types import ModuleType
 
 import pytest
+from hypothesis import settings
 
 from tests.habitat_fake import FAKE_MODULES, FAKES_DIR, forget_fake_modules, pythonpath_with_fakes
+
+# `make mutation` runs the suite once per mutant: with the examples drawn the same way every time (and no
+# example database carried from run to run), a mutant's verdict, and so the score, does not depend on luck.
+settings.register_profile("mutation", derandomize=True, database=None)
+settings.load_profile(os.environ.get("PLUGNAV_HYPOTHESIS_PROFILE", "default"))
 
 
 @pytest.fixture

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from typing import Any
 
 import pytest
@@ -11,12 +12,14 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from tests.shared_files import shared_file
 
+from plugnav.errors import MissingDependency
 from plugnav.eval.metrics import (
     METRIC_KEYS,
     aggregate,
     drop_consecutive_duplicates,
     dtw_distance,
     episode_metrics,
+    fastdtw_distance,
     ndtw,
     path_length,
     wilson_interval,
@@ -34,7 +37,9 @@ def textbook_dtw(a, b) -> float:
     table[0][0] = 0.0
     for i in range(1, n + 1):
         for j in range(1, m + 1):
-            cost = math.sqrt(sum((x - y) ** 2 for x, y in zip(a[i - 1], b[j - 1], strict=True)))
+            # d * d, not d ** 2: Python's ** goes through libm's pow, which can be 1 ulp off the exact square
+            # (11.327797420244394 ** 2 is), while numpy's square of an array is the correctly rounded product.
+            cost = math.sqrt(sum((x - y) * (x - y) for x, y in zip(a[i - 1], b[j - 1], strict=True)))
             table[i][j] = cost + min(table[i - 1][j], table[i][j - 1], table[i - 1][j - 1])
     return table[n][m]
 
@@ -187,11 +192,23 @@ def test_aggregate_over_an_unreachable_episode_has_no_nan() -> None:
     assert summary["success"] == 0.5
 
 
+def test_unreachable_goal_measures_the_straight_line_from_the_final_position() -> None:
+    path = [(0.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 0.0, -2.0)]
+    result = episode_metrics(path, (0.0, 0.0, -6.0), True, path, distance=unreachable)
+    assert result["distance_to_goal"] == 4.0  # from the last position, not the start (6) or the first move (5)
+
+
 def test_empty_path_or_reference_is_a_programming_error() -> None:
-    with pytest.raises(ValueError, match="start"):
+    with pytest.raises(ValueError, match=r"^the path needs at least the start position$"):
         episode_metrics([], (0.0, 0.0, 0.0), True, [(0.0, 0.0, 0.0)])
-    with pytest.raises(ValueError, match="reference"):
+    with pytest.raises(ValueError, match=r"^nDTW needs a non-empty reference path$"):
         episode_metrics([(0.0, 0.0, 0.0)], (0.0, 0.0, 0.0), True, [])
+
+
+@pytest.mark.parametrize(("a", "b"), [([], [(0.0, 0.0, 0.0)]), ([(0.0, 0.0, 0.0)], []), ([], [])])
+def test_dtw_of_an_empty_sequence_is_refused(a, b) -> None:
+    with pytest.raises(ValueError, match=rf"^DTW needs two non-empty sequences, got lengths {len(a)} and {len(b)}$"):
+        dtw_distance(a, b)
 
 
 # --- aggregate and the Wilson interval ------------------------------------------------------------
@@ -219,14 +236,23 @@ def test_aggregate_of_nothing() -> None:
 
 def test_aggregate_names_an_incomplete_record() -> None:
     good = dict.fromkeys(METRIC_KEYS, 0.0)
-    with pytest.raises(ValueError, match=r"#1 lacks the metric\(s\) ndtw"):
-        aggregate([good, {k: v for k, v in good.items() if k != "ndtw"}])
+    with pytest.raises(ValueError, match=r"^episode record #1 lacks the metric\(s\) ndtw, sdtw$"):
+        aggregate([good, {k: v for k, v in good.items() if k not in ("ndtw", "sdtw")}])
+    with pytest.raises(ValueError, match=r"^episode record #0 lacks the metric\(s\) success$"):  # named once
+        aggregate([{k: v for k, v in good.items() if k != "success"}])
 
 
 def test_aggregate_of_chosen_keys() -> None:
     summary = aggregate([{"success": 1.0, "steps": 10}, {"success": 0.0, "steps": 30}], keys=("success", "steps"))
     assert summary["steps"] == 20.0
     assert summary["episodes"] == 2
+
+
+def test_aggregate_of_keys_without_success_still_needs_it_for_the_interval() -> None:
+    summary = aggregate([{"success": 1.0, "steps": 10}, {"success": 0.0, "steps": 30}], keys=("steps",))
+    assert summary == {"steps": 20.0, "episodes": 2, "sr_ci95": list(wilson_interval(1, 2))}
+    with pytest.raises(ValueError, match=r"^episode record #1 lacks the metric\(s\) success$"):
+        aggregate([{"success": 1.0, "steps": 10}, {"steps": 30}], keys=("steps",))
 
 
 def test_wilson_one_success_in_twenty_spans_zero_to_a_quarter() -> None:
@@ -251,7 +277,62 @@ def test_wilson_interval_narrows_with_more_episodes() -> None:
     assert widths[0] > widths[1] > widths[2]
 
 
-def test_wilson_rejects_impossible_counts() -> None:
-    with pytest.raises(ValueError):
-        wilson_interval(3, 2)
+@pytest.mark.parametrize("n", [3, 6, 7, 12, 48])  # sizes where centre - half rounds to a tiny positive number
+def test_wilson_bounds_are_exact_at_no_or_all_successes(n: int) -> None:
+    assert wilson_interval(0, n)[0] == 0.0
+    assert wilson_interval(n, n)[1] == 1.0
+
+
+@pytest.mark.parametrize(("successes", "n"), [(3, 2), (-1, 4), (0, -1)])
+def test_wilson_rejects_impossible_counts(successes: int, n: int) -> None:
+    message = rf"^need 0 <= successes <= n, got successes={successes}, n={n}$"
+    with pytest.raises(ValueError, match=message):
+        wilson_interval(successes, n)
+
+
+def test_wilson_of_no_episodes_is_the_whole_range() -> None:
     assert wilson_interval(0, 0) == (0.0, 1.0)
+
+
+# --- fastdtw, VLN-CE's default DTW ---------------------------------------------------------------
+
+# A zig-zag on a 1 m grid where fastdtw's radius-1 window misses the best warping (exact DTW 49.6875).
+ZIGZAG = [
+    (float(x), 0.0, float(z)) for x, z in [(4, 7), (7, 5), (7, 6), (2, 0), (8, 1), (3, 6), (0, 0), (4, 3), (6, 1)]
+]
+ZIGZAG_REFERENCE = [
+    (float(x), 0.0, float(z)) for x, z in [(0, 0), (0, 8), (6, 8), (0, 7), (1, 6), (0, 5), (5, 6), (6, 6), (3, 3)]
+]
+
+
+@pytest.mark.parametrize("case", metric_vectors(), ids=lambda case: case["name"])
+def test_fastdtw_matches_the_golden_crosscheck(case: dict[str, Any]) -> None:
+    path = drop_consecutive_duplicates([tuple(p) for p in case["agent_path"]])
+    reference = [tuple(p) for p in case["reference_path"]]
+    expected = case["reference_impl_crosscheck"]
+    assert fastdtw_distance(path, reference) == pytest.approx(expected["fastdtw_0_3_4_radius1_distance"], abs=1e-9)
+    assert ndtw(path, reference, dtw="fastdtw") == pytest.approx(expected["ndtw_if_fastdtw"], abs=1e-9)
+
+
+def test_fastdtw_uses_radius_one_and_a_wide_window_is_exact() -> None:
+    assert fastdtw_distance(ZIGZAG, ZIGZAG_REFERENCE) == pytest.approx(50.4766, abs=1e-4)
+    wide = fastdtw_distance(ZIGZAG, ZIGZAG_REFERENCE, radius=len(ZIGZAG))
+    assert wide == pytest.approx(dtw_distance(ZIGZAG, ZIGZAG_REFERENCE), abs=1e-9)
+    approx = episode_metrics(ZIGZAG, ZIGZAG_REFERENCE[-1], True, ZIGZAG_REFERENCE, dtw="fastdtw")
+    assert approx["ndtw"] == pytest.approx(math.exp(-50.4766 / (9 * 3.0)), abs=1e-5)
+
+
+def test_the_dtw_choice_is_checked(monkeypatch: pytest.MonkeyPatch) -> None:
+    with pytest.raises(ValueError, match=r"^dtw: expected one of exact, fastdtw, got 'fast'$"):
+        ndtw(ZIGZAG, ZIGZAG, dtw="fast")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"^DTW needs two non-empty sequences, got lengths 0 and 9$"):
+        fastdtw_distance([], ZIGZAG)
+    monkeypatch.setitem(sys.modules, "fastdtw", None)  # not installed
+    with pytest.raises(MissingDependency, match=r"^metrics\.dtw = fastdtw needs the Python package 'fastdtw' \("):
+        fastdtw_distance(ZIGZAG, ZIGZAG)
+
+
+def test_dtw_squares_exactly() -> None:
+    # 11.327797420244394 ** 2 through libm's pow is 1 ulp above the correctly rounded product.
+    a, b = [(0.0, 1.0, 10.827797420244394)], [(0.0, 0.0, -0.5)]
+    assert dtw_distance(a, b) == textbook_dtw(a, b) == math.sqrt(1.0 + 11.327797420244394 * 11.327797420244394)

@@ -13,7 +13,7 @@ from tests.old_configs import save_with_old_key_names
 from plugnav.config import AgentConfig, Config, OpenAIConfig, RayConfig, RunConfig, SimConfig, apply_overrides
 from plugnav.core import Action, CallTrace
 from plugnav.errors import ConfigError, PlugnavError
-from plugnav.eval.metrics import METRIC_KEYS
+from plugnav.eval.metrics import METRIC_KEYS, wilson_interval
 from plugnav.eval.records import RECORD_FORMAT, EpisodeRecord, StepDecision, compute_metrics
 from plugnav.eval.run_folder import (
     CONFIG_FILE,
@@ -67,9 +67,10 @@ def test_truncated_last_line_is_dropped_and_repaired(tmp_path) -> None:
         writer.append(_record(1))
     path = tmp_path / EPISODES_FILE
     intact = path.read_bytes()
-    path.write_bytes(intact + _record(2).to_json().encode()[:57])  # a crash in the middle of a write
+    cut = _record(2).to_json().encode()[:57]
+    path.write_bytes(intact + cut)  # a crash in the middle of a write
     assert [r.episode_id for r in read_records(tmp_path)] == ["ep0", "ep1"]
-    assert path.read_bytes() != intact  # reading alone does not rewrite
+    assert path.read_bytes() == intact + cut  # reading alone does not rewrite
     assert [r.episode_id for r in read_records(tmp_path, repair=True)] == ["ep0", "ep1"]
     assert path.read_bytes() == intact
     with RecordWriter(tmp_path) as writer:
@@ -165,9 +166,10 @@ def test_summary_keys_and_values(tmp_path) -> None:
     assert (summary["errors"], summary["scored_episodes"], summary["score_errors"]) == (1, 3, False)
     assert summary["success"] == pytest.approx(1.0)  # the errored episode is counted, not scored
     assert summary["end_reasons"] == {"stopped": 3, "error": 1}
+    assert summary["sr_ci95"] == list(wilson_interval(3, 3))
     scored = summarize([*good, failed], {"run": {"episodes": "x.json", "max_steps": 40, "score_errors": True}})
     assert scored["success"] == pytest.approx(0.75) and scored["scored_episodes"] == 4
-    assert 0.0 <= scored["sr_ci95"][0] < 0.75 < scored["sr_ci95"][1] <= 1.0
+    assert scored["sr_ci95"] == list(wilson_interval(3, 4))
     assert summary["mean_steps"] == pytest.approx(sum(r.steps for r in [*good, failed]) / 4)
     assert summary["stop_on_success"] is False and "privileged" not in summary
     assert summary["protocol"]["max_steps"] == 40
