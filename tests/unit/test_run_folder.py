@@ -79,10 +79,10 @@ def test_every_differing_key_is_named(tmp_path: Path) -> None:
     prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=9, limit=2)))
     (tmp_path / EPISODES_FILE).write_text(_lines(_record("a")))
     with pytest.raises(ConfigError) as caught:
-        prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=10, limit=3)))
+        prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=10, limit=1)))  # a smaller limit is no extension
     assert str(caught.value) == (
         f"{tmp_path / CONFIG_FILE}: this run folder was made with a different configuration, so it cannot be "
-        "resumed (2 key(s) differ: run.limit: 2 in the folder, 3 now; run.max_steps: 9 in the folder, 10 now). "
+        "resumed (2 key(s) differ: run.limit: 2 in the folder, 1 now; run.max_steps: 9 in the folder, 10 now). "
         "Use another --out folder, or the folder's settings."
     )
 
