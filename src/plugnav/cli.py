@@ -223,7 +223,8 @@ def _add_episodes(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_episodes_build(args: argparse.Namespace) -> int:
-    from plugnav.data.r2r import default_gt_path, save_episodes
+    from plugnav.data.r2r import default_gt_path
+    from plugnav.eval.expert import write_embedded_split
     from plugnav.sim.house.episodes import DEFAULT_COUNTS, make_episodes
 
     count = DEFAULT_COUNTS[args.split] if args.count is None else args.count
@@ -231,7 +232,7 @@ def _cmd_episodes_build(args: argparse.Namespace) -> int:
     for path in (args.out, gt_path):
         if path is not None:
             output_file(path, force=args.force)
-    save_episodes(make_episodes(args.split, count, seed=args.seed), args.out, gt_path=gt_path)
+    write_embedded_split(make_episodes(args.split, count, seed=args.seed), args.out, gt_path=gt_path)
     print(f"wrote {count} {args.split} episodes to {args.out}" + (f" (dense paths: {gt_path})" if gt_path else ""))
     return 0
 

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import gzip
+import json
 import math
+from dataclasses import replace
 from itertools import pairwise
 from pathlib import Path
 
@@ -111,7 +114,22 @@ def test_resample_spacing_and_ends() -> None:
 def test_cli_build_writes_a_file_that_loads_back_identically(tmp_path: Path, val_unseen: list) -> None:
     out = tmp_path / "val_unseen.json.gz"
     assert main(["episodes", "build", "--split", "val_unseen", "--count", "8", "--out", str(out)]) == 0
-    assert load_episodes(out, gt_path=default_gt_path(out)) == val_unseen[:8]
+    loaded = load_episodes(out, gt_path=default_gt_path(out))
+    assert [replace(e, instruction_tokens=()) for e in loaded] == val_unseen[:8]
+    document = json.loads(gzip.decompress(out.read_bytes()))
+    vocab = document["instruction_vocab"]
+    assert set(vocab) == {"word_list", "word2idx_dict", "itos", "stoi", "num_vocab", "UNK_INDEX", "PAD_INDEX"}
+    assert (vocab["PAD_INDEX"], vocab["UNK_INDEX"], vocab["num_vocab"]) == (0, 1, len(vocab["word_list"]))
+    for episode in loaded:  # VLN-CE's layout: the instruction's words indexed, padded to 200 with PAD_INDEX
+        words = [vocab["itos"][i] for i in episode.instruction_tokens if i != vocab["PAD_INDEX"]]
+        assert len(episode.instruction_tokens) == 200 and " ".join(words).startswith(
+            episode.instruction_text.split()[0].lower()
+        )
+    gt = json.loads(gzip.decompress(default_gt_path(out).read_bytes()))
+    for episode in loaded:  # the expert's actions, as Habitat's ids, ending with STOP
+        actions = gt[episode.episode_id]["actions"]
+        assert actions[-1] == 0 and set(actions) <= {0, 1, 2, 3} and 0 not in actions[:-1]
+        assert gt[episode.episode_id]["forward_steps"] == actions.count(1)
     without_gt = load_episodes(out)
     assert [e.gt_locations for e in without_gt] == [()] * 8
     assert main(["episodes", "build", "--split", "val_unseen", "--count", "-1", "--out", str(out)]) == 2

@@ -317,12 +317,21 @@ def _attach_gt(source: Path, episodes: list[Episode], gt_path: Path) -> list[Epi
 # --- writing --------------------------------------------------------------------------------------
 
 
-def save_episodes(episodes: Iterable[Episode], path: PathLike, *, gt_path: PathLike | None = None) -> None:
+def save_episodes(
+    episodes: Iterable[Episode],
+    path: PathLike,
+    *,
+    gt_path: PathLike | None = None,
+    actions: Mapping[str, Sequence[int]] | None = None,
+) -> None:
     """Write episodes as an R2R VLN-CE file (gzip when the name ends ``.gz``), in the given order.
 
-    The file always carries ``instruction_vocab.word_list`` (``<pad>``, ``<unk>``, then the sorted
-    lower-case words and punctuation of the instructions) so habitat-lab's ``VLNDatasetV1`` accepts it.
-    ``instruction_tokens`` are written as stored: they index the vocabulary of the file they came from.
+    The file carries ``instruction_vocab`` in VLN-CE's layout (``word_list``: ``<pad>``, ``<unk>``, then the
+    sorted lower-case words and punctuation of the instructions; ``word2idx_dict``, ``itos``, ``stoi``,
+    ``num_vocab``, ``UNK_INDEX``, ``PAD_INDEX``), so habitat-lab's ``VLNDatasetV1`` and VLN-CE's baselines
+    accept it. ``instruction_tokens`` are written as stored: they index the vocabulary of the file they came
+    from (:func:`with_tokens` indexes new episodes in this file's vocabulary). ``actions``: the expert's
+    integer actions per episode id, for the ground-truth file.
     Numeric-looking ids (``"12"``) are written as ints, as in VLN-CE's files.
     ``gt_locations`` live in the ground-truth file: pass ``gt_path`` (e.g. ``default_gt_path(path)``)
     to write it too; without it they are not saved.
@@ -335,27 +344,29 @@ def save_episodes(episodes: Iterable[Episode], path: PathLike, *, gt_path: PathL
     _check_unique_ids(target, episodes)
     document = {
         "episodes": [_episode_to_json(episode) for episode in episodes],
-        "instruction_vocab": {"word_list": _word_list(episode.instruction_text for episode in episodes)},
+        "instruction_vocab": vocab_of(episodes),
     }
     _write_json(document, target)
     if gt_path is not None:
-        save_gt(episodes, gt_path)
+        save_gt(episodes, gt_path, actions=actions)
 
 
-def save_gt(episodes: Iterable[Episode], path: PathLike) -> None:
+def save_gt(episodes: Iterable[Episode], path: PathLike, *, actions: Mapping[str, Sequence[int]] | None = None) -> None:
     """Write the ground-truth file VLN-CE pairs with an episode file: one entry per episode.
 
-    ``locations`` are the episode's ``gt_locations`` (possibly empty). The actions that produced them
-    are not kept in an ``Episode``, so ``actions`` is written empty and ``forward_steps`` is derived as
-    the number of consecutive location pairs that differ (one per move; turns leave the position).
+    ``locations`` are the episode's ``gt_locations`` (possibly empty). ``actions`` are the expert's
+    integer actions (Habitat ids: STOP=0, MOVE_FORWARD=1, TURN_LEFT=2, TURN_RIGHT=3) where given, else
+    empty (an ``Episode`` does not keep them); ``forward_steps`` counts their MOVE_FORWARD, or without
+    actions the consecutive location pairs that differ (one per move; turns leave the position).
     """
     episodes = list(episodes)
     target = Path(path)
     _check_unique_ids(target, episodes)
+    known = actions or {}
     document = {
         episode.episode_id: {
-            "actions": [],
-            "forward_steps": sum(1 for a, b in pairwise(episode.gt_locations) if a != b),
+            "actions": [int(a) for a in known.get(episode.episode_id, ())],
+            "forward_steps": _forward_steps(episode, known.get(episode.episode_id)),
             "locations": [list(p) for p in episode.gt_locations],
         }
         for episode in episodes
@@ -387,6 +398,48 @@ def _file_id(episode_id: str) -> int | str:
     except ValueError:
         return episode_id
     return number if str(number) == episode_id else episode_id
+
+
+def _forward_steps(episode: Episode, actions: Sequence[int] | None) -> int:
+    """The expert's MOVE_FORWARD count where its actions are known, else the moves between the dense locations."""
+    if actions:
+        return sum(1 for a in actions if int(a) == 1)
+    return sum(1 for a, b in pairwise(episode.gt_locations) if a != b)
+
+
+INSTRUCTION_TOKENS = 200  # length of instruction_tokens in VLN-CE's R2R files (padded with PAD_INDEX)
+
+
+def vocab_of(episodes: Sequence[Episode]) -> dict[str, Any]:
+    """The ``instruction_vocab`` :func:`save_episodes` writes for ``episodes``."""
+    return instruction_vocab(_word_list(episode.instruction_text for episode in episodes))
+
+
+def with_tokens(episodes: Sequence[Episode]) -> list[Episode]:
+    """``episodes`` with their instructions indexed in the vocabulary of the file they will be saved in."""
+    vocab = vocab_of(episodes)
+    return [replace(e, instruction_tokens=tokens(e.instruction_text, vocab)) for e in episodes]
+
+
+def instruction_vocab(word_list: Sequence[str]) -> dict[str, Any]:
+    """VLN-CE's ``instruction_vocab`` for ``word_list`` (whose first two entries are ``<pad>`` and ``<unk>``)."""
+    index = {word: i for i, word in enumerate(word_list)}
+    return {
+        "word_list": list(word_list),
+        "word2idx_dict": index,
+        "itos": list(word_list),
+        "stoi": index,
+        "num_vocab": len(word_list),
+        "UNK_INDEX": index[VOCAB_SPECIALS[1]],
+        "PAD_INDEX": index[VOCAB_SPECIALS[0]],
+    }
+
+
+def tokens(text: str, vocab: Mapping[str, Any]) -> tuple[int, ...]:
+    """``text``'s words indexed in ``vocab`` (unknown ones as ``UNK_INDEX``), padded to ``INSTRUCTION_TOKENS``."""
+    index, unk, pad = vocab["word2idx_dict"], vocab["UNK_INDEX"], vocab["PAD_INDEX"]
+    ids = [index.get(word, unk) for word in _WORD.findall(text.lower())][:INSTRUCTION_TOKENS]
+    return tuple(ids + [pad] * (INSTRUCTION_TOKENS - len(ids)))
 
 
 def _word_list(texts: Iterable[str]) -> list[str]:
