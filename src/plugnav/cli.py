@@ -215,12 +215,24 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
     ev.add_argument("--base-url", help=f"OpenAI-compatible endpoint(s), comma-separated (default: {vlm.base_url})")
     ev.add_argument("--limit", type=int, help="evaluate the first N episodes; 0 = all (default: 0; paper: 20)")
     ev.add_argument("--max-steps", type=int, help=f"step limit per episode (default: {run.max_steps}; paper: 50)")
-    ev.add_argument("--preset", choices=("paper", "vlnce"), help="the paper's or VLN-CE's protocol (default: none)")
+    ev.add_argument(
+        "--preset",
+        choices=("paper", "vlnce", "rxr"),
+        help="the paper's, VLN-CE's R2R-CE or VLN-CE's RxR-CE protocol (default: none)",
+    )
     ev.add_argument("--config", dest="config_file", help="a TOML or JSON file of config sections (default: none)")
     ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="any config key, repeatable")
     ev.add_argument("--batch", type=int, help=f"K episodes in lockstep, one batched model call (default: {run.batch})")
     ev.add_argument(
         "--save-frames", choices=("auto", "on", "off"), help="JPEG per step; auto = up to 200 episodes (default: auto)"
+    )
+    ev.add_argument(
+        "--video", choices=("auto", "on", "off"), help="MP4 per episode; auto = up to 20 episodes (default: auto)"
+    )
+    ev.add_argument(
+        "--language",
+        choices=("all", "en-US", "en-IN", "hi-IN", "te-IN"),
+        help="RxR-CE: only instructions in this language (default: all)",
     )
     ev.add_argument("--shard", metavar="I/N", help="run only shard I of N (contiguous blocks); join with `merge`")
     ev.add_argument("--executor", choices=("local", "ray"), help=f"where episodes run (default: {run.executor})")
@@ -243,7 +255,11 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
     rep.add_argument("run", help="a run folder")
     rep.set_defaults(handler=_cmd_report)
 
-    cmp = sub.add_parser("compare", help="print one Markdown results table, a row per run")
+    cmp = sub.add_parser(
+        "compare",
+        help="print one Markdown results table, a row per run; with two or more runs, each against the first, "
+        "paired by episode (95%% bootstrap intervals, McNemar's exact test on SR)",
+    )
     cmp.add_argument("runs", nargs="+", metavar="RUN", help="run folders")
     cmp.add_argument("--published", action="store_true", help="add peers' published R2R-CE rows (not measured)")
     cmp.set_defaults(handler=_cmd_compare)
@@ -272,6 +288,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         "run.max_steps": args.max_steps,
         "run.batch": args.batch,
         "run.save_frames": args.save_frames,
+        "run.video": args.video,
+        "run.language": args.language,
         "run.shard": args.shard,
         "run.executor": args.executor,
         "run.ray_address": args.ray_address,
@@ -304,9 +322,13 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
+    from plugnav.report.paired import compare_pairs
     from plugnav.report.table import compare
 
     print(compare(args.runs, published=args.published))
+    if len(args.runs) > 1:
+        print()
+        print(compare_pairs(args.runs))
     return 0
 
 

@@ -113,6 +113,11 @@ class RunConfig(_Validated):
     ray_actor_cpus: float = 1.0  # Ray executor: CPUs reserved per actor (fractions let more actors share a core)
     ray_actor_gpus: float = 0.0  # Ray executor: GPUs per actor; 1 for an in-process transformers model
     ray_episode_retries: int = 1  # Ray executor: re-runs of an episode whose actor died before it is an error
+    # MP4 per episode (frames beside the top-down map, action and reflection as caption); auto = on for runs up to
+    # 20 episodes. Needs the `video` extra (imageio, imageio-ffmpeg); auto without it writes none and says so once.
+    video: Literal["auto", "on", "off"] = "auto"
+    # RxR-CE: keep only instructions in this language (VLN-CE's RxR LANGUAGES); "all" keeps every one.
+    language: Literal["all", "en-US", "en-IN", "hi-IN", "te-IN"] = "all"
 
 
 @dataclass(frozen=True)
@@ -144,6 +149,22 @@ PRESETS: dict[str, dict[str, Any]] = {
         "run.limit": 0,
     },
 }
+
+
+RXR_PRESET: dict[str, Any] = {
+    # VLN-CE's RxR-CE task (habitat_extensions/config/rxr_vlnce_english_task.yaml): 30 degree turns, 640x480 RGB
+    # at HFOV 79, sensor and agent 0.88 m high, radius 0.18 m, success within 3 m, 500 steps.
+    "spec.turn_deg": 30.0,
+    "spec.width": 640,
+    "spec.height": 480,
+    "spec.hfov_deg": 79.0,
+    "spec.camera_height_m": 0.88,
+    "spec.agent_height_m": 0.88,
+    "spec.radius_m": 0.18,
+    "spec.forward_step_m": 0.25,
+    "run.max_steps": 500,
+}
+PRESETS["rxr"] = RXR_PRESET
 
 
 SECTIONS: dict[str, str] = {"SimConfig": "sim", "AgentConfig": "agent", "VLMConfig": "vlm", "RunConfig": "run"}

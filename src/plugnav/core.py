@@ -83,6 +83,9 @@ class Episode:
     geodesic_distance: float | None = None  # start -> goal, as stored in the file's info
     trajectory_id: int | None = None
     instruction_tokens: tuple[int, ...] = ()
+    has_goal: bool = True  # False for test-split episodes (no goal in the file): goal_position is then the start
+    instruction_id: str | None = None  # RxR-CE: the instruction's id (its leaderboard key)
+    language: str | None = None  # RxR-CE: the instruction's language (en-US, en-IN, hi-IN, te-IN)
 
 
 @dataclass(frozen=True, eq=False)

@@ -142,6 +142,9 @@ class EpisodeRecord:
     # The simulator's own scores where it keeps them (habitat-lab: distance_to_goal, success, spl).
     backend_metrics: Mapping[str, float | str] = field(default_factory=dict)
     index: int = 0  # the episode's position in the run's episode list (report order)
+    has_goal: bool = True  # False: the episode had no goal (a test split); distances and metrics are then empty
+    instruction_id: str | None = None  # RxR-CE: the instruction's id, the key of its leaderboard prediction
+    language: str | None = None  # RxR-CE: the instruction's language
     started_at: float = 0.0  # unix seconds
     wall_time_s: float = 0.0  # reset to the last step, seconds
     format: int = RECORD_FORMAT
@@ -206,7 +209,9 @@ def finite_json(value: Any) -> Any:
 
 
 def compute_metrics(record: EpisodeRecord) -> dict[str, float]:
-    """``episode_metrics`` of a recorded episode: a pure function of the record's fields."""
+    """``episode_metrics`` of a recorded episode: a pure function of the record's fields; ``{}`` without a goal."""
+    if not record.has_goal:
+        return {}
     reference = record.gt_locations or record.reference_path or (record.goal_position,)
     return episode_metrics(
         list(record.positions),

@@ -182,6 +182,9 @@ class EpisodeRun:
             error=self.error,
             backend_metrics=self.backend_metrics,
             index=self.index,
+            has_goal=self.episode.has_goal,
+            instruction_id=self.episode.instruction_id,
+            language=self.episode.language,
             started_at=self.started_at,
             wall_time_s=self._wall_time_s,
         )
@@ -192,13 +195,18 @@ class EpisodeRun:
         self.observation = observation
         self.positions.append(tuple(float(v) for v in observation.position))  # type: ignore[arg-type]
         self.headings.append(float(observation.heading_rad))
-        try:
-            distance = float(self.slot.simulator.geodesic_distance(observation.position, self.episode.goal_position))
-        except SIMULATOR_ERRORS as exc:
+        if not self.episode.has_goal:  # a test split: nothing to measure against
             self.distances.append(None)
-            self.fail(exc, where="geodesic distance")
-            return False
-        self.distances.append(distance if math.isfinite(distance) else None)
+        else:
+            try:
+                distance = float(
+                    self.slot.simulator.geodesic_distance(observation.position, self.episode.goal_position)
+                )
+            except SIMULATOR_ERRORS as exc:
+                self.distances.append(None)
+                self.fail(exc, where="geodesic distance")
+                return False
+            self.distances.append(distance if math.isfinite(distance) else None)
         if self.frame_sink is not None:
             self.frame_sink.put(self.episode.episode_id, step, observation.rgb)
         return True

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from plugnav.errors import PlugnavError
+from plugnav.eval.breakdowns import breakdowns
 from plugnav.eval.metrics import aggregate
 from plugnav.eval.records import EpisodeRecord, compute_metrics, finite_json
 from plugnav.eval.run_folder import (
@@ -34,8 +35,16 @@ def summarize(records: Sequence[EpisodeRecord], config: Mapping[str, Any] | None
     ``config`` is the nested config dict of the run (for the protocol and the privileged-stop flag).
     """
     ordered = sorted(records, key=lambda r: (r.index, r.episode_id))
-    summary: dict[str, Any] = dict(aggregate([compute_metrics(r) for r in ordered]))
+    scored = [r for r in ordered if r.has_goal]
+    summary: dict[str, Any] = dict(aggregate([compute_metrics(r) for r in scored]))
     summary["episodes"] = len(ordered)
+    summary["scored_episodes"] = len(scored)
+    if len(scored) < len(ordered):
+        summary["unscored"] = (
+            f"{len(ordered) - len(scored)} episode(s) have no goal (a test split): they have no metrics, "
+            "and the metric means cover the other episodes only"
+        )
+    summary["breakdowns"] = breakdowns(scored)
     summary["end_reasons"] = {reason: n for reason, n in Counter(r.end_reason for r in ordered).items()}
     summary.update(_timing(ordered))
     run = dict((config or {}).get("run", {}))

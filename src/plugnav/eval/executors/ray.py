@@ -396,6 +396,9 @@ def _lost_record(task: _Task, message: str) -> EpisodeRecord:
         gt_locations=episode.gt_locations,
         error=message,
         index=task.index,
+        has_goal=episode.has_goal,
+        instruction_id=episode.instruction_id,
+        language=episode.language,
         started_at=time.time(),
     )
     return dataclasses.replace(record, metrics=compute_metrics(record))

@@ -1,0 +1,113 @@
+"""Paired comparison of two runs: per metric, the difference over shared episodes with a 95% bootstrap interval,
+and McNemar's exact test on success.
+
+Episodes are paired by ``episode_id``; when the two runs hold different episode sets only the shared ones are
+compared, and the text says so.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from plugnav.errors import PlugnavError
+from plugnav.eval.records import EpisodeRecord
+from plugnav.eval.run_folder import read_config_document, read_records
+from plugnav.report.stats import McNemar, PairedDifference, mcnemar_exact, paired_bootstrap
+
+PAIRED_METRICS: tuple[tuple[str, str, float], ...] = (
+    ("success", "SR (%)", 100.0),
+    ("spl", "SPL (%)", 100.0),
+    ("oracle_success", "OS (%)", 100.0),
+    ("ndtw", "nDTW (%)", 100.0),
+    ("sdtw", "sDTW (%)", 100.0),
+    ("distance_to_goal", "NE (m)", 1.0),
+    ("path_length", "TL (m)", 1.0),
+)
+"""(record metric, table header, scale for printing): the metrics a paired comparison reports."""
+
+
+@dataclass(frozen=True)
+class PairedComparison:
+    name_a: str
+    name_b: str
+    shared: int  # episodes in both runs (the pairs)
+    only_a: int  # episodes only run A holds
+    only_b: int
+    differences: Mapping[str, PairedDifference]  # metric -> mean(B - A) with its interval
+    mcnemar: McNemar | None  # on success; None when there are no pairs
+
+
+def _name(run_dir: Path) -> str:
+    try:
+        return str(read_config_document(run_dir).get("label") or run_dir.name)
+    except PlugnavError:
+        return run_dir.name
+
+
+def _scored(run_dir: Path) -> dict[str, EpisodeRecord]:
+    return {r.episode_id: r for r in read_records(run_dir) if r.metrics}
+
+
+def paired_comparison(run_a: str | Path, run_b: str | Path) -> PairedComparison:
+    """Compare run B against run A over the episodes both hold (records without metrics are left out)."""
+    a_dir, b_dir = Path(run_a), Path(run_b)
+    a, b = _scored(a_dir), _scored(b_dir)
+    shared = [episode_id for episode_id in a if episode_id in b]
+    differences: dict[str, PairedDifference] = {}
+    mcnemar = None
+    if shared:
+        for key, _, _ in PAIRED_METRICS:
+            if all(key in a[i].metrics and key in b[i].metrics for i in shared):
+                values_a = [float(a[i].metrics[key]) for i in shared]
+                values_b = [float(b[i].metrics[key]) for i in shared]
+                differences[key] = paired_bootstrap(values_a, values_b)
+        mcnemar = mcnemar_exact(
+            [a[i].metrics.get("success", 0.0) > 0 for i in shared],
+            [b[i].metrics.get("success", 0.0) > 0 for i in shared],
+        )
+    return PairedComparison(
+        name_a=_name(a_dir),
+        name_b=_name(b_dir),
+        shared=len(shared),
+        only_a=len(set(a) - set(b)),
+        only_b=len(set(b) - set(a)),
+        differences=differences,
+        mcnemar=mcnemar,
+    )
+
+
+def format_paired(comparison: PairedComparison) -> str:
+    """Markdown: the pairing, a row per metric (difference B - A, its 95% interval), McNemar's p on SR."""
+    c = comparison
+    lines = [f"Paired: {c.name_b} - {c.name_a} over {c.shared} shared episode(s)."]
+    if c.only_a or c.only_b:
+        lines.append(
+            f"The episode sets differ: {c.only_a} only in {c.name_a}, {c.only_b} only in {c.name_b}; "
+            "only the shared episodes are paired."
+        )
+    if not c.shared:
+        lines.append("No episode is in both runs: nothing to pair.")
+        return "\n".join(lines)
+    lines += ["", "| metric | difference | 95% bootstrap CI | CI excludes 0 |", "|---|---|---|---|"]
+    for key, header, scale in PAIRED_METRICS:
+        d = c.differences.get(key)
+        if d is None:
+            continue
+        mark = "yes" if d.excludes_zero else "no"
+        lines.append(f"| {header} | {scale * d.mean:+.2f} | [{scale * d.low:+.2f}, {scale * d.high:+.2f}] | {mark} |")
+    if c.mcnemar is not None:
+        m = c.mcnemar
+        lines.append("")
+        lines.append(
+            f"McNemar exact test on SR: {m.only_a} episode(s) only {c.name_a} solved, {m.only_b} only {c.name_b} "
+            f"solved; p = {m.p_value:.4g}."
+        )
+    return "\n".join(lines)
+
+
+def compare_pairs(run_dirs: Sequence[str | Path]) -> str:
+    """Every run after the first compared, paired, against the first (``plugnav compare A B ...``)."""
+    base = run_dirs[0]
+    return "\n\n".join(format_paired(paired_comparison(base, other)) for other in run_dirs[1:])
