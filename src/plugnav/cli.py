@@ -52,6 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenes(sub)
     _add_evaluation(sub)
     _add_merge(sub)
+    _add_export(sub)
     _add_bench(sub)
     return parser
 
@@ -72,24 +73,56 @@ def _add_episodes(sub: argparse._SubParsersAction) -> None:
     build.add_argument("--seed", type=int, default=0, help="episode sampling seed (default: 0)")
     build.add_argument("--out", required=True, help="episode file to write (.json or .json.gz)")
     build.add_argument("--no-gt", action="store_true", help="do not write the *_gt file with the dense paths")
+    build.add_argument(
+        "--layout",
+        choices=("r2r", "rxr"),
+        default="r2r",
+        help="R2R-CE's file layout, or RxR-CE's (name it SPLIT_guide.json.gz, as VLN-CE does) (default: r2r)",
+    )
+    build.add_argument(
+        "--language", choices=("en-US", "en-IN", "hi-IN", "te-IN"), default="en-US", help="rxr layout: the label"
+    )
+    build.add_argument(
+        "--no-goals", action="store_true", help="leave goals and reference paths out, as in a test split"
+    )
     build.set_defaults(handler=_cmd_episodes_build)
 
 
 def _cmd_episodes_build(args: argparse.Namespace) -> int:
+    import dataclasses
+
     from plugnav.data.r2r import default_gt_path, save_episodes
+    from plugnav.data.rxr import save_rxr_episodes
     from plugnav.sim.house.episodes import DEFAULT_COUNTS, make_episodes
 
     count = DEFAULT_COUNTS[args.split] if args.count is None else args.count
-    gt_path = None if args.no_gt else default_gt_path(args.out)
-    save_episodes(make_episodes(args.split, count, seed=args.seed), args.out, gt_path=gt_path)
+    gt_path = None if args.no_gt or args.no_goals else default_gt_path(args.out)
+    episodes = make_episodes(args.split, count, seed=args.seed)
+    if args.no_goals:
+        episodes = [
+            dataclasses.replace(
+                e,
+                has_goal=False,
+                goal_position=e.start_position,
+                reference_path=(),
+                gt_locations=(),
+                geodesic_distance=None,
+            )
+            for e in episodes
+        ]
+    if args.layout == "rxr":
+        save_rxr_episodes(episodes, args.out, gt_path=gt_path, language=args.language)
+    else:
+        save_episodes(episodes, args.out, gt_path=gt_path)
     print(f"wrote {count} {args.split} episodes to {args.out}" + (f" (dense paths: {gt_path})" if gt_path else ""))
     return 0
 
 
 def _cmd_episodes_info(args: argparse.Namespace) -> int:
-    from plugnav.data.r2r import format_summary, load_episodes, summarize_episodes
+    from plugnav.data.files import load_episode_file
+    from plugnav.data.r2r import format_summary, summarize_episodes
 
-    episodes = load_episodes(args.file, gt_path=args.gt)
+    episodes = load_episode_file(args.file, gt_path=args.gt)
     print(format_summary(args.file, summarize_episodes(episodes)))
     return 0
 
@@ -366,6 +399,35 @@ def _cmd_merge(args: argparse.Namespace) -> int:
     merge_runs(args.shards, args.out, command=sys.argv, label=args.label)
     print(compare([args.out]))
     print(f"report: {write_report(args.out)}")
+    return 0
+
+
+# --- export ---------------------------------------------------------------------------------------
+
+
+def _add_export(sub: argparse._SubParsersAction) -> None:
+    group = sub.add_parser("export", help="write a run's results in other tools' formats")
+    cmds = group.add_subparsers(title="export commands", metavar="COMMAND")
+    predictions = cmds.add_parser(
+        "predictions",
+        help="the leaderboard file VLN-CE's inference writes: r2r (JSON per episode: position, heading, stop) "
+        "or rxr (JSON lines: instruction_id, path)",
+    )
+    predictions.add_argument("run", help="a run folder (a test-split run: episodes without goals)")
+    predictions.add_argument("--out", required=True, help="file to write (FILE.json for r2r, FILE.jsonl for rxr)")
+    predictions.add_argument(
+        "--format", choices=("r2r", "rxr"), default=None, help="default: rxr for RxR-CE runs, else r2r"
+    )
+    predictions.set_defaults(handler=_cmd_export_predictions)
+
+
+def _cmd_export_predictions(args: argparse.Namespace) -> int:
+    from plugnav.eval.export import export_predictions
+
+    result = export_predictions(args.run, args.out, format=args.format)
+    for warning in result.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    print(f"wrote {result.episodes} episode prediction(s) in {result.format} format to {result.path}")
     return 0
 
 

@@ -225,3 +225,12 @@ def test_resolve_visual_input() -> None:
         resolve_visual_input("gif", "video")
     with pytest.raises(ConfigError, match="resolve 'auto'"):
         PromptBuilder(AgentConfig(), SPEC, visual_input="auto")
+
+
+@pytest.mark.parametrize("variant", ["default", "compact"])
+def test_the_prompt_states_the_instruction_language_when_the_episode_has_one(variant: str) -> None:
+    builder = PromptBuilder(AgentConfig(prompt=variant), SPEC, visual_input="images")
+    with_language = PromptState(INSTRUCTION, 1, 50, (), None, language="Hindi")
+    text = render_messages(builder.build(with_language, [FRAME]))
+    assert "It is written in Hindi." in text
+    assert "It is written in" not in render_messages(builder.build(_state(0, step=1), [FRAME]))

@@ -259,7 +259,6 @@ def test_missing_episodes_list(tmp_path: Path, document: Any) -> None:
         ("scene_id", ("scene_id",)),
         ("start_position", ("start_position",)),
         ("start_rotation", ("start_rotation",)),
-        ("goals", ("goals",)),
         ("goals[0].position", ("goals", 0, "position")),
         ("instruction", ("instruction",)),
         ("instruction.instruction_text", ("instruction", "instruction_text")),
@@ -333,6 +332,26 @@ def test_rotation_within_tolerance_is_accepted(tmp_path: Path, example_document:
     example_document["episodes"][0]["start_rotation"] = [0.0, 0.0, 0.0, 1.0009]
     (episode,) = load_episodes(write(tmp_path / "e.json", example_document))
     assert episode.start_rotation == (0.0, 0.0, 0.0, 1.0009)
+
+
+def test_episodes_without_goals_load_as_a_test_split(tmp_path: Path, example_document: dict[str, Any]) -> None:
+    for raw in example_document["episodes"]:
+        del raw["goals"]
+    episodes = load_episodes(write(tmp_path / "test.json", example_document))
+    assert episodes and not any(e.has_goal for e in episodes)
+    assert all(e.goal_position == e.start_position for e in episodes)
+    save_episodes(episodes, tmp_path / "again.json")
+    assert [e.has_goal for e in load_episodes(tmp_path / "again.json")] == [False] * len(episodes)
+
+
+def test_goals_on_some_episodes_only_is_an_error(tmp_path: Path, example_document: dict[str, Any]) -> None:
+    if len(example_document["episodes"]) < 2:
+        example_document["episodes"].append({**example_document["episodes"][0], "episode_id": 99})
+    del example_document["episodes"][1]["goals"]
+    path = write(tmp_path / "mixed.json", example_document)
+    with pytest.raises(EpisodeFormatError) as caught:
+        load_episodes(path)
+    assert_names(str(caught.value), str(path), "episode #1", "field 'goals'", "every episode")
 
 
 def test_no_goal(tmp_path: Path, example_document: dict[str, Any]) -> None:

@@ -74,6 +74,7 @@ CONTEXT_VARIABLES = frozenset(
         "actions",
         "max_steps",
         "instruction",
+        "language",
         "history",
         "history_window",
         "step",
@@ -87,6 +88,15 @@ CONTEXT_VARIABLES = frozenset(
     }
 )
 RETRY_VARIABLES = CONTEXT_VARIABLES | {"error"}
+
+
+LANGUAGE_NAMES = {"en-US": "English (US)", "en-IN": "English (India)", "hi-IN": "Hindi", "te-IN": "Telugu"}
+"""RxR-CE's language codes as the prompt names them."""
+
+
+def language_name(code: str | None) -> str:
+    """The prompt's name of an instruction language code; ``""`` for none, the code itself when unknown."""
+    return "" if not code else LANGUAGE_NAMES.get(code, code)
 
 
 def resolve_visual_input(cfg_value: str, backend_prefers: str) -> str:
@@ -178,7 +188,7 @@ def _check_renders(templates: PromptTemplates) -> None:
     history = (HistoryEntry(1, Action.TURN_LEFT, "I see a door."), HistoryEntry(2, Action.MOVE_FORWARD, ""))
     samples = (
         (PromptState("Walk to the door.", 1, 50, (), None), "video", 1),
-        (PromptState("Walk to the door.", 3, 50, history, history[-1]), "images", 2),
+        (PromptState("Walk to the door.", 3, 50, history, history[-1], "English (India)"), "images", 2),
     )
     for state, visual_input, frame_count in samples:
         sample = _context(config, spec, visual_input, state, frame_count)
@@ -209,6 +219,7 @@ class PromptState:
     max_steps: int  # the runner's step budget
     history: tuple[HistoryEntry, ...]  # the window of past entries to show, oldest first
     last: HistoryEntry | None  # the latest entry: its reflection is re-activated even when the window is 0
+    language: str = ""  # the instruction's language in words ("Hindi (India)"); "" when the episode does not say
 
 
 def _context(
@@ -220,6 +231,7 @@ def _context(
         "actions": [a.value for a in PROMPT_ACTION_ORDER],
         "max_steps": state.max_steps,
         "instruction": state.instruction,
+        "language": state.language,
         "history": [{"step": e.step, "action": e.action.value, "reflection": e.reflection} for e in state.history],
         "history_window": config.history_window,
         "step": state.step,

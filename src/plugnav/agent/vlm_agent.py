@@ -14,7 +14,7 @@ import numpy as np
 
 from plugnav.agent.history import HistoryBuffer
 from plugnav.agent.parsing import parse_reply, reply_schema
-from plugnav.agent.prompt import VISUAL_INPUTS, PromptBuilder, PromptState, load_templates
+from plugnav.agent.prompt import VISUAL_INPUTS, PromptBuilder, PromptState, language_name, load_templates
 from plugnav.config import AgentConfig, Config
 from plugnav.core import (
     AgentContext,
@@ -69,6 +69,7 @@ class VLMAgent:
         self._history = HistoryBuffer()
         self._frames: deque[np.ndarray] = deque(maxlen=config.frames)  # oldest first
         self._instruction = ""
+        self._language = ""
         self._max_steps = 0
         self._steps_done = 0
 
@@ -83,6 +84,7 @@ class VLMAgent:
         self._history.reset()
         self._frames.clear()
         self._instruction = episode.instruction_text
+        self._language = language_name(episode.language)
         self._max_steps = max_steps
         self._steps_done = 0
 
@@ -98,6 +100,7 @@ class VLMAgent:
             max_steps=self._max_steps,
             history=self._history.window(self.config.history_window),
             last=self._history.last(),
+            language=self._language,
         )
         call = ModelCall(tuple(self._builder.build(state, list(self._frames), frame_ids)), self.settings, "decide")
         traces: list[CallTrace] = []

@@ -64,7 +64,14 @@ def load_episodes(path: PathLike, *, gt_path: PathLike | None = None, limit: int
     if limit is not None and limit < 0:
         raise ValueError(f"limit must be >= 0 or None, got {limit}")
     source = Path(path)
-    document = _read_json(source)
+    episodes = parse_document(source, _read_json(source))
+    if gt_path is not None:
+        episodes = attach_gt(source, episodes, Path(gt_path))
+    return episodes if limit is None else episodes[:limit]
+
+
+def parse_document(source: Path, document: Any) -> list[Episode]:
+    """The episodes of an R2R-CE document read from ``source``, validated whole (see :func:`load_episodes`)."""
     if not isinstance(document, dict) or "episodes" not in document:
         raise EpisodeFormatError(
             f"{source}: expected a JSON object with an 'episodes' list at the top level, got {_describe(document)}"
@@ -74,10 +81,20 @@ def load_episodes(path: PathLike, *, gt_path: PathLike | None = None, limit: int
         raise EpisodeFormatError(f"{source}: field 'episodes': expected a list, got {_describe(raw_episodes)}")
 
     episodes = [_parse_episode(raw, _Where(source, index, raw)) for index, raw in enumerate(raw_episodes)]
+    check_episodes(source, episodes)
+    return episodes
+
+
+def check_episodes(source: Path, episodes: Sequence[Episode]) -> None:
+    """Ids unique; goals on every episode or on none (a test split has none; a mix is a broken file)."""
     _check_unique_ids(source, episodes)
-    if gt_path is not None:
-        episodes = _attach_gt(source, episodes, Path(gt_path))
-    return episodes if limit is None else episodes[:limit]
+    with_goal = [e.has_goal for e in episodes]
+    if any(with_goal) and not all(with_goal):
+        index = with_goal.index(False)
+        raise EpisodeFormatError(
+            f"{source}: episode #{index} (episode_id {episodes[index].episode_id!r}): field 'goals': expected goals "
+            "on every episode (or on none, for a test split), it is missing"
+        )
 
 
 def default_gt_path(path: PathLike) -> Path:
@@ -101,6 +118,11 @@ def _split_json_suffix(name: str) -> tuple[str, str]:
         if name.endswith(suffix) and len(name) > len(suffix):
             return name[: -len(suffix)], suffix
     return name, ".json.gz"
+
+
+def read_document(path: Path) -> Any:
+    """The JSON document of an episode or gt file (gzip recognised by content)."""
+    return _read_json(path)
 
 
 def _read_json(path: Path) -> Any:
@@ -230,17 +252,20 @@ def _parse_episode(raw: Any, where: _Where) -> Episode:
         "start_rotation",
     )
 
-    goals = _field(raw, "goals", where, "goals", "a non-empty list of goals {'position', 'radius'}")
-    if not isinstance(goals, list) or not goals:
-        raise where.fail("goals", "a non-empty list of goals {'position', 'radius'}", goals)
-    goal = _object(goals[0], where, "goals[0]")
-    goal_position = _point(
-        _field(goal, "position", where, "goals[0].position", "[x, y, z]"), where, "goals[0].position"
-    )
-    radius = goal.get("radius")
-    success_distance = DEFAULT_SUCCESS_DISTANCE if radius is None else _number(radius, where, "goals[0].radius")
-    if success_distance <= 0:
-        raise where.fail("goals[0].radius", "a positive number of metres", radius)
+    goals = raw.get("goals")
+    has_goal = goals is not None  # a test split's episodes carry no goal (key absent or null)
+    goal_position, success_distance = start_position, DEFAULT_SUCCESS_DISTANCE
+    if has_goal:
+        if not isinstance(goals, list) or not goals:
+            raise where.fail("goals", "a non-empty list of goals {'position', 'radius'} (or none: a test split)", goals)
+        goal = _object(goals[0], where, "goals[0]")
+        goal_position = _point(
+            _field(goal, "position", where, "goals[0].position", "[x, y, z]"), where, "goals[0].position"
+        )
+        radius = goal.get("radius")
+        success_distance = DEFAULT_SUCCESS_DISTANCE if radius is None else _number(radius, where, "goals[0].radius")
+        if success_distance <= 0:
+            raise where.fail("goals[0].radius", "a positive number of metres", radius)
 
     instruction = _object(
         _field(raw, "instruction", where, "instruction", "an object {'instruction_text', ...}"), where, "instruction"
@@ -277,6 +302,7 @@ def _parse_episode(raw: Any, where: _Where) -> Episode:
         geodesic_distance=geodesic_distance,
         trajectory_id=trajectory_id,
         instruction_tokens=tuple(tokens),
+        has_goal=has_goal,
     )
 
 
@@ -291,7 +317,8 @@ def _check_unique_ids(source: Path, episodes: Sequence[Episode]) -> None:
         first_index[episode.episode_id] = index
 
 
-def _attach_gt(source: Path, episodes: list[Episode], gt_path: Path) -> list[Episode]:
+def attach_gt(source: Path, episodes: list[Episode], gt_path: Path) -> list[Episode]:
+    """``episodes`` with the dense ``locations`` of the ground-truth file ``gt_path`` as ``gt_locations``."""
     document = _read_json(gt_path)
     if not isinstance(document, dict):
         raise EpisodeFormatError(
@@ -371,7 +398,9 @@ def _episode_to_json(episode: Episode) -> dict[str, Any]:
         "start_position": list(episode.start_position),
         "start_rotation": list(episode.start_rotation),
         "info": {} if episode.geodesic_distance is None else {"geodesic_distance": episode.geodesic_distance},
-        "goals": [{"position": list(episode.goal_position), "radius": episode.success_distance}],
+        "goals": [{"position": list(episode.goal_position), "radius": episode.success_distance}]
+        if episode.has_goal
+        else None,
         "instruction": {
             "instruction_text": episode.instruction_text,
             "instruction_tokens": list(episode.instruction_tokens),
@@ -419,16 +448,32 @@ def summarize_episodes(episodes: Sequence[Episode]) -> dict[str, Any]:
     scenes = Counter(episode.scene_id for episode in episodes)
     geodesic = [e.geodesic_distance for e in episodes if e.geodesic_distance is not None]
     words = [len(e.instruction_text.split()) for e in episodes]
+    languages = Counter(e.language for e in episodes if e.language is not None)
     return {
         "count": len(episodes),
         "scenes": dict(sorted(scenes.items())),
         "geodesic_distance": _spread(geodesic) | {"count": len(geodesic)} if geodesic else None,
-        "instruction_words": _spread(words) if words else None,
+        "instruction_words": _spread(words) | _percentiles(words) if words else None,
+        "languages": dict(sorted(languages.items())),
+        "without_goal": sum(1 for e in episodes if not e.has_goal),
     }
+
+
+R2R_INSTRUCTION_WORDS = {"mean": 26.1, "median": 24, "p10": 14, "p90": 41}
+"""R2R val_unseen's instruction lengths, counted by whitespace (2,349 instructions), for comparison."""
 
 
 def _spread(values: Sequence[float]) -> dict[str, float]:
     return {"mean": statistics.fmean(values), "min": min(values), "max": max(values)}
+
+
+def _percentiles(values: Sequence[float]) -> dict[str, float]:
+    ordered = sorted(values)
+
+    def at(q: float) -> float:
+        return ordered[min(len(ordered) - 1, round(q * (len(ordered) - 1)))]
+
+    return {"median": statistics.median(ordered), "p10": at(0.1), "p90": at(0.9)}
 
 
 def format_summary(path: PathLike, summary: Mapping[str, Any]) -> str:
@@ -448,5 +493,17 @@ def format_summary(path: PathLike, summary: Mapping[str, Any]) -> str:
     if words is None:
         lines.append("instruction length (words): no episodes")
     else:
-        lines.append(f"instruction length (words): mean {words['mean']:.1f}, range {words['min']} - {words['max']}")
+        lines.append(
+            f"instruction length (words): mean {words['mean']:.1f}, median {words['median']:g}, "
+            f"10th-90th percentile {words['p10']:g} - {words['p90']:g}, range {words['min']} - {words['max']}"
+        )
+        r2r = R2R_INSTRUCTION_WORDS
+        lines.append(
+            f"  R2R val_unseen for comparison: mean {r2r['mean']}, median {r2r['median']}, "
+            f"10th-90th percentile {r2r['p10']} - {r2r['p90']}"
+        )
+    if summary.get("languages"):
+        lines.append("languages: " + ", ".join(f"{k} {v}" for k, v in summary["languages"].items()))
+    if summary.get("without_goal"):
+        lines.append(f"episodes without a goal (test split): {summary['without_goal']}")
     return "\n".join(lines)

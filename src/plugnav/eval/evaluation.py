@@ -107,7 +107,9 @@ class RunResult:
 def load_run_episodes(config: Config) -> list[Episode]:
     """The run's episode list, in order (only shard ``run.shard`` when set); ids must be unique (resume is by id)."""
     run = config.run
-    episodes = load_episode_source(run.episodes, gt_path=run.gt_path or None, limit=run.limit or None)
+    episodes = load_episode_source(
+        run.episodes, gt_path=run.gt_path or None, limit=run.limit or None, language=run.language
+    )
     repeated = sorted(k for k, n in Counter(e.episode_id for e in episodes).items() if n > 1)
     if repeated:
         raise PlugnavError(f"{run.episodes}: episode id(s) appear more than once: {', '.join(repeated[:20])}")

@@ -25,13 +25,21 @@ def parse_embedded(source: str) -> tuple[str, int | None]:
     return split, int(count_text)
 
 
-def load_episode_source(source: str, *, gt_path: str | None = None, limit: int | None = None) -> list[Episode]:
-    """Episodes in file order from a VLN-CE file or an embedded split; ``limit`` keeps the first N.
+def load_episode_source(
+    source: str, *, gt_path: str | None = None, limit: int | None = None, language: str = "all"
+) -> list[Episode]:
+    """Episodes in file order from a VLN-CE file (R2R-CE or RxR-CE) or an embedded split; ``limit`` keeps the first N.
 
-    For files, ``gt_path=None`` or ``""`` looks for VLN-CE's ``<split>_gt.json.gz`` beside the file
-    and uses it when present (nDTW is then scored against the dense path, as VLN-CE does).
+    For files, ``gt_path=None`` or ``""`` looks for VLN-CE's ``<split>_gt.json.gz`` (RxR-CE:
+    ``<split>_<role>_gt.json.gz``) beside the file and uses it when present (nDTW is then scored against
+    the dense path, as VLN-CE does). ``language`` keeps only RxR-CE instructions in that language.
     """
     limit = limit or None
+    if language != "all" and source.startswith(EMBEDDED_PREFIX):
+        raise ConfigError(
+            f"{source}: run.language={language} filters RxR-CE files; the embedded houses' instructions are English "
+            "(write them in RxR-CE's layout with `plugnav episodes build --layout rxr` to filter)"
+        )
     if source.startswith(EMBEDDED_PREFIX):
         from plugnav.sim.house.episodes import DEFAULT_COUNTS, make_episodes
 
@@ -41,11 +49,12 @@ def load_episode_source(source: str, *, gt_path: str | None = None, limit: int |
             count = min(count, limit)
         return make_episodes(split, count)
 
-    from plugnav.data.r2r import find_gt_path, load_episodes
+    from plugnav.data.files import load_episode_file
+    from plugnav.data.r2r import find_gt_path
 
     path = Path(source)
     gt = Path(gt_path) if gt_path else find_gt_path(path)
-    return load_episodes(path, gt_path=gt, limit=limit)
+    return load_episode_file(path, gt_path=gt, limit=limit, language=language)
 
 
 EPISODE_SEPARATOR = "#"  # SOURCE#EPISODE_ID names one episode of a source
