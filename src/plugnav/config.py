@@ -114,7 +114,7 @@ class RunConfig(_Validated):
     ray_actor_gpus: float = 0.0  # Ray executor: GPUs per actor; 1 for an in-process transformers model
     ray_episode_retries: int = 1  # Ray executor: re-runs of an episode whose actor died before it is an error
     # MP4 per episode (frames beside the top-down map, action and reflection as caption); auto = on for runs up to
-    # 20 episodes. Needs the `video` extra (imageio, imageio-ffmpeg); auto without it writes none and says so once.
+    # 20 episodes that save frames. Needs the `video` extra (imageio, imageio-ffmpeg); auto without it says so once.
     video: Literal["auto", "on", "off"] = "auto"
     # RxR-CE: keep only instructions in this language (VLN-CE's RxR LANGUAGES); "all" keeps every one.
     language: Literal["all", "en-US", "en-IN", "hi-IN", "te-IN"] = "all"

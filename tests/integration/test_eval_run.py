@@ -31,7 +31,7 @@ KILL_STEPS = 120
 
 
 def _config(agent: str, *, episodes: str = "embedded:val_unseen:3", **extra: object):
-    overrides = {"run.episodes": episodes, "agent.kind": agent, "run.save_frames": "on", **extra}
+    overrides = {"run.episodes": episodes, "agent.kind": agent, "run.save_frames": "on", "run.video": "off", **extra}
     return build_config(preset="paper", overrides=overrides)
 
 

@@ -35,6 +35,7 @@ from plugnav.eval.runner import Slot, model_driver, run_lockstep
 from plugnav.eval.shards import select_shard
 from plugnav.eval.sources import load_episode_source
 from plugnav.eval.summary import write_summary
+from plugnav.eval.video import VideoWriter, videos_enabled
 from plugnav.tables import AGENTS, STRATEGIES, resolve
 
 
@@ -210,7 +211,12 @@ def _run(
     slots: list[Slot] = []
     model: VisionLanguageModel | None = None
     pool = None  # sim.workers > 0: the simulators live in spawned worker processes
-    frames = FrameWriter(run_dir) if frames_enabled(config.run.save_frames, total) else None
+    # Videos are made from the saved frames: "auto" follows run.save_frames, "on" saves frames whatever it says.
+    save_frames = frames_enabled(config.run.save_frames, total)
+    wants_video = videos_enabled(config.run.video, total) and (save_frames or config.run.video == "on")
+    video = VideoWriter(run_dir) if wants_video else None
+    save_frames = save_frames or video is not None
+    frames = FrameWriter(run_dir) if save_frames else None
     progress = Progress(
         len(todo),
         done=len(finished),
@@ -240,6 +246,8 @@ def _run(
                 parallel=pool is not None and len(slots) > 1,
             ):
                 writer.append(record)
+                if video is not None and frames is not None:
+                    video.put(record, frames.barrier())
                 ran += 1
                 progress.episode(record.metrics.get("success", 0.0) > 0)
     finally:
@@ -252,8 +260,12 @@ def _run(
         if isinstance(model, Closeable):
             with contextlib.suppress(Exception):
                 model.close()
-        if frames is not None:
-            frames.close()
+        try:
+            if frames is not None:
+                frames.close()
+        finally:
+            if video is not None:
+                video.close()
     return ran
 
 

@@ -43,7 +43,7 @@ class FrameWriter:
     def __init__(self, run_dir: str | Path, *, quality: int = JPEG_QUALITY, max_queued: int = QUEUE_FRAMES) -> None:
         self.run_dir = Path(run_dir)
         self.quality = quality
-        self._queue: queue.Queue[tuple[str, int, np.ndarray] | None] = queue.Queue(maxsize=max_queued)
+        self._queue: queue.Queue[tuple[str, int, np.ndarray] | threading.Event | None] = queue.Queue(maxsize=max_queued)
         self._error: BaseException | None = None
         self._made: set[str] = set()
         self._thread = threading.Thread(target=self._work, name="plugnav-frames", daemon=True)
@@ -55,6 +55,15 @@ class FrameWriter:
         # A copy: simulators may reuse their render buffer for the next observation.
         self._queue.put((episode_id, step, np.array(rgb, dtype=np.uint8, copy=True)))
 
+    def barrier(self) -> threading.Event:
+        """An event set once every frame put before this call is written (or failed)."""
+        event = threading.Event()
+        if self._thread.is_alive():
+            self._queue.put(event)
+        else:
+            event.set()
+        return event
+
     def _work(self) -> None:
         from PIL import Image
 
@@ -62,6 +71,9 @@ class FrameWriter:
             item = self._queue.get()
             if item is None:
                 return
+            if isinstance(item, threading.Event):
+                item.set()
+                continue
             episode_id, step, rgb = item
             if self._error is not None:
                 continue

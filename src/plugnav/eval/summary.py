@@ -45,6 +45,9 @@ def summarize(records: Sequence[EpisodeRecord], config: Mapping[str, Any] | None
             "and the metric means cover the other episodes only"
         )
     summary["breakdowns"] = breakdowns(scored)
+    languages = Counter(r.language for r in ordered if r.language is not None)
+    if languages:  # an RxR-CE run: its tables lead with nDTW, RxR's primary metric
+        summary["languages"] = dict(sorted(languages.items()))
     summary["end_reasons"] = {reason: n for reason, n in Counter(r.end_reason for r in ordered).items()}
     summary.update(_timing(ordered))
     run = dict((config or {}).get("run", {}))

@@ -17,11 +17,13 @@ import jinja2
 from PIL import Image, ImageDraw
 
 from plugnav.config import flatten
+from plugnav.eval.breakdowns import FAILURE_CLASSES, breakdown_rows
 from plugnav.eval.records import EpisodeRecord
 from plugnav.eval.run_folder import frames_dir, load_episode_map, read_config_document, read_records, safe_name
 from plugnav.eval.summary import write_summary
+from plugnav.eval.video import video_path
 from plugnav.report.plots import distance_chart, histogram_chart, path_plot
-from plugnav.report.table import COLUMNS, run_row
+from plugnav.report.table import columns_for, run_row
 
 REPORT_FILE = "report.html"
 ASSETS_DIR = "report_files"  # maps drawn for the report, inside the run folder
@@ -48,6 +50,12 @@ def write_report(run_dir: str | Path) -> Path:
     maps = run_dir / ASSETS_DIR / "maps"
     maps.mkdir(parents=True, exist_ok=True)
     row = run_row(run_dir)
+    columns = columns_for([row])
+    scored = [r for r in records if r.metrics]
+    histogram = histogram_chart(
+        [float(r.metrics["distance_to_goal"]) for r in scored], run_dir / ASSETS_DIR / "histogram.png"
+    )
+    breakdowns = summary.get("breakdowns", {})
     page = (
         _environment()
         .get_template("report.html.j2")
@@ -55,12 +63,24 @@ def write_report(run_dir: str | Path) -> Path:
             title=row.name,
             document=document,
             summary=summary,
-            columns=[c.header for c in COLUMNS],
-            cells=row.cells(),
+            columns=[c.header for c in columns],
+            cells=row.cells(columns),
             protocol=row.protocol.describe(),
             privileged=bool(summary.get("stop_on_success")),
             end_reasons=sorted(summary.get("end_reasons", {}).items()),
-            histogram=histogram_chart([float(r.metrics["distance_to_goal"]) for r in records]),
+            histogram=histogram.relative_to(run_dir).as_posix() if scored else None,
+            unscored=summary.get("unscored"),
+            breakdown_tables=[
+                (title, breakdown_rows(breakdowns.get(key, {})))
+                for key, title in (
+                    ("scene", "Per scene"),
+                    ("instruction_words", "Per instruction length"),
+                    ("path_length", "Per shortest-path length"),
+                )
+                if breakdowns.get(key)
+            ],
+            failures=[(name, breakdowns.get("failures", {}).get(name, 0)) for name in FAILURE_CLASSES],
+            failure_totals=breakdowns.get("failures", {}),
             config_rows=sorted(flatten(document["config"]).items()),
             episodes=[_episode_view(run_dir, r, maps) for r in records],
         )
@@ -93,6 +113,11 @@ def _episode_view(run_dir: Path, record: EpisodeRecord, maps: Path) -> dict[str,
                 "distance": distance,
             }
         )
+    chart = None
+    if record.has_goal:
+        chart_path = run_dir / ASSETS_DIR / "charts" / f"{name}.png"
+        chart = distance_chart(record.distances, record.success_distance, chart_path).relative_to(run_dir).as_posix()
+    video = video_path(run_dir, record.episode_id)
     return {
         "id": record.episode_id,
         "anchor": f"ep-{name}",
@@ -106,7 +131,10 @@ def _episode_view(run_dir: Path, record: EpisodeRecord, maps: Path) -> dict[str,
         "error": record.error,
         "wall_time_s": record.wall_time_s,
         "map": map_path.relative_to(run_dir).as_posix(),
-        "chart": distance_chart(record.distances, record.success_distance),
+        "chart": chart,
+        "video": video.relative_to(run_dir).as_posix() if video.exists() else None,
+        "has_goal": record.has_goal,
+        "language": record.language,
         "strip": strip,
     }
 

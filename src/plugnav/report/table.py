@@ -64,6 +64,20 @@ COLUMNS: tuple[Column, ...] = (
 )
 
 
+RXR_COLUMNS: tuple[Column, ...] = (
+    Column("nDTW (%)", "ndtw", _percent),
+    Column("sDTW (%)", "sdtw", _percent),
+    *(c for c in COLUMNS if c.key not in ("ndtw", "sdtw")),
+)
+"""RxR-CE's tables lead with nDTW, its primary metric, then the R2R-CE columns."""
+
+
+def columns_for(rows: Sequence[Row]) -> tuple[Column, ...]:
+    """RXR_COLUMNS when every measured row is an RxR-CE run (its summary lists languages), else COLUMNS."""
+    measured = [r for r in rows if not r.published]
+    return RXR_COLUMNS if measured and all(r.values.get("languages") for r in measured) else COLUMNS
+
+
 @dataclass(frozen=True)
 class Protocol:
     """What makes two results comparable: the split, the episode count, the step limit, the scenes."""
@@ -86,9 +100,9 @@ class Row:
     source: str = ""
     flags: tuple[str, ...] = field(default=())  # e.g. "privileged stop_on_success"
 
-    def cells(self) -> list[str]:
+    def cells(self, columns: Sequence[Column] = COLUMNS) -> list[str]:
         out = []
-        for column in COLUMNS:
+        for column in columns:
             value = self.values.get(column.key)
             out.append(MISSING if value is None else column.format(value))
         return out
@@ -140,7 +154,8 @@ def published_rows() -> list[Row]:
 
 def format_markdown(rows: Sequence[Row]) -> str:
     """One Markdown table: a row per run, published rows marked as such."""
-    headers = ["run", "episodes", *(c.header for c in COLUMNS)]
+    columns = columns_for(rows)
+    headers = ["run", "episodes", *(c.header for c in columns)]
     lines = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
     for row in rows:
         name = _cell_text(row.name)
@@ -148,7 +163,7 @@ def format_markdown(rows: Sequence[Row]) -> str:
             name += " (published, not measured)"
         if row.flags:
             name += " (" + "; ".join(row.flags) + ")"
-        lines.append("| " + " | ".join([name, str(row.protocol.episodes), *row.cells()]) + " |")
+        lines.append("| " + " | ".join([name, str(row.protocol.episodes), *row.cells(columns)]) + " |")
     return "\n".join(lines)
 
 
