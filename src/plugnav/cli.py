@@ -10,6 +10,7 @@ import argparse
 import os
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from plugnav import __version__
 from plugnav.errors import PlugnavError
@@ -53,6 +54,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_evaluation(sub)
     _add_merge(sub)
     _add_export(sub)
+    _add_sweep(sub)
     _add_bench(sub)
     return parser
 
@@ -399,6 +401,104 @@ def _cmd_merge(args: argparse.Namespace) -> int:
     merge_runs(args.shards, args.out, command=sys.argv, label=args.label)
     print(compare([args.out]))
     print(f"report: {write_report(args.out)}")
+    return 0
+
+
+# --- sweep ----------------------------------------------------------------------------------------
+
+# Sweep flags that set one config key each; those marked True take comma-separated values as a grid axis.
+SWEEP_FLAGS: dict[str, tuple[str, bool]] = {
+    "episodes": ("run.episodes", False),
+    "sim": ("sim.backend", False),
+    "agent": ("agent.kind", True),
+    "strategy": ("agent.strategy", True),
+    "vlm": ("vlm.backend", False),
+    "model": ("vlm.model", True),
+    "base_url": ("vlm.base_url", False),
+    "limit": ("run.limit", False),
+    "max_steps": ("run.max_steps", True),
+    "batch": ("run.batch", False),
+    "save_frames": ("run.save_frames", False),
+    "video": ("run.video", False),
+    "language": ("run.language", True),
+    "executor": ("run.executor", False),
+    "ray_address": ("run.ray_address", False),
+}
+
+
+def _add_sweep(sub: argparse._SubParsersAction) -> None:
+    sweep = sub.add_parser(
+        "sweep",
+        help="an ablation sweep: the Cartesian product of --grid values, one resumable run folder per cell, "
+        "then one table and plots with 95%% intervals (DIR/report.html, DIR/sweep.md)",
+        description="Every cell is an ordinary run folder DIR/<settings>; rerunning the same command resumes the "
+        "unfinished cells only. --agent, --strategy, --model, --max-steps and --language take comma-separated "
+        "values as one more grid axis.",
+    )
+    sweep.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2", help="a swept key, repeatable")
+    sweep.add_argument("--episodes", help="an R2R-CE or RxR-CE file, or embedded:SPLIT[:COUNT]")
+    sweep.add_argument("--sim", choices=names(SIMULATORS), help="simulator backend (default: house)")
+    sweep.add_argument("--agent", help=f"who acts, or several comma-separated: {', '.join(names(AGENTS))}")
+    sweep.add_argument("--strategy", help=f"how --agent vlm decides, or several: {', '.join(names(STRATEGIES))}")
+    sweep.add_argument("--vlm", choices=names(VLM_BACKENDS), help="VLM backend (default: hf)")
+    sweep.add_argument("--model", help="hub id, local folder or server model name (comma-separated: swept)")
+    sweep.add_argument("--base-url", help="OpenAI-compatible endpoint(s), comma-separated (not swept)")
+    sweep.add_argument("--limit", help="evaluate the first N episodes; 0 = all")
+    sweep.add_argument("--max-steps", help="step limit per episode (comma-separated: swept)")
+    sweep.add_argument("--preset", choices=("paper", "vlnce", "rxr"), help="a protocol preset (default: none)")
+    sweep.add_argument("--config", dest="config_file", help="a TOML or JSON file of config sections")
+    sweep.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="any config key, repeatable")
+    sweep.add_argument("--batch", help="K episodes in lockstep per cell")
+    sweep.add_argument("--save-frames", choices=("auto", "on", "off"), help="JPEG per step (default: auto)")
+    sweep.add_argument("--video", choices=("auto", "on", "off"), help="MP4 per episode (default: auto)")
+    sweep.add_argument("--language", help="RxR-CE language filter (comma-separated: swept)")
+    sweep.add_argument("--executor", choices=("local", "ray"), help="where each cell's episodes run")
+    sweep.add_argument("--ray-address", help="Ray: auto, or HOST:PORT (default: a private Ray)")
+    sweep.add_argument("--workers", type=int, help="worker processes per cell, as for eval")
+    sweep.add_argument("--out", required=True, help="the sweep folder, e.g. runs/sweep-NAME")
+    sweep.set_defaults(handler=_cmd_sweep)
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from plugnav.config import parse_set_args
+    from plugnav.eval.sweep import CellResult, parse_axis, plan_sweep, run_sweep
+    from plugnav.report.html import write_report
+    from plugnav.report.sweep import write_sweep_report
+
+    axes = [parse_axis(item) for item in args.grid]
+    overrides: dict[str, str] = dict(parse_set_args(args.set))
+    for flag, (key, sweepable) in SWEEP_FLAGS.items():
+        value = getattr(args, flag)
+        if value is None:
+            continue
+        if sweepable and "," in str(value):
+            axes.append(parse_axis(f"{key}={value}"))
+        else:
+            overrides[key] = str(value)
+    swept = {axis.key for axis in axes}
+    overrides = {k: v for k, v in overrides.items() if k not in swept}
+    plan = plan_sweep(
+        args.out,
+        axes,
+        preset=args.preset,
+        config_file=args.config_file,
+        overrides=overrides,
+        workers=args.workers,
+    )
+
+    def finished(result: CellResult) -> None:
+        write_report(result.run_dir)
+        state = f"ran {result.ran}" + (f", resumed past {result.skipped}" if result.skipped else "")
+        print(f"cell {result.cell.name}: {state} episode(s)", file=sys.stderr)
+
+    try:
+        run_sweep(plan, command=sys.argv, on_cell=finished)
+    except KeyboardInterrupt:
+        print(f"\nplugnav: interrupted; rerun the same command to resume the sweep in {args.out}", file=sys.stderr)
+        return 130
+    report = write_sweep_report(args.out)
+    print((Path(args.out) / "sweep.md").read_text(encoding="utf-8"))
+    print(f"report: {report}")
     return 0
 
 

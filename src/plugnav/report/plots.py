@@ -9,6 +9,7 @@ from __future__ import annotations
 import io
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 from matplotlib.figure import Figure
@@ -101,32 +102,50 @@ def path_plot(
         return image.convert("RGB")
 
 
+SERIES_COLORS = ("#1f6fd1", "#e8710a", "#1e8e3e", "#d93025", "#9334e6", "#12a4af", "#f538a0", "#7f6000")
+
+
+@dataclass(frozen=True)
+class Series:
+    """Points of one line of a sweep chart: a mean and a 95% interval per x value (``None`` where not run)."""
+
+    label: str
+    means: Sequence[float | None]
+    intervals: Sequence[tuple[float, float] | None]
+
+
 def interval_chart(
-    labels: Sequence[str],
-    means: Sequence[float | None],
-    intervals: Sequence[tuple[float, float] | None],
+    x_values: Sequence[str],
+    series: Sequence[Series],
     *,
     x_label: str,
     y_label: str,
     title: str,
     path: Path,
 ) -> Path:
-    """One point per setting with its 95% interval as an error bar (a sweep's metric against one key)."""
-    figure = Figure(figsize=(max(3.6, 0.9 * len(labels) + 1.8), 2.8))
+    """A metric against one swept key: a point per value and series, its 95% interval as an error bar."""
+    figure = Figure(figsize=(max(4.2, 1.1 * len(x_values) + 2.4), 3.0))
     axes = figure.subplots()
-    xs = list(range(len(labels)))
-    for x, mean, interval in zip(xs, means, intervals, strict=True):
-        if mean is None:
-            continue
-        if interval is None:
-            axes.plot([x], [mean], "o", color=LINE)
-        else:
-            low, high = interval
-            axes.errorbar([x], [mean], yerr=[[mean - low], [high - mean]], fmt="o", color=LINE, capsize=4)
-    axes.set_xticks(xs, labels)
-    axes.set_xlim(-0.5, len(labels) - 0.5)
+    width = 0.5 / max(len(series), 1)
+    for n, line in enumerate(series):
+        offset = (n - (len(series) - 1) / 2) * width
+        color = SERIES_COLORS[n % len(SERIES_COLORS)]
+        xs, ys, low_err, high_err = [], [], [], []
+        for x, (mean, interval) in enumerate(zip(line.means, line.intervals, strict=True)):
+            if mean is None:
+                continue
+            low, high = interval if interval is not None else (mean, mean)
+            xs.append(x + offset)
+            ys.append(mean)
+            low_err.append(max(0.0, mean - low))
+            high_err.append(max(0.0, high - mean))
+        axes.errorbar(xs, ys, yerr=[low_err, high_err], fmt="o-", color=color, capsize=4, label=line.label or None)
+    axes.set_xticks(range(len(x_values)), list(x_values))
+    axes.set_xlim(-0.5, len(x_values) - 0.5)
     axes.set_xlabel(x_label)
     axes.set_ylabel(y_label)
     axes.set_title(title, fontsize=9)
     axes.grid(alpha=0.3, axis="y")
+    if any(line.label for line in series):
+        axes.legend(fontsize=7, loc="best")
     return _save(figure, path)

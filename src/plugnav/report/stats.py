@@ -82,3 +82,21 @@ def mcnemar_exact(a: Sequence[bool], b: Sequence[bool]) -> McNemar:
     k = min(only_a, only_b)
     tail = math.fsum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
     return McNemar(only_a, only_b, min(1.0, 2.0 * tail))
+
+
+def bootstrap_mean_interval(
+    values: Sequence[float],
+    *,
+    samples: int = BOOTSTRAP_SAMPLES,
+    seed: int = BOOTSTRAP_SEED,
+    confidence: float = CONFIDENCE,
+) -> tuple[float, float] | None:
+    """Percentile bootstrap interval of the mean of ``values`` (episodes resampled); ``None`` without values."""
+    if not values:
+        return None
+    data = np.asarray(values, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    means = data[rng.integers(0, len(data), size=(samples, len(data)))].mean(axis=1)
+    tail = (1.0 - confidence) / 2.0
+    low, high = np.quantile(means, [tail, 1.0 - tail])
+    return (float(low), float(high))

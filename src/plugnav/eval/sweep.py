@@ -1,0 +1,209 @@
+"""Ablation sweeps: the Cartesian product of configuration grids, one ordinary run folder per cell.
+
+``DIR/sweep.json`` records the grid and the cells; every cell is ``DIR/<cell name>``, a run folder like any
+``plugnav eval --out`` makes, run through :func:`~plugnav.eval.executors.evaluate_with_executor` (so
+``run.executor = ray`` spreads each cell's episodes over Ray actors). Rerunning the same sweep resumes: a
+finished cell is skipped after reading its records, an unfinished one continues where it stopped.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from plugnav.config import Config, apply_overrides, build_config, valid_keys
+from plugnav.core import Episode
+from plugnav.errors import ConfigError
+from plugnav.eval.evaluation import DEFAULT_COMPONENTS, Components, RunResult
+from plugnav.eval.run_folder import safe_name, write_atomic
+
+SWEEP_FILE = "sweep.json"
+SWEEP_FORMAT = 1
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One swept key and the values it takes, in the order given."""
+
+    key: str  # a dotted config key (agent.history_window)
+    values: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Cell:
+    name: str  # the cell's folder under the sweep directory
+    settings: Mapping[str, str]  # key -> value of every axis
+
+
+def parse_axis(item: str) -> Axis:
+    """``"agent.frames=1,2"`` -> ``Axis("agent.frames", ("1", "2"))``.
+
+    Raises:
+        ConfigError: no ``=``, an unknown key, an empty or repeated value.
+    """
+    key, sep, values_text = item.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise ConfigError(f"--grid expects KEY=V1,V2,... (for example agent.frames=1,2); got {item!r}")
+    if key not in valid_keys():
+        raise ConfigError(f"--grid: unknown key '{key}'. Valid keys: {', '.join(valid_keys())}")
+    values = tuple(v.strip() for v in values_text.split(","))
+    if not values or any(not v for v in values):
+        raise ConfigError(f"--grid {key}: expected comma-separated values, none empty; got {values_text!r}")
+    if len(set(values)) != len(values):
+        raise ConfigError(f"--grid {key}: a value is repeated in {values_text!r}")
+    return Axis(key, values)
+
+
+def check_axes(axes: Sequence[Axis]) -> None:
+    keys = [a.key for a in axes]
+    repeated = sorted({k for k in keys if keys.count(k) > 1})
+    if repeated:
+        raise ConfigError(f"--grid: each key may be swept once; repeated: {', '.join(repeated)}")
+    if not axes:
+        raise ConfigError("plugnav sweep needs at least one --grid KEY=V1,V2 (or a comma-separated --strategy)")
+
+
+def _short(key: str, keys: Sequence[str]) -> str:
+    """The key's last part when no other swept key ends the same way (agent.frames -> frames)."""
+    last = key.rsplit(".", 1)[-1]
+    return last if sum(k.rsplit(".", 1)[-1] == last for k in keys) == 1 else key
+
+
+def cells(axes: Sequence[Axis]) -> list[Cell]:
+    """Every combination of the axes' values, the first axis varying slowest; names from the settings."""
+    keys = [a.key for a in axes]
+    out = []
+    for values in itertools.product(*(a.values for a in axes)):
+        settings = dict(zip(keys, values, strict=True))
+        name = safe_name("__".join(f"{_short(k, keys)}={v}" for k, v in settings.items()).replace("=", "-"))
+        out.append(Cell(name, settings))
+    names = [c.name for c in out]
+    if len(set(names)) != len(names):
+        raise ConfigError("--grid: two cells would share a folder name; use values that differ after cleaning")
+    return out
+
+
+@dataclass(frozen=True)
+class SweepPlan:
+    out_dir: Path
+    axes: tuple[Axis, ...]
+    cells: tuple[Cell, ...]
+    configs: Mapping[str, Config]  # cell name -> its resolved configuration
+
+
+def plan_sweep(
+    out_dir: str | Path,
+    axes: Sequence[Axis],
+    *,
+    preset: str | None = None,
+    config_file: str | Path | None = None,
+    overrides: Mapping[str, Any] | None = None,
+    workers: int | None = None,
+) -> SweepPlan:
+    """Resolve every cell's configuration (so a bad value fails before anything runs) and check ``sweep.json``.
+
+    Raises:
+        ConfigError: a bad key or value in any cell, or ``out_dir`` holds a sweep with another grid.
+    """
+    check_axes(axes)
+    out = Path(out_dir)
+    grid = cells(axes)
+    configs = {}
+    for cell in grid:
+        config = build_config(preset=preset, config_file=config_file, overrides={**(overrides or {}), **cell.settings})
+        if workers is not None:
+            key = "run.ray_workers" if config.run.executor == "ray" else "sim.workers"
+            config = apply_overrides(config, {key: workers}, source="--workers")
+        configs[cell.name] = config
+    plan = SweepPlan(out, tuple(axes), tuple(grid), configs)
+    _check_or_write_sweep_file(plan)
+    return plan
+
+
+def sweep_document(plan: SweepPlan) -> dict[str, Any]:
+    return {
+        "format": SWEEP_FORMAT,
+        "axes": [{"key": a.key, "values": list(a.values)} for a in plan.axes],
+        "cells": [{"name": c.name, "settings": dict(c.settings)} for c in plan.cells],
+    }
+
+
+def _check_or_write_sweep_file(plan: SweepPlan) -> None:
+    path = plan.out_dir / SWEEP_FILE
+    document = sweep_document(plan)
+    if path.exists():
+        saved = read_sweep(plan.out_dir)
+        if saved["axes"] != document["axes"]:
+            raise ConfigError(
+                f"{path}: this folder holds a sweep over another grid ({_describe_axes(saved['axes'])}); "
+                f"this one is {_describe_axes(document['axes'])}. Use another --out folder."
+            )
+        return
+    plan.out_dir.mkdir(parents=True, exist_ok=True)
+    write_atomic(path, json.dumps(document, indent=2) + "\n")
+
+
+def _describe_axes(axes: Sequence[Mapping[str, Any]]) -> str:
+    return " x ".join(f"{a['key']}={','.join(a['values'])}" for a in axes)
+
+
+def read_sweep(sweep_dir: str | Path) -> dict[str, Any]:
+    """``sweep.json`` of a sweep folder.
+
+    Raises:
+        ConfigError: there is none, or it is not a sweep document.
+    """
+    path = Path(sweep_dir) / SWEEP_FILE
+    try:
+        document = json.loads(path.read_text(encoding="utf-8"))
+    except OSError:
+        raise ConfigError(f"{sweep_dir}: not a sweep folder (no {SWEEP_FILE})") from None
+    except ValueError as exc:
+        raise ConfigError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(document, dict) or document.get("format") != SWEEP_FORMAT or "cells" not in document:
+        raise ConfigError(f"{path}: not a plugnav sweep file (format {SWEEP_FORMAT} with 'axes' and 'cells')")
+    return document
+
+
+@dataclass(frozen=True)
+class CellResult:
+    cell: Cell
+    run_dir: Path
+    ran: int  # episodes run now
+    skipped: int  # episodes the folder already held
+
+
+def run_sweep(
+    plan: SweepPlan,
+    *,
+    command: Sequence[str] | None = None,
+    progress: bool | None = None,
+    components: Components = DEFAULT_COMPONENTS,
+    episodes: Sequence[Episode] | None = None,
+    on_cell: Callable[[CellResult], None] | None = None,
+) -> list[CellResult]:
+    """Run every cell in order (each on its configured executor), resuming what the folders hold."""
+    from plugnav.eval.executors import evaluate_with_executor
+
+    results = []
+    for cell in plan.cells:
+        run_dir = plan.out_dir / cell.name
+        result: RunResult = evaluate_with_executor(
+            plan.configs[cell.name],
+            run_dir,
+            command=command,
+            progress=progress,
+            components=components,
+            episodes=episodes,
+            label=cell.name,
+        )
+        done = CellResult(cell, run_dir, result.ran, result.skipped)
+        results.append(done)
+        if on_cell is not None:
+            on_cell(done)
+    return results

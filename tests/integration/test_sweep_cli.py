@@ -1,0 +1,83 @@
+"""`plugnav sweep` with the tiny VLM: 2x2 cells over 3 embedded episodes, killed in the middle, resumed."""
+
+from __future__ import annotations
+
+import importlib
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from plugnav.eval.run_folder import read_records
+
+pytestmark = [pytest.mark.miniworld, pytest.mark.hf, pytest.mark.slow]
+
+PLUGNAV = [sys.executable, "-m", "plugnav.cli"]
+ENV = {**os.environ, "HF_HUB_OFFLINE": "1"}
+CELLS = ("history_window-0__frames-1", "history_window-0__frames-2", "history_window-2__frames-1")
+LAST = "history_window-2__frames-2"
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    importlib.import_module("transformers")
+    out = tmp_path_factory.mktemp("tiny-qwen")
+    subprocess.run([*PLUGNAV, "vlm", "make-tiny", "--out", str(out)], check=True, capture_output=True, timeout=300)
+    return out
+
+
+def _sweep(checkpoint: Path, out: Path) -> list[str]:
+    return [
+        *PLUGNAV,
+        "sweep",
+        "--episodes",
+        "embedded:val_unseen:3",
+        "--agent",
+        "vlm",
+        "--vlm",
+        "hf",
+        "--model",
+        str(checkpoint),
+        "--max-steps",
+        "3",
+        "--set",
+        "vlm.cpu_threads=1",
+        "--video",
+        "off",
+        "--grid",
+        "agent.history_window=0,2",
+        "--grid",
+        "agent.frames=1,2",
+        "--out",
+        str(out),
+    ]
+
+
+def test_a_sweep_resumes_after_a_kill_and_writes_the_table_and_plots(tiny_checkpoint: Path, tmp_path: Path) -> None:
+    out = tmp_path / "sweep"
+    first = subprocess.Popen(_sweep(tiny_checkpoint, out), env=ENV, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    deadline = time.monotonic() + 400
+    while not (out / CELLS[0] / "report.html").exists():  # the first cell is finished and reported
+        assert first.poll() is None, first.communicate()[1][-3000:]
+        assert time.monotonic() < deadline, "the first cell did not finish in time"
+        time.sleep(0.2)
+    os.kill(first.pid, signal.SIGKILL)
+    first.wait()
+    done_before = (out / CELLS[0] / "episodes.jsonl").read_bytes()
+
+    second = subprocess.run(_sweep(tiny_checkpoint, out), env=ENV, capture_output=True, text=True, timeout=600)
+    assert second.returncode == 0, second.stderr[-3000:]
+    assert f"cell {CELLS[0]}: ran 0, resumed past 3 episode(s)" in second.stderr
+    assert (out / CELLS[0] / "episodes.jsonl").read_bytes() == done_before  # the finished cell was not rerun
+    for cell in (*CELLS, LAST):
+        records = read_records(out / cell)
+        assert sorted(r.episode_id for r in records) == ["0", "1", "2"], cell
+    table = (out / "sweep.md").read_text(encoding="utf-8")
+    assert table.count("\n| 0 | 1 | 3 |") == 1 and table.count("\n| 2 | 2 | 3 |") == 1
+    assert (out / "report.html").exists()
+    assert (out / "plots" / "success__agent.frames.png").exists()
+    assert (out / "plots" / "ndtw__agent.history_window.png").exists()
