@@ -39,7 +39,7 @@ def test_bad_axes_are_refused(item: str, message: str) -> None:
 
 
 def test_a_bad_value_in_any_cell_fails_before_anything_runs(tmp_path) -> None:
-    with pytest.raises(ConfigError, match="agent.frames"):
+    with pytest.raises(ConfigError, match=r"agent\.frames"):
         plan_sweep(tmp_path / "s", [parse_axis("agent.frames=1,0")])
     assert not (tmp_path / "s").exists()
 
