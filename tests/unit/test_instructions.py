@@ -8,7 +8,14 @@ from itertools import pairwise
 import numpy as np
 import pytest
 
-from plugnav.sim.house.instructions import door_crossings, landmark_distance, make_instruction, turn_between
+from plugnav.sim.house.instructions import (
+    WORDS,
+    door_crossings,
+    landmark_distance,
+    make_instruction,
+    terse_room_name,
+    turn_between,
+)
 from plugnav.sim.house.navgrid import NavGrid
 from plugnav.sim.house.plan import Doorway, HousePlan, Landmark, Room, make_plan
 
@@ -140,6 +147,19 @@ def test_named_landmarks_are_near_the_route_and_lengths_fit() -> None:
         assert plan.landmarks[mark].description in instruction.text
         named = {m.description for m in plan.landmarks if m.description in instruction.text}
         assert named == {plan.landmarks[i].description for i in instruction.landmarks}
-        for room in instruction.rooms[1:]:
-            assert plan.rooms[room].description in instruction.text
+        for room in {instruction.rooms[1], instruction.rooms[-1]} if len(instruction.rooms) > 1 else ():
+            # The first room entered and the goal's are always named; rooms between may go unnamed.
+            names = (plan.rooms[room].description, terse_room_name(plan, room))
+            assert any(name in instruction.text for name in names), instruction.text
     assert passed > 10  # the "passing" clauses do occur
+
+
+def test_lengths_follow_r2rs_distribution() -> None:
+    routes = _routes(range(30))
+    words = sorted(
+        len(make_instruction(plan, path, yaw, mark, seed).text.split()) for plan, path, mark, yaw, seed in routes
+    )
+    median, p90 = words[len(words) // 2], words[int(0.9 * len(words))]
+    assert 14 <= median <= 32  # R2R val_unseen: median 24, most between 14 and 41
+    assert p90 <= 45
+    assert words[0] >= WORDS[0] and words[-1] <= WORDS[1]

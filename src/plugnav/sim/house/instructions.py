@@ -26,7 +26,13 @@ from plugnav.sim.house.plan import HousePlan
 STRAIGHT_MAX_DEG = 30.0  # a change of direction up to this is "straight"
 AROUND_MIN_DEG = 150.0  # ... from this on it is "turn around"
 PASS_DISTANCE_M = 1.0  # a landmark this close to the route (footprint to path) may be mentioned as passed
-WORDS = (15, 60)  # instruction length in words, inclusive (R2R's are ~29 on average)
+WORDS = (10, 60)  # instruction length in words, inclusive
+# Each instruction gets a word budget drawn from a log-normal with R2R val_unseen's spread (whitespace words:
+# median 24, 10th-90th percentile 14-41); the first rendering within it is kept, shortening as needed. The median
+# sits below R2R's because long routes cannot shrink below their shortest wording: with it, 200 val_unseen
+# episodes came out at mean 28.0, median 27, 10th-90th percentile 18-37 words (before: mean 45.9, median 47.5).
+BUDGET_MEDIAN_WORDS = 20.0
+BUDGET_SIGMA = 0.418  # ln(41 / 24) / 1.2816: the 90th percentile at 41 words
 _SAMPLE_M = 0.05  # spacing at which a route is sampled to measure its distance to landmarks
 
 Turn = str  # "left", "right", "straight" or "around"
@@ -64,6 +70,8 @@ _NEXT_PASSING = (
     "Then {then}, walk past {mark} and go into {room}.",
 )
 _NEXT_SHORT = ("{Then} into {room}.",)
+_NEXT_SHORT_PASSING = ("{Then} past {mark} into {room}.",)
+_NEXT_BARE = ("{Then} through the next doorway.", "{Then} through the next door.")  # a middle room left unnamed
 # {goal}: the goal landmark; {room}: the goal's room.
 _STOP = (
     "{Then} and stop next to {goal} in {room}.",
@@ -72,6 +80,7 @@ _STOP = (
     "{Then} and stop in front of {goal}.",
 )
 _FIRST_SHORT = ("{turn} through the doorway into {room}.",)
+_FIRST_SHORT_PASSING = ("{turn} past {mark} through the doorway into {room}.",)
 _STOP_SHORT = ("Stop at {goal}.",)
 _STOP_LONG = ("{Then} and stop next to {goal} in {room}.",)
 _SAME_ROOM = ("{turn} and stop next to {goal} in {room}.", "{turn}, walk to {goal} in {room} and stop there.")
@@ -149,9 +158,10 @@ def make_instruction(
 ) -> Instruction:
     """An English instruction for walking ``path`` (start first) to stop by ``plan.landmarks[goal_landmark]``.
 
-    Phrasings are drawn with ``seed``; the same arguments always give the same text. The text is
-    kept within ``WORDS`` where the route allows: long routes drop landmark mentions and use short
-    clauses; callers that need the bound check ``len(text.split())``.
+    Phrasings and a word budget (R2R's length distribution) are drawn with ``seed``; the same arguments
+    always give the same text. The text is kept within the budget where the route allows: it drops
+    landmark mentions, uses short clauses, then leaves middle rooms unnamed; callers that need the bound
+    check ``len(text.split())``.
     """
     if len(path) < 2:
         raise ValueError("a route needs at least a start and a goal point")
@@ -169,22 +179,41 @@ def make_instruction(
 
     # One choice of phrasing per clause, drawn up front so that shortening keeps the others.
     picks = rng.integers(0, 1 << 30, size=(len(crossings) + 1, 4))
-    names = [plan.rooms[r].description for r in rooms]
+    full_names = [plan.rooms[r].description for r in rooms]
+    terse_names = [terse_room_name(plan, r) for r in rooms]
+    names = full_names
 
-    def render(short: int, marks: bool, long_stop: bool) -> tuple[str, tuple[int, ...]]:
-        """``short``: clauses 1..short after the first use short forms; beyond the route, the stop and the first too."""
+    def render(
+        short: int, marks: bool, long_stop: bool, bare: bool = False, terse: bool = False
+    ) -> tuple[str, tuple[int, ...]]:
+        """``short``: clauses 1..short after the first use short forms; beyond the route, the stop and the first too.
+
+        ``bare``: the rooms between the first one entered and the goal's are not named. ``terse``: rooms go by
+        one feature where that is unambiguous, and turns by their shortest phrase.
+        """
+        nonlocal names
+        names = terse_names if terse else full_names
+        word = (lambda options, draw: options[0]) if terse else _pick
         clauses, named = [], []
         if not crossings:
             template = _SAME_ROOM[picks[0, 0] % len(_SAME_ROOM)]
-            clauses.append(template.format(turn=_pick(_START[turns[0]], picks[0, 1]), goal=goal, room=names[0]))
+            clauses.append(template.format(turn=word(_START[turns[0]], picks[0, 1]), goal=goal, room=names[0]))
         for k in range(len(crossings)):
             mark = passed[k] if marks else None
             if k == 0:
-                options = _FIRST_SHORT if short > len(crossings) + 1 else _FIRST_PASSING if mark is not None else _FIRST
-                turn = _pick(_START[turns[0]], picks[0, 1])
+                if short > len(crossings) + 1:
+                    options = _FIRST_SHORT_PASSING if mark is not None else _FIRST_SHORT
+                else:
+                    options = _FIRST_PASSING if mark is not None else _FIRST
+                turn = word(_START[turns[0]], picks[0, 1])
             else:
-                options = _NEXT_SHORT if k <= short else _NEXT_PASSING if mark is not None else _NEXT
-                turn = _pick(_THEN[turns[k]], picks[k, 1])
+                if bare and k < len(crossings) - 1:
+                    options = _NEXT_BARE
+                elif k <= short:
+                    options = _NEXT_SHORT_PASSING if mark is not None else _NEXT_SHORT
+                else:
+                    options = _NEXT_PASSING if mark is not None else _NEXT
+                turn = word(_THEN[turns[k]], picks[k, 1])
             template = options[picks[k, 0] % len(options)]
             fields = {"turn": turn, "then": turn, "Then": _cap(turn), "room": names[k + 1], "start": names[0]}
             fields["mark"] = "" if mark is None else plan.landmarks[mark].description
@@ -193,23 +222,40 @@ def make_instruction(
             clauses.append(template.format(**fields))
         if crossings:
             options = _STOP_LONG if long_stop else _STOP_SHORT if short > len(crossings) else _STOP
-            then = _pick(_THEN[turns[-1]], picks[-1, 1])
+            then = word(_THEN[turns[-1]], picks[-1, 1])
             clauses.append(
                 options[picks[-1, 0] % len(options)].format(then=then, Then=_cap(then), goal=goal, room=names[-1])
             )
         return " ".join(_cap(c) for c in clauses), (*named, goal_landmark)
 
-    # Shorten until it fits: drop landmark mentions, then shorten middle clauses one by one, then the stop.
-    attempts = [(0, True, False), (0, False, False)]
-    attempts += [(k, False, False) for k in range(1, len(crossings) + 3)]
+    # Shorten until it fits the budget: terse names and turns, short middle clauses one by one, then the stop and
+    # the first, then drop landmark mentions, then leave the middle rooms unnamed. The goal, its room and the first
+    # room entered stay named.
+    budget = min(WORDS[1], max(WORDS[0], rng.lognormal(math.log(BUDGET_MEDIAN_WORDS), BUDGET_SIGMA)))
+    last = len(crossings) + 2
+    attempts = [(0, True, False, False, False), (0, True, False, False, True)]
+    attempts += [(k, True, False, False, True) for k in range(1, last + 1)]
+    attempts += [(last, False, False, False, True), (last, False, False, True, True)]
     text, named = render(*attempts[0])
     for attempt in attempts:
         text, named = render(*attempt)
-        if len(text.split()) <= WORDS[1]:
+        if len(text.split()) <= budget:
             break
     if len(text.split()) < WORDS[0]:
         text, named = render(0, True, True)
     return Instruction(text=text, rooms=tuple(rooms), turns=tuple(turns), landmarks=named)
+
+
+def terse_room_name(plan: HousePlan, room: int) -> str:
+    """The room by its walls, else its floor, where no other room of the house shares that look; else in full."""
+    from plugnav.sim.house.plan import FLOOR_TEXTURES, WALL_TEXTURES
+
+    r = plan.rooms[room]
+    if sum(other.wall_texture == r.wall_texture for other in plan.rooms) == 1:
+        return f"the {r.kind} with {WALL_TEXTURES[r.wall_texture]}"
+    if sum(other.floor_texture == r.floor_texture for other in plan.rooms) == 1:
+        return f"the {r.kind} with {FLOOR_TEXTURES[r.floor_texture]}"
+    return r.description
 
 
 def _passed_landmarks(
