@@ -32,6 +32,7 @@ from plugnav.eval.run_folder import (
     read_records,
 )
 from plugnav.eval.summary import write_summary
+from plugnav.eval.video import video_path
 
 # What merge ignores when it compares the shards' configurations: the shard itself and how it was executed.
 MERGE_IGNORED_KEYS = ("run.shard", *EXECUTION_KEYS)
@@ -86,6 +87,10 @@ def merge_runs(
     _write_records(out, [dataclasses.replace(r, index=position[r.episode_id]) for r, _ in located])
     for record, shard in located:
         _copy_frames(frames_dir(shard, record.episode_id), frames_dir(out, record.episode_id))
+        video = video_path(shard, record.episode_id)
+        if video.exists():
+            video_path(out, record.episode_id).parent.mkdir(parents=True, exist_ok=True)
+            _link_or_copy(str(video), str(video_path(out, record.episode_id)))
     return write_summary(out)
 
 

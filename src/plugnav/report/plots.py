@@ -146,6 +146,7 @@ def interval_chart(
     axes.set_ylabel(y_label)
     axes.set_title(title, fontsize=9)
     axes.grid(alpha=0.3, axis="y")
-    if any(line.label for line in series):
-        axes.legend(fontsize=7, loc="best")
+    if any(line.label for line in series):  # below the axes, so it never covers a point or a bar
+        columns = min(3, len(series))
+        axes.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.22), ncol=columns, frameon=False)
     return _save(figure, path)
