@@ -65,3 +65,17 @@ def test_summary_holds_breakdowns_with_counts(tmp_path) -> None:
     assert b["path_length"]["<5 m"]["episodes"] == 2
     failures = b["failures"]
     assert failures["episodes"] == 2 and failures["successes"] + failures["never_moved"] == 2
+
+
+def test_the_report_shows_the_breakdowns_and_the_failures(tmp_path) -> None:
+    from plugnav.report.html import write_report
+
+    components = Components(
+        simulator=lambda c: PlaneSimulator(), model=lambda c: None, agent=lambda c, s, m: ScriptedAgent([Action.STOP])
+    )
+    config = Config(run=RunConfig(max_steps=10, save_frames="off", video="off"))
+    evaluate(config, tmp_path / "run", episodes=[make_episode(0), make_episode(1)], components=components)
+    page = write_report(tmp_path / "run").read_text(encoding="utf-8")
+    assert 'id="breakdowns"' in page and '<td>plane/0</td><td class="num">2</td>' in page
+    assert '<tr><td>never moved</td><td class="num">2</td></tr>' in page
+    assert 'src="report_files/charts/ep0.png"' in page and 'src="report_files/histogram.png"' in page

@@ -10,7 +10,7 @@ from pathlib import Path
 
 from plugnav.core import Episode
 from plugnav.data.r2r import PathLike, attach_gt, parse_document, read_document
-from plugnav.data.rxr import ALL_LANGUAGES, is_rxr_document, parse_rxr_document
+from plugnav.data.rxr import ALL_LANGUAGES, is_rxr_document, languages_of, parse_rxr_document
 from plugnav.errors import EpisodeFormatError
 
 
@@ -20,8 +20,8 @@ def load_episode_file(
     """The episodes of an R2R-CE or RxR-CE file in file order; ``language`` filters RxR-CE instructions.
 
     Raises:
-        EpisodeFormatError: a broken file, or a ``language`` other than ``"all"`` for an R2R-CE file
-            (its instructions have no language: the filter would silently keep nothing).
+        EpisodeFormatError: a broken file, a ``language`` other than ``"all"`` for an R2R-CE file (its
+            instructions have no language), or one the RxR-CE file has no instruction in.
     """
     source = Path(path)
     document = read_document(source)
@@ -33,6 +33,10 @@ def load_episode_file(
         episodes = parse_document(source, document)
     else:
         episodes = parse_rxr_document(source, document, language=language)
+        if not episodes and language != ALL_LANGUAGES:
+            held = languages_of(parse_rxr_document(source, document))
+            listing = ", ".join(f"{k} {v}" for k, v in held.items()) or "none"
+            raise EpisodeFormatError(f"{source}: no instruction in {language}; the file holds {listing}")
     if gt_path is not None:
         episodes = attach_gt(source, episodes, Path(gt_path))
     return episodes if limit is None else episodes[:limit]
