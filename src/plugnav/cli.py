@@ -518,13 +518,14 @@ def _add_export(sub: argparse._SubParsersAction) -> None:
     predictions.add_argument(
         "--format", choices=("r2r", "rxr"), default=None, help="default: rxr for RxR-CE runs, else r2r"
     )
+    predictions.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
     predictions.set_defaults(handler=_cmd_export_predictions)
 
 
 def _cmd_export_predictions(args: argparse.Namespace) -> int:
     from plugnav.eval.export import export_predictions
 
-    result = export_predictions(args.run, args.out, format=args.format)
+    result = export_predictions(args.run, args.out, format=args.format, overwrite=args.force)
     for warning in result.warnings:
         print(f"warning: {warning}", file=sys.stderr)
     print(f"wrote {result.episodes} episode prediction(s) in {result.format} format to {result.path}")

@@ -87,3 +87,6 @@ def test_a_test_split_run_has_no_metrics_and_exports(tmp_path) -> None:
     predictions = json.loads(result.path.read_text(encoding="utf-8"))
     assert list(predictions) == ["ep0", "ep1"]
     assert [s["stop"] for s in predictions["ep0"]] == [False, False, False, True]
+    with pytest.raises(PlugnavError, match="pass --force"):
+        export_predictions(tmp_path / "test", result.path)
+    assert export_predictions(tmp_path / "test", result.path, overwrite=True).episodes == 2

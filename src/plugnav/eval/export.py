@@ -91,12 +91,18 @@ def default_format(records: Sequence[EpisodeRecord]) -> str:
     return "rxr" if records and all(r.instruction_id is not None for r in records) else "r2r"
 
 
-def export_predictions(run_dir: str | Path, out: str | Path, *, format: str | None = None) -> Export:
+def export_predictions(
+    run_dir: str | Path, out: str | Path, *, format: str | None = None, overwrite: bool = False
+) -> Export:
     """Write the run's predictions to ``out`` (``r2r``: one JSON object; ``rxr``: JSON lines).
 
     Raises:
-        PlugnavError: the run holds no episodes, or the format does not fit it.
+        PlugnavError: the run holds no episodes, the format does not fit it, or ``out`` exists and
+            ``overwrite`` is not set.
     """
+    target = Path(out)
+    if target.exists() and not overwrite:
+        raise PlugnavError(f"--out {target}: exists; pass --force to overwrite it")
     records = read_records(run_dir)
     if not records:
         raise PlugnavError(f"{run_dir}: no finished episodes to export")
@@ -107,7 +113,6 @@ def export_predictions(run_dir: str | Path, out: str | Path, *, format: str | No
         text = json.dumps(r2r_predictions(records), indent=2) + "\n"
     else:
         text = "".join(json.dumps(line) + "\n" for line in rxr_predictions(records))
-    target = Path(out)
     target.parent.mkdir(parents=True, exist_ok=True)
     write_atomic(target, text)
     warnings = []
