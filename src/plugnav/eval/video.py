@@ -37,6 +37,11 @@ TEXT = (235, 235, 235)
 AGENT_DOT = (30, 200, 90)
 
 
+FRAMES_ON_DISK = threading.Event()
+"""An event that is always set: for records whose frames were written before the record was (Ray actors)."""
+FRAMES_ON_DISK.set()
+
+
 def video_path(run_dir: str | Path, episode_id: str) -> Path:
     return Path(run_dir) / VIDEOS_DIR / f"{safe_name(episode_id)}.mp4"
 

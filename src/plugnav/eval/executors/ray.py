@@ -49,6 +49,7 @@ from plugnav.eval.records import END_ERROR, EpisodeRecord, compute_metrics
 from plugnav.eval.run_folder import RecordWriter, clear_frames, save_episode_map
 from plugnav.eval.runner import run_episode
 from plugnav.eval.summary import write_summary
+from plugnav.eval.video import FRAMES_ON_DISK, VideoWriter, videos_enabled
 
 log = logging.getLogger(__name__)
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")  # Ray colours actor names in its error texts
@@ -224,6 +225,9 @@ class _Driver:
         self.run_dir = run_dir
         self.components = components
         self.save_frames = frames_enabled(config.run.save_frames, total)
+        # As in a local run: videos from the frames the actors write, made here once a record arrives.
+        self.videos = videos_enabled(config.run.video, total) and (self.save_frames or config.run.video == "on")
+        self.save_frames = self.save_frames or self.videos
         self.finished = finished
         self.show_progress = show_progress
         self.label = label
@@ -244,6 +248,7 @@ class _Driver:
             label=self.label,
         )
         ran = 0
+        videos = VideoWriter(self.run_dir) if self.videos else None
         try:
             for _ in range(self._actor_count(len(todo))):
                 self._spawn()
@@ -264,6 +269,8 @@ class _Driver:
                         continue
                     for record in self._collect(ready[0], queue):
                         writer.append(record)
+                        if videos is not None:
+                            videos.put(record, FRAMES_ON_DISK)  # an actor closes its frame writer first
                         ran += 1
                         progress.step(record.steps)
                         progress.episode(record.metrics.get("success", 0.0) > 0)
@@ -271,6 +278,8 @@ class _Driver:
             progress.close()
             for worker in self.workers:
                 self._kill(worker)
+            if videos is not None:
+                videos.close()
         return ran
 
     def _actor_count(self, episodes: int) -> int:
