@@ -8,6 +8,7 @@ finished cell is skipped after reading its records, an unfinished one continues 
 
 from __future__ import annotations
 
+import contextlib
 import itertools
 import json
 from collections.abc import Callable, Mapping, Sequence
@@ -19,6 +20,7 @@ from plugnav.config import Config, apply_overrides, build_config, valid_keys
 from plugnav.core import Episode
 from plugnav.errors import ConfigError
 from plugnav.eval.evaluation import DEFAULT_COMPONENTS, Components, RunResult
+from plugnav.eval.executors import evaluate_with_executor
 from plugnav.eval.run_folder import safe_name, write_atomic
 
 SWEEP_FILE = "sweep.json"
@@ -188,8 +190,23 @@ def run_sweep(
     on_cell: Callable[[CellResult], None] | None = None,
 ) -> list[CellResult]:
     """Run every cell in order (each on its configured executor), resuming what the folders hold."""
-    from plugnav.eval.executors import evaluate_with_executor
+    on_ray = [c for c in plan.configs.values() if c.run.executor == "ray"]
+    with contextlib.ExitStack() as stack:
+        if on_ray:  # one Ray for every cell, not one start (seconds) per cell
+            from plugnav.eval.executors.ray import ray_session
 
+            stack.enter_context(ray_session(on_ray[0].run.ray_address))
+        return _run_cells(plan, command, progress, components, episodes, on_cell)
+
+
+def _run_cells(
+    plan: SweepPlan,
+    command: Sequence[str] | None,
+    progress: bool | None,
+    components: Components,
+    episodes: Sequence[Episode] | None,
+    on_cell: Callable[[CellResult], None] | None,
+) -> list[CellResult]:
     results = []
     for cell in plan.cells:
         run_dir = plan.out_dir / cell.name

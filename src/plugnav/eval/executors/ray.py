@@ -33,7 +33,7 @@ import re
 import socket
 import time
 import uuid
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -191,6 +191,23 @@ def _check_settings(config: Config) -> None:
         )
     if run.ray_episode_retries < 0:
         raise ConfigError(f"run.ray_episode_retries: expected >= 0; got {run.ray_episode_retries}")
+
+
+@contextlib.contextmanager
+def ray_session(address: str) -> Iterator[None]:
+    """One Ray for several runs in a row (a sweep's cells): started here unless this process already has one.
+
+    Raises:
+        MissingDependency: Ray is not installed.
+        ConfigError: ``address`` cannot be reached.
+    """
+    ray = require("ray", feature=FEATURE)
+    started = _init_ray(ray, address)
+    try:
+        yield
+    finally:
+        if started:
+            ray.shutdown()
 
 
 def _init_ray(ray: Any, address: str) -> bool:
