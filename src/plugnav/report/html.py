@@ -22,12 +22,13 @@ from plugnav.eval.records import EpisodeRecord
 from plugnav.eval.run_folder import frames_dir, load_episode_map, read_config_document, read_records, safe_name
 from plugnav.eval.summary import write_summary
 from plugnav.eval.video import video_path
-from plugnav.report.plots import distance_chart, histogram_chart, path_plot
+from plugnav.report.plots import DistanceCharts, histogram_chart, path_plot
 from plugnav.report.table import columns_for, run_row
 
 REPORT_FILE = "report.html"
 ASSETS_DIR = "report_files"  # maps drawn for the report, inside the run folder
 MAP_PX = 560  # longer side of an episode map (the legend strip needs this width)
+CHART_MAX_EPISODES = 200  # per-episode distance charts up to this many episodes (as frames): ~50 ms each
 
 
 @functools.cache
@@ -56,6 +57,7 @@ def write_report(run_dir: str | Path) -> Path:
         [float(r.metrics["distance_to_goal"]) for r in scored], run_dir / ASSETS_DIR / "histogram.png"
     )
     breakdowns = summary.get("breakdowns", {})
+    charts = DistanceCharts() if len(records) <= CHART_MAX_EPISODES else None
     page = (
         _environment()
         .get_template("report.html.j2")
@@ -82,7 +84,8 @@ def write_report(run_dir: str | Path) -> Path:
             failures=[(name, breakdowns.get("failures", {}).get(name, 0)) for name in FAILURE_CLASSES],
             failure_totals=breakdowns.get("failures", {}),
             config_rows=sorted(flatten(document["config"]).items()),
-            episodes=[_episode_view(run_dir, r, maps) for r in records],
+            episodes=[_episode_view(run_dir, r, maps, charts) for r in records],
+            charts_left_out=charts is None,
         )
     )
     path = run_dir / REPORT_FILE
@@ -90,7 +93,7 @@ def write_report(run_dir: str | Path) -> Path:
     return path
 
 
-def _episode_view(run_dir: Path, record: EpisodeRecord, maps: Path) -> dict[str, Any]:
+def _episode_view(run_dir: Path, record: EpisodeRecord, maps: Path, charts: DistanceCharts | None) -> dict[str, Any]:
     name = safe_name(record.episode_id)
     map_path = maps / f"{name}.png"
     episode_map(run_dir, record).save(map_path, optimize=True)
@@ -114,9 +117,9 @@ def _episode_view(run_dir: Path, record: EpisodeRecord, maps: Path) -> dict[str,
             }
         )
     chart = None
-    if record.has_goal:
+    if record.has_goal and charts is not None:
         chart_path = run_dir / ASSETS_DIR / "charts" / f"{name}.png"
-        chart = distance_chart(record.distances, record.success_distance, chart_path).relative_to(run_dir).as_posix()
+        chart = charts.draw(record.distances, record.success_distance, chart_path).relative_to(run_dir).as_posix()
     video = video_path(run_dir, record.episode_id)
     return {
         "id": record.episode_id,

@@ -34,21 +34,34 @@ def _save(figure: Figure, path: Path) -> Path:
     return path
 
 
-def distance_chart(distances: Sequence[float | None], success_distance: float, path: Path) -> Path:
-    """Geodesic distance to the goal (m) over moves, the success distance dashed; a PNG at ``path``."""
-    figure = Figure(figsize=CHART_IN)
-    axes = figure.subplots()
-    points = [(i, d) for i, d in enumerate(distances) if d is not None and math.isfinite(d)]
-    if points:
-        axes.plot([i for i, _ in points], [d for _, d in points], color=LINE, linewidth=1.8, label="agent")
-    axes.axhline(success_distance, color=THRESHOLD, linestyle="--", linewidth=1, label="success distance")
-    axes.set_xlabel("move")
-    axes.set_ylabel("distance to goal (m)")
-    axes.set_xlim(0, max(len(distances) - 1, 1))
-    axes.set_ylim(0, max([d for _, d in points] + [success_distance]) * 1.1)
-    axes.grid(alpha=0.3)
-    axes.legend(fontsize=7, loc="upper right")
-    return _save(figure, path)
+class DistanceCharts:
+    """Per-episode charts of the geodesic distance to the goal (m) over moves, the success distance dashed.
+
+    One figure is drawn over and over (fixed margins, no tight bounding box): about 50 ms a chart instead of 100.
+    """
+
+    def __init__(self) -> None:
+        self.figure = Figure(figsize=CHART_IN)
+        self.axes = self.figure.subplots()
+        self.figure.subplots_adjust(left=0.15, right=0.97, bottom=0.2, top=0.95)
+
+    def draw(self, distances: Sequence[float | None], success_distance: float, path: Path) -> Path:
+        """The chart of one episode as a PNG at ``path``."""
+        axes = self.axes
+        axes.clear()
+        points = [(i, d) for i, d in enumerate(distances) if d is not None and math.isfinite(d)]
+        if points:
+            axes.plot([i for i, _ in points], [d for _, d in points], color=LINE, linewidth=1.8, label="agent")
+        axes.axhline(success_distance, color=THRESHOLD, linestyle="--", linewidth=1, label="success distance")
+        axes.set_xlabel("move")
+        axes.set_ylabel("distance to goal (m)")
+        axes.set_xlim(0, max(len(distances) - 1, 1))
+        axes.set_ylim(0, max([d for _, d in points] + [success_distance]) * 1.1)
+        axes.grid(alpha=0.3)
+        axes.legend(fontsize=7, loc="upper right")
+        path.parent.mkdir(parents=True, exist_ok=True)
+        self.figure.savefig(path, dpi=DPI)
+        return path
 
 
 def histogram_chart(values: Sequence[float], path: Path, *, bin_m: float = HIST_BINS_M) -> Path:
