@@ -97,8 +97,9 @@ def _parse_rxr_episode(raw: Any, where: _Where) -> Episode:
     r2r_view = {**raw, "instruction": {"instruction_text": instruction.get("instruction_text")}}
     if r2r_view.get("reference_path") is None:
         r2r_view.pop("reference_path", None)
-    if isinstance(r2r_view.get("trajectory_id"), str) and r2r_view["trajectory_id"].isdigit():
-        r2r_view["trajectory_id"] = int(r2r_view["trajectory_id"])
+    trajectory = r2r_view.get("trajectory_id")
+    if isinstance(trajectory, str):  # VLN-CE casts ids to strings; only an integer one is kept
+        r2r_view["trajectory_id"] = int(trajectory) if trajectory.isdigit() else None
     episode = _parse_episode(r2r_view, where)
     return replace(episode, instruction_id=str(instruction_id), language=language)
 
