@@ -25,7 +25,7 @@ from typing import Any, Literal
 from plugnav.core import Action, wrap_angle
 from plugnav.errors import PlugnavError
 from plugnav.eval.records import END_ERROR, EpisodeRecord
-from plugnav.eval.run_folder import read_records, write_atomic
+from plugnav.eval.run_folder import EPISODES_FILE, read_records, write_atomic
 
 Format = Literal["r2r", "rxr"]
 FORMATS: tuple[str, ...] = ("r2r", "rxr")
@@ -103,6 +103,8 @@ def export_predictions(
     target = Path(out)
     if target.exists() and not overwrite:
         raise PlugnavError(f"--out {target}: exists; pass --force to overwrite it")
+    if not (Path(run_dir) / EPISODES_FILE).is_file():
+        raise PlugnavError(f"{run_dir}: not a run folder (no {EPISODES_FILE})")
     records = read_records(run_dir)
     if not records:
         raise PlugnavError(f"{run_dir}: no finished episodes to export")
