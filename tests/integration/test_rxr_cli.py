@@ -38,7 +38,8 @@ def test_the_rxr_preset_runs_on_embedded_houses_in_rxr_layout(tmp_path: Path) ->
     assert out.splitlines()[0].startswith("| run | episodes | nDTW (%) | sDTW (%) | DTG (m) | SR (%) |")
     records = read_records(run)
     assert [r.language for r in records] == ["hi-IN", "hi-IN"] and [r.instruction_id for r in records] == ["0", "1"]
-    assert read_summary(run)["languages"] == {"hi-IN": 2}
+    summary = read_summary(run)
+    assert summary["languages"] == {"hi-IN": 2} and summary["breakdowns"]["language"]["hi-IN"]["episodes"] == 2
     with Image.open(frames_dir(run, records[0].episode_id) / "0.jpg") as frame:
         assert frame.size == (640, 480)
     assert all(r.gt_locations for r in records)  # nDTW against the dense gt file found beside the episodes

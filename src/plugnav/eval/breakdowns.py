@@ -82,7 +82,8 @@ def _group(records: Sequence[EpisodeRecord], key: Any, order: Sequence[str] | No
 
 
 def breakdowns(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
-    """``{"scene", "instruction_words", "path_length", "failures"}``; groups hold ``aggregate`` of their episodes.
+    """``{"scene", "instruction_words", "path_length", "failures"}`` (and ``"language"`` for RxR-CE runs); groups
+    hold ``aggregate`` of their episodes.
 
     Only episodes with metrics (a goal was known) are counted.
     """
@@ -95,7 +96,9 @@ def breakdowns(records: Sequence[EpisodeRecord]) -> dict[str, Any]:
         return None if length is None else bucket_label(length, PATH_LENGTH_BUCKETS_M, "m")
 
     failures: Counter[str] = Counter(c for c in map(failure_class, scored) if c is not None)
+    by_language = {"language": _group(scored, lambda r: r.language)} if any(r.language for r in scored) else {}
     return {
+        **by_language,  # RxR-CE runs
         "scene": _group(scored, lambda r: r.scene_id),
         "instruction_words": _group(
             scored, lambda r: bucket_label(len(r.instruction.split()), INSTRUCTION_WORD_BUCKETS, "words"), word_order

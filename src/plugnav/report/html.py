@@ -75,6 +75,7 @@ def write_report(run_dir: str | Path) -> Path:
             breakdown_tables=[
                 (title, breakdown_rows(breakdowns.get(key, {})))
                 for key, title in (
+                    ("language", "Per language"),
                     ("scene", "Per scene"),
                     ("instruction_words", "Per instruction length"),
                     ("path_length", "Per shortest-path length"),
