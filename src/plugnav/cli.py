@@ -153,6 +153,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_scenes(sub)
     _add_evaluation(sub)
     _add_merge(sub)
+    _add_export(sub)
+    _add_sweep(sub)
     _add_bench(sub)
     return parser
 
@@ -219,20 +221,51 @@ def _add_episodes(sub: argparse._SubParsersAction) -> None:
     build.add_argument("--out", required=True, help="episode file to write (.json or .json.gz)")
     build.add_argument("--no-gt", action="store_true", help="do not write the *_gt file with the dense paths")
     build.add_argument("--force", action="store_true", help="overwrite FILE (and its _gt file) if it exists")
+    build.add_argument(
+        "--layout",
+        choices=("r2r", "rxr"),
+        default="r2r",
+        help="R2R-CE's file layout, or RxR-CE's (name it SPLIT_guide.json.gz, as VLN-CE does) (default: r2r)",
+    )
+    build.add_argument(
+        "--language", choices=("en-US", "en-IN", "hi-IN", "te-IN"), default="en-US", help="rxr layout: the label"
+    )
+    build.add_argument(
+        "--no-goals", action="store_true", help="leave goals and reference paths out, as in a test split"
+    )
     build.set_defaults(handler=_cmd_episodes_build)
 
 
 def _cmd_episodes_build(args: argparse.Namespace) -> int:
+    import dataclasses
+
     from plugnav.data.r2r import default_gt_path
+    from plugnav.data.rxr import save_rxr_episodes
     from plugnav.eval.expert import write_embedded_split
     from plugnav.sim.house.episodes import DEFAULT_COUNTS, make_episodes
 
     count = DEFAULT_COUNTS[args.split] if args.count is None else args.count
-    gt_path = None if args.no_gt else default_gt_path(args.out)
+    gt_path = None if args.no_gt or args.no_goals else default_gt_path(args.out)
     for path in (args.out, gt_path):
         if path is not None:
             output_file(path, force=args.force)
-    write_embedded_split(make_episodes(args.split, count, seed=args.seed), args.out, gt_path=gt_path)
+    episodes = make_episodes(args.split, count, seed=args.seed)
+    if args.no_goals:
+        episodes = [
+            dataclasses.replace(
+                e,
+                has_goal=False,
+                goal_position=e.start_position,
+                reference_path=(),
+                gt_locations=(),
+                geodesic_distance=None,
+            )
+            for e in episodes
+        ]
+    if args.layout == "rxr":
+        save_rxr_episodes(episodes, args.out, gt_path=gt_path, language=args.language)
+    else:
+        write_embedded_split(episodes, args.out, gt_path=gt_path)
     print(f"wrote {count} {args.split} episodes to {args.out}" + (f" (dense paths: {gt_path})" if gt_path else ""))
     return 0
 
@@ -387,7 +420,11 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
     ev.add_argument(
         "--max-steps", type=key_range("run.max_steps"), help=f"step limit per episode (default: {run.max_steps})"
     )
-    ev.add_argument("--preset", choices=("paper", "vlnce"), help="the paper's or VLN-CE's protocol (default: none)")
+    ev.add_argument(
+        "--preset",
+        choices=("paper", "vlnce", "rxr"),
+        help="the paper's, VLN-CE's R2R-CE or VLN-CE's RxR-CE protocol (default: none)",
+    )
     ev.add_argument("--config", dest="config_file", help="a TOML or JSON file of config sections (default: none)")
     ev.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="any config key, repeatable")
     ev.add_argument(
@@ -397,6 +434,14 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
     )
     ev.add_argument(
         "--save-frames", choices=("auto", "on", "off"), help="JPEG per step; auto = up to 200 episodes (default: auto)"
+    )
+    ev.add_argument(
+        "--video", choices=("auto", "on", "off"), help="MP4 per episode; auto = up to 20 episodes (default: auto)"
+    )
+    ev.add_argument(
+        "--language",
+        choices=("all", "en-US", "en-IN", "hi-IN", "te-IN"),
+        help="RxR-CE: only instructions in this language (default: all)",
     )
     ev.add_argument("--shard", metavar="I/N", help="run only shard I of N (contiguous blocks); join with `merge`")
     ev.add_argument("--executor", choices=("local", "ray"), help=f"where episodes run (default: {run.executor})")
@@ -425,7 +470,11 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
     rep.add_argument("run", help="a run folder")
     rep.set_defaults(handler=_cmd_report)
 
-    cmp = sub.add_parser("compare", help="print one Markdown results table, a row per run")
+    cmp = sub.add_parser(
+        "compare",
+        help="print one Markdown results table, a row per run; with two or more runs, each against the first, "
+        "paired by episode (95%% bootstrap intervals, McNemar's exact test on SR)",
+    )
     cmp.add_argument("runs", nargs="+", metavar="RUN", help="run folders")
     cmp.add_argument("--published", action="store_true", help="add peers' published R2R-CE rows (not measured)")
     cmp.set_defaults(handler=_cmd_compare)
@@ -454,6 +503,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         "run.max_steps": args.max_steps,
         "run.batch": args.batch,
         "run.save_frames": args.save_frames,
+        "run.video": args.video,
+        "run.language": args.language,
         "run.shard": args.shard,
         "run.executor": args.executor,
         "ray.address": args.ray_address,
@@ -500,9 +551,13 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def _cmd_compare(args: argparse.Namespace) -> int:
+    from plugnav.report.paired import compare_pairs
     from plugnav.report.table import compare
 
     print(compare(args.runs, published=args.published))
+    if len(args.runs) > 1:
+        print()
+        print(compare_pairs(args.runs))
     return 0
 
 
@@ -540,6 +595,134 @@ def _cmd_merge(args: argparse.Namespace) -> int:
     merge_runs(args.shards, args.out, command=sys.argv, label=args.label)
     print(compare([args.out]))
     print(f"report: {write_report(args.out)}")
+    return 0
+
+
+# --- sweep ----------------------------------------------------------------------------------------
+
+# Sweep flags that set one config key each; those marked True take comma-separated values as a grid axis.
+SWEEP_FLAGS: dict[str, tuple[str, bool]] = {
+    "episodes": ("run.episodes", False),
+    "sim": ("sim.backend", False),
+    "agent": ("agent.kind", True),
+    "strategy": ("agent.strategy", True),
+    "vlm": ("vlm.backend", False),
+    "model": ("vlm.model", True),
+    "base_url": ("openai.base_url", False),
+    "limit": ("run.limit", False),
+    "max_steps": ("run.max_steps", True),
+    "batch": ("run.batch", False),
+    "save_frames": ("run.save_frames", False),
+    "video": ("run.video", False),
+    "language": ("run.language", True),
+    "executor": ("run.executor", False),
+    "ray_address": ("ray.address", False),
+}
+
+
+def _add_sweep(sub: argparse._SubParsersAction) -> None:
+    sweep = sub.add_parser(
+        "sweep",
+        help="an ablation sweep: the Cartesian product of --grid values, one resumable run folder per cell, "
+        "then one table and plots with 95%% intervals (DIR/report.html, DIR/sweep.md)",
+        description="Every cell is an ordinary run folder DIR/<settings>; rerunning the same command resumes the "
+        "unfinished cells only. --agent, --strategy, --model, --max-steps and --language take comma-separated "
+        "values as one more grid axis.",
+    )
+    sweep.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2", help="a swept key, repeatable")
+    sweep.add_argument("--episodes", help="an R2R-CE or RxR-CE file, or embedded:SPLIT[:COUNT]")
+    sweep.add_argument("--sim", choices=names(SIMULATORS), help="simulator backend (default: house)")
+    sweep.add_argument("--agent", help=f"who acts, or several comma-separated: {', '.join(names(AGENTS))}")
+    sweep.add_argument("--strategy", help=f"how --agent vlm decides, or several: {', '.join(names(STRATEGIES))}")
+    sweep.add_argument("--vlm", choices=names(VLM_BACKENDS), help="VLM backend (default: hf)")
+    sweep.add_argument("--model", help="hub id, local folder or server model name (comma-separated: swept)")
+    sweep.add_argument("--base-url", help="OpenAI-compatible endpoint(s), comma-separated (not swept)")
+    sweep.add_argument("--limit", help="evaluate the first N episodes; 0 = all")
+    sweep.add_argument("--max-steps", help="step limit per episode (comma-separated: swept)")
+    sweep.add_argument("--preset", choices=("paper", "vlnce", "rxr"), help="a protocol preset (default: none)")
+    sweep.add_argument("--config", dest="config_file", help="a TOML or JSON file of config sections")
+    sweep.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="any config key, repeatable")
+    sweep.add_argument("--batch", help="K episodes in lockstep per cell")
+    sweep.add_argument("--save-frames", choices=("auto", "on", "off"), help="JPEG per step (default: auto)")
+    sweep.add_argument("--video", choices=("auto", "on", "off"), help="MP4 per episode (default: auto)")
+    sweep.add_argument("--language", help="RxR-CE language filter (comma-separated: swept)")
+    sweep.add_argument("--executor", choices=("local", "ray"), help="where each cell's episodes run")
+    sweep.add_argument("--ray-address", help="Ray: auto, or HOST:PORT (default: a private Ray)")
+    sweep.add_argument("--workers", type=int, help="worker processes per cell, as for eval")
+    sweep.add_argument("--out", required=True, help="the sweep folder, e.g. runs/sweep-NAME")
+    sweep.set_defaults(handler=_cmd_sweep)
+
+
+def _cmd_sweep(args: argparse.Namespace) -> int:
+    from plugnav.config import parse_set_args
+    from plugnav.eval.sweep import CellResult, parse_axis, plan_sweep, run_sweep
+    from plugnav.report.html import write_report
+    from plugnav.report.sweep import write_sweep_report
+
+    axes = [parse_axis(item) for item in args.grid]
+    overrides: dict[str, str] = dict(parse_set_args(args.set))
+    for flag, (key, sweepable) in SWEEP_FLAGS.items():
+        value = getattr(args, flag)
+        if value is None:
+            continue
+        if sweepable and "," in str(value):
+            axes.append(parse_axis(f"{key}={value}"))
+        else:
+            overrides[key] = str(value)
+    swept = {axis.key for axis in axes}
+    overrides = {k: v for k, v in overrides.items() if k not in swept}
+    plan = plan_sweep(
+        args.out,
+        axes,
+        preset=args.preset,
+        config_file=args.config_file,
+        overrides=overrides,
+        workers=args.workers,
+    )
+
+    def finished(result: CellResult) -> None:
+        write_report(result.run_dir)
+        state = f"ran {result.ran}" + (f", resumed past {result.skipped}" if result.skipped else "")
+        print(f"cell {result.cell.name}: {state} episode(s)", file=sys.stderr)
+
+    try:
+        run_sweep(plan, command=sys.argv, on_cell=finished)
+    except KeyboardInterrupt:
+        print(f"\nplugnav: interrupted; rerun the same command to resume the sweep in {args.out}", file=sys.stderr)
+        return 130
+    report = write_sweep_report(args.out)
+    print((Path(args.out) / "sweep.md").read_text(encoding="utf-8"))
+    print(f"report: {report}")
+    return 0
+
+
+# --- export ---------------------------------------------------------------------------------------
+
+
+def _add_export(sub: argparse._SubParsersAction) -> None:
+    group = sub.add_parser("export", help="write a run's results in other tools' formats")
+    cmds = group.add_subparsers(title="export commands", metavar="COMMAND")
+    predictions = cmds.add_parser(
+        "predictions",
+        help="the leaderboard file VLN-CE's inference writes: r2r (JSON per episode: position, heading, stop) "
+        "or rxr (JSON lines: instruction_id, path)",
+    )
+    predictions.add_argument("run", help="a run folder (a test-split run: episodes without goals)")
+    predictions.add_argument("--out", required=True, help="file to write (FILE.json for r2r, FILE.jsonl for rxr)")
+    predictions.add_argument(
+        "--format", choices=("r2r", "rxr"), default=None, help="default: rxr for RxR-CE runs, else r2r"
+    )
+    predictions.add_argument("--force", action="store_true", help="overwrite FILE if it exists")
+    predictions.set_defaults(handler=_cmd_export_predictions)
+
+
+def _cmd_export_predictions(args: argparse.Namespace) -> int:
+    from plugnav.eval.export import export_predictions
+
+    result = export_predictions(args.run, args.out, format=args.format, overwrite=args.force)
+    for warning in result.warnings:
+        print(f"warning: {warning}", file=sys.stderr)
+    print(f"wrote {result.episodes} episode prediction(s) in {result.format} format to {result.path}")
     return 0
 
 

@@ -33,7 +33,7 @@ import re
 import socket
 import time
 import uuid
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -49,6 +49,7 @@ from plugnav.eval.records import END_ERROR, EpisodeRecord, compute_metrics
 from plugnav.eval.run_folder import RecordWriter, RunLock, clear_frames, save_episode_map
 from plugnav.eval.runner import run_episode
 from plugnav.eval.summary import write_summary
+from plugnav.eval.video import FRAMES_ON_DISK, VideoWriter, videos_enabled
 
 log = logging.getLogger(__name__)
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")  # Ray colours actor names in its error texts
@@ -195,6 +196,23 @@ def _check_settings(config: Config) -> None:
         )
 
 
+@contextlib.contextmanager
+def ray_session(address: str) -> Iterator[None]:
+    """One Ray for several runs in a row (a sweep's cells): started here unless this process already has one.
+
+    Raises:
+        MissingDependency: Ray is not installed.
+        ConfigError: ``address`` cannot be reached.
+    """
+    ray = require("ray", feature=FEATURE)
+    started = _init_ray(ray, address)
+    try:
+        yield
+    finally:
+        if started:
+            ray.shutdown()
+
+
 def _init_ray(ray: Any, address: str) -> bool:
     """Connect to (or start) Ray unless this process already did; True when it is ours to shut down."""
     if ray.is_initialized():
@@ -227,6 +245,9 @@ class _Driver:
         self.run_dir = run_dir
         self.components = components
         self.save_frames = frames_enabled(config.run.save_frames, total)
+        # As in a local run: videos from the frames the actors write, made here once a record arrives.
+        self.videos = videos_enabled(config.run.video, total) and (self.save_frames or config.run.video == "on")
+        self.save_frames = self.save_frames or self.videos
         self.finished = finished
         self.show_progress = show_progress
         self.label = label
@@ -249,6 +270,7 @@ class _Driver:
             label=self.label,
         )
         ran = 0
+        videos = VideoWriter(self.run_dir) if self.videos else None
         try:
             for _ in range(self._actor_count(len(todo))):
                 self._spawn()
@@ -269,6 +291,8 @@ class _Driver:
                         continue
                     for record in self._collect(ready[0], queue):
                         writer.append(record)
+                        if videos is not None:
+                            videos.put(record, FRAMES_ON_DISK)  # an actor closes its frame writer first
                         ran += 1
                         progress.step(record.steps)
                         breaker.check(record)
@@ -277,6 +301,8 @@ class _Driver:
             progress.close()
             for worker in self.workers:
                 self._kill(worker)
+            if videos is not None:
+                videos.close()
         return ran
 
     def _actor_count(self, episodes: int) -> int:
@@ -402,6 +428,9 @@ def _lost_record(task: _Task, message: str) -> EpisodeRecord:
         gt_locations=episode.gt_locations,
         error=message,
         index=task.index,
+        has_goal=episode.has_goal,
+        instruction_id=episode.instruction_id,
+        language=episode.language,
         started_at=time.time(),
     )
     return dataclasses.replace(record, metrics=compute_metrics(record))
