@@ -27,6 +27,7 @@ def _run(*args: str) -> subprocess.CompletedProcess[str]:
 
 def test_the_rxr_preset_runs_on_embedded_houses_in_rxr_layout(tmp_path: Path) -> None:
     episodes = tmp_path / "RxR_VLNCE_v0" / "val_unseen" / "val_unseen_guide.json.gz"
+    episodes.parent.mkdir(parents=True)  # VLN-CE's folder layout; `episodes build` writes into folders that exist
     _run("episodes", "build", "--count", "2", "--layout", "rxr", "--language", "hi-IN", "--out", str(episodes))
     assert (episodes.parent / "val_unseen_guide_gt.json.gz").exists()
     assert "languages: hi-IN 2" in _run("episodes", "info", str(episodes)).stdout

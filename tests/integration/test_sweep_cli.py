@@ -45,7 +45,7 @@ def _sweep(checkpoint: Path, out: Path) -> list[str]:
         "--max-steps",
         "3",
         "--set",
-        "vlm.cpu_threads=1",
+        "hf.cpu_threads=1",
         "--video",
         "off",
         "--grid",
