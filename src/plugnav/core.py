@@ -65,6 +65,9 @@ class AgentSpec:
     radius_m: float = 0.1  # VLN-CE agent radius, used for collisions
     camera_height_m: float = 1.25  # VLN-CE sensor height above the floor
     agent_height_m: float = 1.5  # VLN-CE agent (cylinder) height
+    # Extra views rendered at the agent's pose without turning, evenly spaced around it (12 = every 30 degrees,
+    # the panoramic R2R-CE setting of ETPNav and BEVBert); 0 = the single forward camera.
+    panorama_views: int = 0
 
 
 @dataclass(frozen=True)
@@ -94,6 +97,16 @@ class Observation:
     heading_rad: float  # yaw about +y; 0 looks along -Z, a left turn adds
     depth: np.ndarray | None = None  # (H, W) float32 metres, where the backend renders it
     collided: bool = False  # the last move_forward was blocked (and slid, or did not move)
+    panorama: tuple[PanoramaView, ...] = ()  # spec.panorama_views extra views at this pose, left to right around
+
+
+@dataclass(frozen=True, eq=False)
+class PanoramaView:
+    """One view of a panorama: the camera turned ``yaw_offset_rad`` from the agent's heading (left adds)."""
+
+    yaw_offset_rad: float  # relative to ``Observation.heading_rad``; view k of n is at ``2 pi k / n``
+    rgb: np.ndarray  # (H, W, 3) uint8
+    depth: np.ndarray | None = None  # (H, W) float32 metres, where depth is rendered
 
 
 class Simulator(Protocol):
@@ -310,6 +323,8 @@ class Decision:
     reflection: str = ""
     calls: tuple[CallTrace, ...] = ()  # in the order they were made; failed replies included
     extras: Mapping[str, JSON] = field(default_factory=dict)  # what the strategy wants kept (a chosen waypoint, ...)
+    # Pictures the run folder keeps beside the step's frame, by name (the annotated view the model saw); no JSON.
+    pictures: Mapping[str, np.ndarray] = field(default_factory=dict, compare=False)
 
     @property
     def parse_error(self) -> str | None:
@@ -320,6 +335,11 @@ class Decision:
 StepProgram = Generator[list[ModelCall], list[Completion], Decision]
 """One step of an agent: yields rounds of model calls (0..n rounds, each any number of calls), receives
 each round's completions in the same order, and returns the step's :class:`Decision`."""
+
+
+def panorama_yaw_offsets(views: int) -> tuple[float, ...]:
+    """Yaw offsets (radians, left adds) of ``views`` panorama views evenly spaced around the agent, 0 first."""
+    return tuple(2.0 * math.pi * k / views for k in range(views))
 
 
 def decided(decision: Decision) -> StepProgram:

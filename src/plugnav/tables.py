@@ -52,10 +52,16 @@ AGENTS: Mapping[str, Entry] = {
     "random": Entry("plugnav.agent.baselines:RandomAgent", "random moves, seeded per episode"),
     "forward": Entry("plugnav.agent.baselines:ForwardAgent", "always walks forward"),
     "oracle": Entry("plugnav.agent.baselines:OracleAgent", "follows the shortest path (upper bound)"),
+    "waypoints-oracle": Entry(
+        "plugnav.agent.waypoints:WaypointsOracleAgent", "the waypoint proposals, nearest the goal chosen (upper bound)"
+    ),
 }
 
 STRATEGIES: Mapping[str, Entry] = {
     "seed": Entry("plugnav.agent.vlm_agent:VLMAgent", "one primitive action per model call, history of reflections"),
+    "waypoints": Entry(
+        "plugnav.agent.waypoints:WaypointsAgent", "chooses among numbered waypoints from depth, drawn on the view"
+    ),
 }
 """How ``agent.kind = vlm`` decides; ``agent.strategy`` names one."""
 

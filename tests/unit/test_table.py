@@ -17,7 +17,16 @@ def test_columns_start_with_the_papers() -> None:
     headers = [c.header for c in COLUMNS]
     assert headers[:3] == ["DTG (m)", "SR (%)", "SPL (%)"]
     assert headers[3:8] == ["TL (m)", "NE (m)", "OS (%)", "nDTW (%)", "sDTW (%)"]
-    assert headers[8:] == ["steps", "SR 95% CI", "parse err (%)", "tokens/step", "s/step", "episodes/h"]
+    assert headers[8:] == [
+        "steps",
+        "decisions",
+        "calls",
+        "SR 95% CI",
+        "parse err (%)",
+        "tokens/step",
+        "s/step",
+        "episodes/h",
+    ]
 
 
 def test_published_rows_hold_the_cited_numbers() -> None:

@@ -311,3 +311,11 @@ def _explain(text: str) -> str:
     if "{" in text:
         return "the reply has no complete JSON object with an 'action' key"
     return f"the reply is not a JSON object and not a bare action name ({_ACTION_NAMES})"
+
+
+def json_objects(text: str) -> list[dict[str, Any]]:
+    """Every ``{...}`` object in a reply that parses (strict JSON, trailing commas, Python literals), in order."""
+    try:
+        return _objects(_FENCE.sub(" ", text[:MAX_PARSE_CHARS]))
+    except Exception:  # never raise on model text
+        return []

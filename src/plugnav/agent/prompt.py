@@ -97,9 +97,15 @@ def resolve_visual_input(cfg_value: str, backend_prefers: str) -> str:
     return value
 
 
+STRATEGY_FOLDERS = frozenset({"waypoints", "options"})
+"""Folders under ``agent/prompts/`` that belong to other strategies and options, not seed variants."""
+
+
 def known_variants() -> list[str]:
-    """Names of the shipped prompt variants (folders under ``agent/prompts/`` with a system.j2)."""
-    return sorted(p.name for p in PROMPTS_DIR.iterdir() if (p / "system.j2").is_file())
+    """Names of the shipped seed prompt variants (folders under ``agent/prompts/`` with a system.j2)."""
+    return sorted(
+        p.name for p in PROMPTS_DIR.iterdir() if (p / "system.j2").is_file() and p.name not in STRATEGY_FOLDERS
+    )
 
 
 @dataclass(frozen=True)

@@ -13,16 +13,30 @@ from collections import deque
 import numpy as np
 
 from plugnav.agent.history import HistoryBuffer
-from plugnav.agent.parsing import parse_reply, reply_schema
-from plugnav.agent.prompt import VISUAL_INPUTS, PromptBuilder, PromptState, load_templates
+from plugnav.agent.options import (
+    LOOK_NEVER,
+    VERIFY_TAG,
+    LookAround,
+    confirm_stop,
+    render_option,
+    resolve_look_around,
+    strip_parts,
+    verify_schema,
+)
+from plugnav.agent.parsing import normalize_action, parse_reply, reply_schema
+from plugnav.agent.prompt import PROMPT_ACTION_ORDER, VISUAL_INPUTS, PromptBuilder, PromptState, load_templates
 from plugnav.config import AgentConfig, Config
 from plugnav.core import (
+    MOVING_ACTIONS,
+    Action,
     AgentContext,
     AgentSpec,
     CallTrace,
     Decision,
     Episode,
     GenerationSettings,
+    ImagePart,
+    Message,
     ModelCall,
     Observation,
     StepProgram,
@@ -71,6 +85,9 @@ class VLMAgent:
         self._instruction = ""
         self._max_steps = 0
         self._steps_done = 0
+        self._look = LookAround(
+            resolve_look_around(config.look_around, LOOK_NEVER), config.look_around_views, AgentSpec()
+        )
 
     @property
     def history(self) -> HistoryBuffer:
@@ -85,12 +102,18 @@ class VLMAgent:
         self._instruction = episode.instruction_text
         self._max_steps = max_steps
         self._steps_done = 0
+        self._look.reset(spec)
 
     def plan_step(self, observation: Observation) -> StepProgram:
         """Ask for an action on the latest frames; re-ask after an unusable reply; return the decision."""
         if self._builder is None:
             raise RuntimeError("VLMAgent.reset must be called before the first step of an episode")
         self._frames.append(observation.rgb)
+        turn = self._look.turn(observation, self._steps_done)
+        if turn is not None:
+            self._steps_done += 1
+            return Decision(turn, extras={"decision": False, "look_around": True})
+        views = self._look.take_views()
         frame_ids = tuple(range(self._steps_done + 1 - len(self._frames), self._steps_done + 1))
         state = PromptState(
             instruction=self._instruction,
@@ -99,7 +122,11 @@ class VLMAgent:
             history=self._history.window(self.config.history_window),
             last=self._history.last(),
         )
-        call = ModelCall(tuple(self._builder.build(state, list(self._frames), frame_ids)), self.settings, "decide")
+        messages = self._builder.build(state, list(self._frames), frame_ids)
+        if views:
+            system, user = messages
+            messages = [system, Message("user", (*strip_parts(views, self._builder.spec), *user.content))]
+        call = ModelCall(tuple(messages), self.settings, "decide")
         traces: list[CallTrace] = []
         while True:
             (completion,) = yield [call]
@@ -111,6 +138,36 @@ class VLMAgent:
             call = ModelCall(tuple(messages), self.settings, "retry")
         # The prompt promises the cap; a constrained decoder can overshoot it by a few replacement characters.
         reflection = parsed.reflection[: self.config.reflection_max_chars]
-        self._history.append(state.step, parsed.action, reflection)
+        action = parsed.action
+        extras: dict[str, object] = {}
+        if action is Action.STOP and self.config.stop_votes > 1:
+            verdict, checks = yield from confirm_stop(
+                self.config.stop_votes, lambda: self._verify_call(observation), _moving_action
+            )
+            traces.extend(checks)
+            if verdict is not None and verdict.alternative is not None:
+                action, extras["vetoed_stop"] = verdict.alternative, True
+        if views:
+            extras["look_around_views"] = [v.label for v in views]
+        self._history.append(state.step, action, reflection)
         self._steps_done += 1
-        return Decision(parsed.action, reflection, calls=tuple(traces))
+        return Decision(action, reflection, calls=tuple(traces), extras=extras)
+
+    def _verify_call(self, observation: Observation) -> ModelCall:
+        moving = [a.value for a in PROMPT_ACTION_ORDER if a in MOVING_ACTIONS]
+        text = render_option(
+            "verify_stop.j2",
+            instruction=self._instruction,
+            history=[f"step {e.step}: {e.action.value}" for e in self._history.window(self.config.history_window)],
+            alternatives=moving,
+            max_reflection_chars=self.config.reflection_max_chars,
+        )
+        schema = verify_schema(moving, self.config.reflection_max_chars) if self.config.structured_output else None
+        settings = GenerationSettings(self.config.max_new_tokens, self.config.temperature, schema)
+        message = Message("user", (text, ImagePart(observation.rgb, self._steps_done)))
+        return ModelCall((message,), settings, VERIFY_TAG)
+
+
+def _moving_action(value: object) -> Action | None:
+    action = normalize_action(value)
+    return action if action in MOVING_ACTIONS else None

@@ -21,8 +21,9 @@ AUTO_MAX_EPISODES = 200  # save_frames "auto": on for runs up to this many episo
 
 
 class FrameSink(Protocol):
-    def put(self, episode_id: str, step: int, rgb: np.ndarray) -> None:
-        """Take the (H, W, 3) uint8 frame seen after ``step`` decisions (0 = the start)."""
+    def put(self, episode_id: str, step: int | str, rgb: np.ndarray) -> None:
+        """Take the (H, W, 3) uint8 frame seen after ``step`` decisions (0 = the start), saved as ``<step>.jpg``;
+        a name such as ``"3_overlay"`` is a picture a strategy drew for the decision made on frame 3."""
         ...
 
 
@@ -43,13 +44,13 @@ class FrameWriter:
     def __init__(self, run_dir: str | Path, *, quality: int = JPEG_QUALITY, max_queued: int = QUEUE_FRAMES) -> None:
         self.run_dir = Path(run_dir)
         self.quality = quality
-        self._queue: queue.Queue[tuple[str, int, np.ndarray] | None] = queue.Queue(maxsize=max_queued)
+        self._queue: queue.Queue[tuple[str, int | str, np.ndarray] | None] = queue.Queue(maxsize=max_queued)
         self._error: BaseException | None = None
         self._made: set[str] = set()
         self._thread = threading.Thread(target=self._work, name="plugnav-frames", daemon=True)
         self._thread.start()
 
-    def put(self, episode_id: str, step: int, rgb: np.ndarray) -> None:
+    def put(self, episode_id: str, step: int | str, rgb: np.ndarray) -> None:
         if self._error is not None:
             return  # reported by close(); the run itself goes on
         # A copy: simulators may reuse their render buffer for the next observation.

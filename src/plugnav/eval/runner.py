@@ -142,6 +142,9 @@ class EpisodeRun:
                 return
             collided = observation.collided
         self.decisions.append(_step_decision(decision, action, collided=collided))
+        if self.frame_sink is not None:
+            for name, picture in decision.pictures.items():
+                self.frame_sink.put(self.episode.episode_id, f"{self.steps - 1}_{name}", picture)
         if action is Action.STOP:
             self._end(END_STOPPED)
             return

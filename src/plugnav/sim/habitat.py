@@ -43,6 +43,7 @@ from plugnav.sim.habitat_config import (
     habitat_lab_overrides,
     habitat_settings,
     lab_episode_fields,
+    panorama_from,
     path_from,
     resolve_scene,
     wxyz_to_xyzw,
@@ -69,7 +70,7 @@ class HabitatSimulator:
         MissingDependency: habitat-sim is not installed (the message gives the conda command).
     """
 
-    provides = frozenset({"rgb", "depth"})
+    provides = frozenset({"rgb", "depth", "panorama"})
 
     @classmethod
     def from_config(cls, sim_cfg: SimConfig, spec: AgentSpec) -> HabitatSimulator:
@@ -140,7 +141,14 @@ class HabitatSimulator:
     def _observation(self, observations: Mapping[str, Any], *, collided: bool) -> Observation:
         state = self._sim.get_agent(0).get_state()
         rotation = wxyz_to_xyzw(self._qt.as_float_array(state.rotation))
-        return _make_observation(observations, state.position, rotation, collided=collided, depth=self._cfg.depth)
+        return _make_observation(
+            observations,
+            state.position,
+            rotation,
+            collided=collided,
+            depth=self._cfg.depth,
+            panorama_views=self.spec.panorama_views,
+        )
 
 
 def _configuration(hs: Any, settings: HabitatSettings) -> Any:
@@ -159,6 +167,7 @@ def _configuration(hs: Any, settings: HabitatSettings) -> Any:
         camera.resolution = list(sensor.resolution)
         camera.position = list(sensor.position)
         camera.hfov = sensor.hfov_deg
+        camera.orientation = list(sensor.orientation)
         sensors.append(camera)
     agent = hs.AgentConfiguration()
     agent.height = settings.agent.height
@@ -186,7 +195,13 @@ def _check_camera(sim: Any, spec: AgentSpec) -> None:
 
 
 def _make_observation(
-    observations: Mapping[str, Any], position: Any, rotation_xyzw: Any, *, collided: bool, depth: bool
+    observations: Mapping[str, Any],
+    position: Any,
+    rotation_xyzw: Any,
+    *,
+    collided: bool,
+    depth: bool,
+    panorama_views: int = 0,
 ) -> Observation:
     rgb = np.ascontiguousarray(np.asarray(observations[RGB_UUID])[..., :3], dtype=np.uint8)  # drop alpha
     depth_m = None
@@ -199,6 +214,7 @@ def _make_observation(
         heading_rad=quaternion_to_yaw(rotation_xyzw),
         depth=depth_m,
         collided=collided,
+        panorama=panorama_from(observations, panorama_views, depth=depth),
     )
 
 

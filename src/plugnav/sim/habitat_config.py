@@ -18,13 +18,24 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 from typing import Any, Literal
 
+import numpy as np
+
 from plugnav.config import SimConfig
-from plugnav.core import MOVING_ACTIONS, Action, AgentSpec, Episode, Point, Quaternion
+from plugnav.core import (
+    MOVING_ACTIONS,
+    Action,
+    AgentSpec,
+    Episode,
+    PanoramaView,
+    Point,
+    Quaternion,
+    panorama_yaw_offsets,
+)
 from plugnav.errors import ConfigError
 
 RGB_UUID = "rgb"  # habitat-sim sensor uuid of the colour camera (habitat-lab uses the same name)
@@ -52,6 +63,7 @@ class SensorSettings:
     resolution: tuple[int, int]  # (height, width) pixels, habitat-sim's order
     position: Point  # metres from the agent's base: (0, camera height, 0)
     hfov_deg: float  # horizontal field of view, degrees
+    orientation: Point = (0.0, 0.0, 0.0)  # radians about x, y, z from the agent's heading (a panorama view's yaw)
 
 
 @dataclass(frozen=True)
@@ -98,6 +110,17 @@ def habitat_settings(spec: AgentSpec, sim_cfg: SimConfig, scene: str | Path) -> 
     sensors = [SensorSettings(RGB_UUID, "COLOR", resolution, camera_position, float(spec.hfov_deg))]
     if sim_cfg.depth:
         sensors.append(SensorSettings(DEPTH_UUID, "DEPTH", resolution, camera_position, float(spec.hfov_deg)))
+    for k, yaw in enumerate(panorama_yaw_offsets(spec.panorama_views)):
+        turned: Point = (0.0, yaw, 0.0)
+        sensors.append(
+            SensorSettings(panorama_uuid(RGB_UUID, k), "COLOR", resolution, camera_position, spec.hfov_deg, turned)
+        )
+        if sim_cfg.depth:
+            sensors.append(
+                SensorSettings(
+                    panorama_uuid(DEPTH_UUID, k), "DEPTH", resolution, camera_position, spec.hfov_deg, turned
+                )
+            )
     actions = tuple(ActionSettings(action_key(a), _actuation_amount(a, spec)) for a in MOVING_ACTIONS)
     return HabitatSettings(
         backend=BackendSettings(
@@ -114,6 +137,24 @@ def habitat_settings(spec: AgentSpec, sim_cfg: SimConfig, scene: str | Path) -> 
             actions=actions,
         ),
     )
+
+
+def panorama_uuid(base: str, index: int) -> str:
+    """The sensor uuid of panorama view ``index`` (``rgb_pano_3``, ``depth_pano_3``)."""
+    return f"{base}_pano_{index}"
+
+
+def panorama_from(observations: Mapping[str, Any], views: int, *, depth: bool) -> tuple[PanoramaView, ...]:
+    """The panorama views of one ``get_sensor_observations()`` result (RGBA -> RGB, (H, W, 1) depth -> (H, W))."""
+    out = []
+    for k, yaw in enumerate(panorama_yaw_offsets(views)):
+        rgb = np.ascontiguousarray(np.asarray(observations[panorama_uuid(RGB_UUID, k)])[..., :3], dtype=np.uint8)
+        depth_m = None
+        if depth:
+            raw = np.asarray(observations[panorama_uuid(DEPTH_UUID, k)], dtype=np.float32)
+            depth_m = np.ascontiguousarray(raw.reshape(raw.shape[0], raw.shape[1]))
+        out.append(PanoramaView(yaw, rgb, depth_m))
+    return tuple(out)
 
 
 def _actuation_amount(action: Action, spec: AgentSpec) -> float:

@@ -13,7 +13,18 @@ from collections.abc import Callable
 import numpy as np
 
 from plugnav.config import SimConfig
-from plugnav.core import Action, AgentSpec, Episode, Observation, Point, TopDownMap, quaternion_to_yaw, wrap_angle
+from plugnav.core import (
+    Action,
+    AgentSpec,
+    Episode,
+    Observation,
+    PanoramaView,
+    Point,
+    TopDownMap,
+    panorama_yaw_offsets,
+    quaternion_to_yaw,
+    wrap_angle,
+)
 from plugnav.errors import PlugnavError
 from plugnav.sim.house.motion import Heading, forward_delta, slide_move
 from plugnav.sim.house.navgrid import NavGrid
@@ -31,13 +42,13 @@ class HouseSimulator:
 
     Args:
         spec: the embodiment (step, turn, resolution, HFOV, camera height, radius).
-        depth: also render depth (metres) into each observation.
+        depth: also render depth (metres) into each observation (and into its panorama views).
         render: draw frames at all; ``False`` gives black RGB frames and no depth, for pure-motion
             uses (oracles, tests) that need no pictures and no OpenGL.
         resolve_plan: ``scene_id`` -> ``HousePlan``; the default reads ``house/<seed>`` ids.
     """
 
-    provides = frozenset({"rgb", "depth"})
+    provides = frozenset({"rgb", "depth", "panorama"})
 
     @classmethod
     def from_config(cls, sim_cfg: SimConfig, spec: AgentSpec) -> HouseSimulator:
@@ -121,13 +132,20 @@ class HouseSimulator:
     def _observe(self, *, collided: bool) -> Observation:
         position: Point = (self._x, FLOOR_Y, self._z)
         yaw = self._heading.yaw_rad
+        panorama: tuple[PanoramaView, ...] = ()
         if self._renderer is None:
             rgb = np.zeros((self.spec.height, self.spec.width, 3), dtype=np.uint8)
             depth = None  # nothing drawn, nothing measured
         else:
             self._renderer.load(self.plan)  # a no-op unless another simulator in this process moved it
             rgb, depth = self._renderer.render(position, yaw, self.spec, depth=self._depth)
-        return Observation(rgb=rgb, position=position, heading_rad=wrap_angle(yaw), depth=depth, collided=collided)
+            panorama = tuple(
+                PanoramaView(offset, *self._renderer.render(position, yaw + offset, self.spec, depth=self._depth))
+                for offset in panorama_yaw_offsets(self.spec.panorama_views)
+            )
+        return Observation(
+            rgb=rgb, position=position, heading_rad=wrap_angle(yaw), depth=depth, collided=collided, panorama=panorama
+        )
 
     def geodesic_distance(self, a: Point, b: Point) -> float:
         return self.navgrid.geodesic_distance(a, b)

@@ -1,0 +1,387 @@
+"""The waypoints strategy and its oracle chooser: the agent chooses among a few navigable directions.
+
+At a decision the depth image (and any panorama views) gives a handful of proposals
+(:mod:`plugnav.agent.proposals`), drawn as numbered circles on the frame (:mod:`plugnav.agent.overlay`); the
+model answers ``{"choice": <number or "stop">, "reflection": ...}``, constrained to the offered numbers. The
+choice becomes primitive actions (:mod:`plugnav.agent.controller`) played out over the following steps with
+no model call (records mark them ``"decision": false``); a collision cuts the plan. Look-around and stop
+verification are the options of :mod:`plugnav.agent.options`.
+
+``WaypointsOracleAgent`` chooses among the same proposals the one whose waypoint is closest to the goal
+(geodesic), so its success rate is the ceiling of what any chooser reaches with these proposals.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import jinja2
+import numpy as np
+
+from plugnav.agent.choice import STOP, Choice, choice_schema, parse_choice, read_choice
+from plugnav.agent.controller import Plan, primitives
+from plugnav.agent.options import (
+    VERIFY_TAG,
+    AroundView,
+    LookAround,
+    confirm_stop,
+    render_option,
+    resolve_look_around,
+    strip_parts,
+    verify_schema,
+)
+from plugnav.agent.overlay import draw_proposals
+from plugnav.agent.prompt import FRAMES_MARKER, PROMPTS_DIR
+from plugnav.agent.proposals import SIDE_TURN_RAD, TURN, TURN_AROUND_RAD, WALK, Proposal, View, propose
+from plugnav.config import AgentConfig, Config, WaypointsConfig
+from plugnav.core import (
+    Action,
+    AgentContext,
+    AgentSpec,
+    CallTrace,
+    ContentPart,
+    Decision,
+    Episode,
+    GenerationSettings,
+    ImagePart,
+    Message,
+    ModelCall,
+    Observation,
+    Point,
+    Simulator,
+    StepProgram,
+    trace_call,
+    wrap_angle,
+)
+from plugnav.errors import ConfigError
+
+PROMPT_FOLDER = PROMPTS_DIR / "waypoints"
+OVERLAY = "overlay"  # the picture name of the annotated frame in the run folder (frames/<episode>/<step>_overlay.jpg)
+DEFAULT_LOOK_AROUND = "start"
+PROGRESS_M = 0.1  # the oracle takes a waypoint only if it is at least this much closer to the goal (geodesic)
+
+
+def describe(proposal: Proposal) -> str:
+    """The option as the prompt lists it: ``2: walk 1.5 m, 30 deg to your left``."""
+    degrees = round(math.degrees(proposal.angle_rad))
+    side = "ahead" if degrees == 0 else f"{abs(degrees)} deg to your {'left' if degrees > 0 else 'right'}"
+    if proposal.kind == WALK:
+        return f"{proposal.number}: walk {proposal.distance_m:.1f} m, {side}"
+    if proposal.number == 0:
+        return "0: turn around on the spot (180 deg), no walking"
+    return f"{proposal.number}: turn {abs(degrees)} deg to your {'left' if degrees > 0 else 'right'}, no walking"
+
+
+def observation_views(observation: Observation) -> list[View]:
+    """The depth views at one pose: the forward camera and the panorama's views with depth."""
+    if observation.depth is None:
+        raise ConfigError("the waypoints strategy needs depth in every observation (sim.depth)")
+    views = [View(observation.depth, 0.0)]
+    views.extend(View(v.depth, v.yaw_offset_rad) for v in observation.panorama if v.depth is not None)
+    return views
+
+
+def waypoint_position(position: Point, heading_rad: float, proposal: Proposal) -> Point:
+    """Where a walking proposal's waypoint lies in the world (Habitat convention)."""
+    yaw = heading_rad + proposal.angle_rad
+    return (
+        position[0] - math.sin(yaw) * proposal.distance_m,
+        position[1],
+        position[2] - math.cos(yaw) * proposal.distance_m,
+    )
+
+
+def _planned(action: Action, plan: Plan) -> Decision:
+    return Decision(action, extras={"decision": False, "plan_left": plan.left})
+
+
+def _chosen_extras(choice: Choice, proposals: Sequence[Proposal], plan_steps: int) -> dict[str, Any]:
+    return {
+        "decision": True,
+        "choice": choice,
+        "proposals": [p.to_json() for p in proposals],
+        "plan_steps": plan_steps,
+        "overlay": OVERLAY,
+    }
+
+
+@functools.cache
+def _templates(folder: Path) -> dict[str, jinja2.Template]:
+    env = jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(folder)),
+        undefined=jinja2.StrictUndefined,
+        autoescape=False,  # plain-text prompts
+        trim_blocks=True,
+        lstrip_blocks=True,
+    )
+    try:
+        return {name: env.get_template(f"{name}.j2") for name in ("system", "user", "retry")}
+    except jinja2.TemplateError as exc:
+        raise ConfigError(f"prompt template in {folder}: {exc}") from None
+
+
+@dataclass(frozen=True)
+class WaypointsEntry:
+    """One past decision, as the waypoints prompt shows it."""
+
+    step: int
+    choice: str  # "2 (walk 1.5 m, 30 deg to your left)" or "stop"
+    reflection: str
+
+
+class WaypointsAgent:
+    """``core.Agent``: the VLM chooses among numbered waypoints drawn on its view (``--strategy waypoints``)."""
+
+    requires = frozenset({"rgb", "depth"})
+
+    @classmethod
+    def from_config(cls, config: Config, context: AgentContext) -> WaypointsAgent:
+        if context.model is None:
+            raise ConfigError("--strategy waypoints needs a vision-language model (configure the vlm section)")
+        return cls(config.agent, config.waypoints)
+
+    def __init__(self, config: AgentConfig, waypoints: WaypointsConfig) -> None:
+        self.config = config
+        self.waypoints = waypoints
+        self.look_mode = resolve_look_around(config.look_around, DEFAULT_LOOK_AROUND)
+        self._templates = _templates(PROMPT_FOLDER)
+        self._spec = AgentSpec()
+        self._look = LookAround(self.look_mode, config.look_around_views, self._spec)
+        self._plan = Plan()
+        self._history: list[WaypointsEntry] = []
+        self._instruction = ""
+        self._max_steps = 0
+        self._steps_done = 0
+
+    def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
+        self._spec = spec
+        self._look.reset(spec)
+        self._plan.clear()
+        self._history = []
+        self._instruction = episode.instruction_text
+        self._max_steps = max_steps
+        self._steps_done = 0
+
+    def plan_step(self, observation: Observation) -> StepProgram:
+        frame = self._steps_done
+        self._steps_done += 1
+        if self._plan.pending(observation.collided):
+            return _planned(self._plan.next(), self._plan)
+        turn = self._look.turn(observation, frame)
+        if turn is not None:
+            return Decision(turn, extras={"decision": False, "look_around": True})
+        views = self._look.take_views()
+        proposals = propose(observation_views(observation), self._spec, self.waypoints)
+        numbers = [p.number for p in proposals]
+        annotated = draw_proposals(observation.rgb, proposals, self._spec)
+        settings = self._settings(numbers)
+        messages = self._messages(observation, frame, proposals, annotated, views)
+        call = ModelCall(messages, settings, "decide")
+        traces: list[CallTrace] = []
+        while True:
+            (completion,) = yield [call]
+            parsed = parse_choice(completion.text, numbers)
+            traces.append(trace_call(call, completion, parse_error=parsed.parse_error))
+            if parsed.parse_error is None or len(traces) > self.config.parse_retries:
+                break
+            retry = self._render("retry", error=parsed.parse_error, choices=numbers)
+            call = ModelCall(
+                (*call.messages, Message("assistant", (completion.text,)), Message("user", (retry,))), settings, "retry"
+            )
+        reflection = parsed.reflection[: self.config.reflection_max_chars]
+        choice: Choice | None = parsed.choice
+        extras: dict[str, Any] = {}
+        if choice == STOP and self.config.stop_votes > 1:
+            verdict, checks = yield from confirm_stop(
+                self.config.stop_votes,
+                lambda: self._verify_call(observation, frame, annotated, proposals),
+                functools.partial(read_choice, numbers=numbers),
+            )
+            traces.extend(checks)
+            if verdict is not None:
+                extras["vetoed_stop"] = True
+                choice = verdict.alternative
+        by_number = {p.number: p for p in proposals}
+        if choice is None:
+            action = self.config.fallback_action
+            self._plan.clear()
+            extras.update(_chosen_extras("fallback", proposals, 1), fallback=action.value)
+        elif choice == STOP:
+            action = Action.STOP
+            extras.update(_chosen_extras(STOP, proposals, 0))
+        else:
+            plan = primitives(by_number[int(choice)], self._spec)
+            action = self._plan.start(plan)
+            extras.update(_chosen_extras(choice, proposals, len(plan)))
+        label = STOP if choice == STOP else describe(by_number[int(choice)]) if choice is not None else "no choice"
+        self._history.append(WaypointsEntry(frame + 1, label, reflection))
+        if views:
+            extras["look_around_views"] = [v.label for v in views]
+        return Decision(action, reflection, calls=tuple(traces), extras=extras, pictures={OVERLAY: annotated})
+
+    def _settings(self, numbers: Sequence[int]) -> GenerationSettings:
+        schema = choice_schema(numbers, self.config.reflection_max_chars) if self.config.structured_output else None
+        return GenerationSettings(self.config.max_new_tokens, self.config.temperature, schema)
+
+    def _context(self, step: int, proposals: Sequence[Proposal]) -> dict[str, Any]:
+        window = self.config.history_window
+        history = self._history[-window:] if window else []
+        last = self._history[-1] if self._history else None
+        return {
+            "spec": self._spec,
+            "max_steps": self._max_steps,
+            "instruction": self._instruction,
+            "history": [{"step": e.step, "choice": e.choice, "reflection": e.reflection} for e in history],
+            "history_window": window,
+            "step": step,
+            "steps_left": self._max_steps - step + 1,
+            "last_reflection": last.reflection if last is not None else "",
+            "options": [describe(p) for p in proposals],
+            "choices": [p.number for p in proposals],
+            "max_reflection_chars": self.config.reflection_max_chars,
+            "plain_frame": self.waypoints.plain_frame,
+            "frames": FRAMES_MARKER,
+        }
+
+    def _render(self, name: str, **extra: Any) -> str:
+        context = {**self._context(self._steps_done, ()), **extra}
+        try:
+            return self._templates[name].render(context).strip()
+        except jinja2.UndefinedError as exc:
+            raise ConfigError(f"prompt template {PROMPT_FOLDER / (name + '.j2')}: {exc.message}") from None
+
+    def _messages(
+        self,
+        observation: Observation,
+        frame: int,
+        proposals: Sequence[Proposal],
+        annotated: np.ndarray,
+        views: Sequence[AroundView],
+    ) -> tuple[Message, ...]:
+        context = self._context(frame + 1, proposals)
+        system = Message("system", (self._templates["system"].render(context).strip(),))
+        before, _, after = self._templates["user"].render(context).partition(FRAMES_MARKER)
+        parts: list[ContentPart] = []
+        if views:
+            parts.extend(strip_parts(views, self._spec))
+        if before.strip():
+            parts.append(before.strip())
+        parts.append(ImagePart(annotated))
+        if self.waypoints.plain_frame:
+            parts.append(ImagePart(observation.rgb, frame))
+        if after.strip():
+            parts.append(after.strip())
+        return (system, Message("user", tuple(parts)))
+
+    def _verify_call(
+        self, observation: Observation, frame: int, annotated: np.ndarray, proposals: Sequence[Proposal]
+    ) -> ModelCall:
+        numbers = [p.number for p in proposals]
+        text = render_option(
+            "verify_stop.j2",
+            instruction=self._instruction,
+            history=[f"step {e.step}: chose {e.choice}" for e in self._history],
+            alternatives=[str(n) for n in numbers],
+            max_reflection_chars=self.config.reflection_max_chars,
+        )
+        options = "Options instead of stopping (drawn on the view):\n" + "\n".join(
+            f"- {describe(p)}" for p in proposals
+        )
+        schema = verify_schema(numbers, self.config.reflection_max_chars) if self.config.structured_output else None
+        settings = GenerationSettings(self.config.max_new_tokens, self.config.temperature, schema)
+        message = Message("user", (text, ImagePart(observation.rgb, frame), options, ImagePart(annotated)))
+        return ModelCall((message,), settings, VERIFY_TAG)
+
+
+class WaypointsOracleAgent:
+    """The waypoints proposals with a privileged chooser (upper bound): the waypoint nearest the goal (geodesic).
+
+    Stops within ``waypoints.goal_stop_m`` of the goal, or when no proposal gets at least ``PROGRESS_M`` closer
+    and turning (a quarter turn left, then around, where offered) did not help either. A waypoint whose walk
+    ended without progress (a collision) is not chosen again from the same spot.
+    """
+
+    requires = frozenset({"depth"})
+
+    @classmethod
+    def from_config(cls, config: Config, context: AgentContext) -> WaypointsOracleAgent:
+        if context.simulator is None:
+            raise ConfigError("agent.kind = waypoints-oracle needs the simulator (it reads geodesic distances)")
+        return cls(context.simulator, config.waypoints)
+
+    def __init__(self, simulator: Simulator, waypoints: WaypointsConfig) -> None:
+        self.simulator = simulator
+        self.waypoints = waypoints
+        self._spec = AgentSpec()
+        self._goal: Point = (0.0, 0.0, 0.0)
+        self._plan = Plan()
+        self._turn_spot: Point | None = None  # where the oracle turned because no waypoint got closer
+        self._turns_here = 0  # turns made at that spot
+        self._tried: list[tuple[Point, float]] = []  # (spot, world yaw) of walks chosen from near that spot
+
+    def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
+        self._spec = spec
+        self._goal = episode.goal_position
+        self._plan.clear()
+        self._turn_spot, self._turns_here = None, 0
+        self._tried = []
+
+    def plan_step(self, observation: Observation) -> StepProgram:
+        if self._plan.pending(observation.collided):
+            return _planned(self._plan.next(), self._plan)
+        return self._decide(observation)
+        yield []  # unreachable; makes this method a generator
+
+    def _decide(self, observation: Observation) -> Decision:
+        position = observation.position
+        distance = self.simulator.geodesic_distance(position, self._goal)
+        proposals = propose(observation_views(observation), self._spec, self.waypoints)
+        pictures = {OVERLAY: draw_proposals(observation.rgb, proposals, self._spec)}
+        if not math.isfinite(distance) or distance <= self.waypoints.goal_stop_m:
+            why = "the goal is unreachable" if not math.isfinite(distance) else f"{distance:.2f} m from the goal"
+            return Decision(Action.STOP, why, extras=_chosen_extras(STOP, proposals, 0), pictures=pictures)
+        best: tuple[float, Proposal] | None = None
+        for proposal in proposals:
+            if proposal.kind != WALK or self._was_tried(position, observation.heading_rad + proposal.angle_rad):
+                continue
+            target = self.simulator.geodesic_distance(
+                waypoint_position(position, observation.heading_rad, proposal), self._goal
+            )
+            if math.isfinite(target) and target <= distance - PROGRESS_M and (best is None or target < best[0]):
+                best = (target, proposal)
+        if best is not None:
+            chosen = best[1]
+            self._tried.append((position, observation.heading_rad + chosen.angle_rad))
+            why = f"waypoint {chosen.number} is {best[0]:.2f} m from the goal ({distance:.2f} m here)"
+        else:
+            if self._turn_spot is None or _flat(self._turn_spot, position) >= self._spec.forward_step_m:
+                self._turn_spot, self._turns_here = position, 0
+            # Left a quarter turn, then around (facing the right side): every side seen before giving up.
+            wanted = (SIDE_TURN_RAD, TURN_AROUND_RAD)[self._turns_here] if self._turns_here < 2 else None
+            turns = [p for p in proposals if p.kind == TURN and wanted is not None and abs(p.angle_rad - wanted) < 1e-6]
+            if not turns:
+                return Decision(
+                    Action.STOP, "no proposal gets closer", extras=_chosen_extras(STOP, proposals, 0), pictures=pictures
+                )
+            self._turns_here += 1
+            chosen = turns[0]
+            why = f"no waypoint gets closer than {distance:.2f} m; {describe(chosen)}"
+        plan = primitives(chosen, self._spec)
+        action = self._plan.start(plan)
+        return Decision(action, why, extras=_chosen_extras(chosen.number, proposals, len(plan)), pictures=pictures)
+
+    def _was_tried(self, position: Point, yaw: float) -> bool:
+        near = self._spec.forward_step_m
+        return any(
+            _flat(spot, position) < near and abs(wrap_angle(yaw - tried)) < math.radians(self.waypoints.merge_deg) / 2
+            for spot, tried in self._tried
+        )
+
+
+def _flat(a: Point, b: Point) -> float:
+    return math.hypot(a[0] - b[0], a[2] - b[2])
