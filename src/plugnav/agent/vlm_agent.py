@@ -108,12 +108,13 @@ class VLMAgent:
         """Ask for an action on the latest frames; re-ask after an unusable reply; return the decision."""
         if self._builder is None:
             raise RuntimeError("VLMAgent.reset must be called before the first step of an episode")
-        self._frames.append(observation.rgb)
         turn = self._look.turn(observation, self._steps_done)
         if turn is not None:
+            self._frames.clear()  # the strip shows the circle; "the frame before the last action" is a decision's
             self._steps_done += 1
             return Decision(turn, extras={"decision": False, "look_around": True})
         views = self._look.take_views()
+        self._frames.append(observation.rgb)
         frame_ids = tuple(range(self._steps_done + 1 - len(self._frames), self._steps_done + 1))
         state = PromptState(
             instruction=self._instruction,

@@ -302,7 +302,7 @@ class WaypointsOracleAgent:
     """The waypoints proposals with a privileged chooser (upper bound): the waypoint nearest the goal (geodesic).
 
     Stops within ``waypoints.goal_stop_m`` of the goal, or when no proposal gets at least ``PROGRESS_M`` closer
-    and turning (a quarter turn left, then around, where offered) did not help either. A waypoint whose walk
+    and turning (around, a quarter turn left, around again, where offered) did not help either. A waypoint whose walk
     ended without progress (a collision) is not chosen again from the same spot.
     """
 
@@ -361,8 +361,9 @@ class WaypointsOracleAgent:
         else:
             if self._turn_spot is None or _flat(self._turn_spot, position) >= self._spec.forward_step_m:
                 self._turn_spot, self._turns_here = position, 0
-            # Left a quarter turn, then around (facing the right side): every side seen before giving up.
-            wanted = (SIDE_TURN_RAD, TURN_AROUND_RAD)[self._turns_here] if self._turns_here < 2 else None
+            # Around, a quarter left, around again: all four sides seen before giving up.
+            sequence = (TURN_AROUND_RAD, SIDE_TURN_RAD, TURN_AROUND_RAD)
+            wanted = sequence[self._turns_here] if self._turns_here < len(sequence) else None
             turns = [p for p in proposals if p.kind == TURN and wanted is not None and abs(p.angle_rad - wanted) < 1e-6]
             if not turns:
                 return Decision(

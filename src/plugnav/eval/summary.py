@@ -84,6 +84,10 @@ DECISION_KEY = "decision"
 """The extras key with which a strategy marks a step that is not a decision of its own (``False``)."""
 
 
+VETOED_KEY = "vetoed_stop"
+"""The extras key with which a strategy marks a stop that its stop check replaced."""
+
+
 def is_decision(decision: StepDecision) -> bool:
     """Whether a step was a decision: it called the model, or it is not marked ``"decision": false`` in its extras.
 
@@ -94,9 +98,9 @@ def is_decision(decision: StepDecision) -> bool:
 
 
 def call_efficiency(records: Sequence[EpisodeRecord]) -> dict[str, float | None]:
-    """Per episode means of model calls and decisions, and model calls per metre travelled."""
+    """Per episode means of model calls and decisions, model calls per metre travelled, and vetoed stops (a count)."""
     if not records:
-        return {"model_calls": None, "decisions": None, "model_calls_per_m": None}
+        return {"model_calls": None, "decisions": None, "model_calls_per_m": None, "vetoed_stops": 0}
     calls = sum(len(d.calls) for r in records for d in r.decisions)
     decisions = sum(is_decision(d) for r in records for d in r.decisions)
     metres = sum(float(r.metrics.get("path_length", 0.0)) for r in records)
@@ -104,6 +108,7 @@ def call_efficiency(records: Sequence[EpisodeRecord]) -> dict[str, float | None]
         "model_calls": calls / len(records),
         "decisions": decisions / len(records),
         "model_calls_per_m": calls / metres if metres > 0 else None,
+        "vetoed_stops": sum(bool(d.extras.get(VETOED_KEY)) for r in records for d in r.decisions),
     }
 
 

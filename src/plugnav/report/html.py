@@ -19,7 +19,7 @@ from PIL import Image, ImageDraw
 from plugnav.config import flatten
 from plugnav.eval.records import EpisodeRecord
 from plugnav.eval.run_folder import frames_dir, load_episode_map, read_config_document, read_records, safe_name
-from plugnav.eval.summary import write_summary
+from plugnav.eval.summary import is_decision, write_summary
 from plugnav.report.plots import distance_chart, histogram_chart, path_plot
 from plugnav.report.table import COLUMNS, run_row
 
@@ -79,11 +79,17 @@ def _episode_view(run_dir: Path, record: EpisodeRecord, maps: Path) -> dict[str,
     for step, decision in enumerate(record.decisions, start=1):
         # The frame the decision was made on: the start (0) or the view after the previous move.
         frame = frames / f"{step - 1}.jpg"
+        # The picture a strategy drew for this decision (the annotated view the model saw), when it kept one.
+        overlay = frames / f"{step - 1}_{decision.extras['overlay']}.jpg" if decision.extras.get("overlay") else None
+        overlay = overlay if overlay is not None and overlay.exists() else None
         distance = record.distances[min(step, len(record.distances) - 1)] if record.distances else None
         strip.append(
             {
                 "step": step,
                 "frame": frame.relative_to(run_dir).as_posix() if frame.exists() else None,
+                "overlay": overlay.relative_to(run_dir).as_posix() if overlay is not None else None,
+                "vetoed_stop": bool(decision.extras.get("vetoed_stop")),
+                "planned": not is_decision(decision),
                 "action": decision.action,
                 "reflection": decision.reflection,
                 "parse_error": decision.parse_error,
