@@ -88,6 +88,8 @@ def with_agent_requirements(config: Config) -> Config:
 
     requires = frozenset(agent_class(config).requires)
     check_provides(config.sim, requires)
+    if "panorama" in requires and config.spec.panorama_views == 0:
+        raise ConfigError("the agent needs panoramic views: set spec.panorama_views (12 = every 30 degrees)")
     if "depth" in requires and not config.sim.depth:
         return replace(config, sim=replace(config.sim, depth=True))
     return config
