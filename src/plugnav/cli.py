@@ -358,7 +358,7 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
         "--only",
         default=None,
         metavar="SECTIONS",
-        help="comma-separated subset of sim,overhead,inprocess,server,tokens (default: all)",
+        help="comma-separated subset of sim,overhead,inprocess,server,tokens,strategies (default: all)",
     )
     bench.add_argument(
         "--server-url",

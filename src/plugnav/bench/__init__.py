@@ -12,7 +12,9 @@
 * ``server`` — the same against ``transformers serve --continuous-batching`` on loopback (K concurrent requests),
   or against a server already running (``server_url``: vLLM, SGLang, ...);
 * ``tokens`` — prompt tokens per step for one frame, two frames as video, two frames as images at W = 0 and
-  W = 5, completion tokens per step, and how much of each prompt the next step shares (prefix caching).
+  W = 5, completion tokens per step, and how much of each prompt the next step shares (prefix caching);
+* ``strategies`` — per strategy (the oracle choosers, and seed and waypoints with the tiny checkpoint): SR,
+  decisions per episode and model calls per metre at 50 and 500 steps (``plugnav.bench.strategies``).
 
 Numbers depend on the machine and on what else runs on it; ``machine`` is part of the result.
 """
@@ -31,11 +33,12 @@ from typing import Any
 
 from plugnav.bench.instant import InstantModel
 from plugnav.bench.loop import bench_episodes, measure_lockstep, measure_overhead, warm_up_houses
+from plugnav.bench.strategies import strategy_rows
 from plugnav.config import AgentConfig, Config, VLMConfig
 from plugnav.core import AgentSpec
 from plugnav.errors import ConfigError
 
-SECTIONS = ("sim", "overhead", "inprocess", "server", "tokens")
+SECTIONS = ("sim", "overhead", "inprocess", "server", "tokens", "strategies")
 BATCH_SIZES = (1, 4, 8)  # K measured end to end; speed-ups are relative to the first
 SERVER_CONCURRENCY = 8  # concurrent requests the OpenAI-compatible client may have in flight (= the largest K)
 
@@ -60,6 +63,8 @@ class BenchSettings:
     overhead_episode_steps: int  # step budget of those episodes (records are written as they end)
     lockstep_steps: tuple[int, ...]  # lockstep steps timed per K in BATCH_SIZES (after one warm-up step)
     max_new_tokens: int  # completion budget end to end (the tiny random model uses nearly all of it)
+    strategy_episodes: int = 20  # strategies section: episodes per oracle run (at 50 and at 500 steps)
+    strategy_model_episodes: int = 3  # strategies section: episodes per tiny-model strategy run
 
 
 # The tiny random model writes until its budget runs out, so the budget end to end is set to the length of a real
@@ -80,6 +85,8 @@ QUICK = BenchSettings(
     overhead_episode_steps=25,
     lockstep_steps=(4, 2, 2),
     max_new_tokens=E2E_MAX_NEW_TOKENS,
+    strategy_episodes=5,
+    strategy_model_episodes=1,
 )
 
 
@@ -160,7 +167,9 @@ def run_bench(
         say(f"overhead: {settings.overhead_steps} steps around the instant model, with and without JPEG encoding")
         keep("overhead", lambda: _overhead(settings, spec, agent_cfg))
     # The sections that need the tiny checkpoint here (a running server brings its own model).
-    model_sections = [s for s in sections if s in ("inprocess", "tokens") or (s == "server" and server_url is None)]
+    model_sections = [
+        s for s in sections if s in ("inprocess", "tokens", "strategies") or (s == "server" and server_url is None)
+    ]
     if model_sections:
         with tempfile.TemporaryDirectory(prefix="plugnav-bench-tiny-") as scratch:
             folder = Path(checkpoint) if checkpoint else _tiny_checkpoint(scratch, say)
@@ -175,10 +184,26 @@ def run_bench(
             if "server" in sections and server_url is None:
                 say("server: starting transformers serve --continuous-batching on loopback")
                 keep("server", lambda: _server(folder, settings, spec, e2e_cfg, say))
+            if "strategies" in sections:
+                # Seed 2's random weights walk (seeds 0 and 1 stop at once), as in the demo.
+                moving = Path(checkpoint) if checkpoint else _tiny_checkpoint(scratch, say, seed=2)
+                keep("strategies", lambda: _strategies(moving, settings, say))
     if "server" in sections and server_url is not None:
         say(f"server: measuring the running server at {server_url}")
         keep("server", lambda: _running_server(server_url, server_model, settings, spec, e2e_cfg))
     return result
+
+
+def _strategies(folder: Path, settings: BenchSettings, say: Callable[[str], None]) -> dict[str, Any]:
+    from plugnav.bench.strategies import measure_strategies
+
+    return measure_strategies(
+        folder,
+        episodes=settings.strategy_episodes,
+        model_episodes=settings.strategy_model_episodes,
+        max_new_tokens=settings.max_new_tokens,
+        say=say,
+    )
 
 
 def _check_server_options(sections: Sequence[str], url: str | None, model: str | None) -> None:
@@ -241,11 +266,11 @@ def _overhead(settings: BenchSettings, spec: AgentSpec, agent_cfg: AgentConfig) 
     }
 
 
-def _tiny_checkpoint(scratch: str, say: Callable[[str], None]) -> Path:
+def _tiny_checkpoint(scratch: str, say: Callable[[str], None], *, seed: int = 0) -> Path:
     from plugnav.vlm.tiny import make_tiny_checkpoint
 
-    say("building the tiny Qwen2.5-VL checkpoint")
-    return make_tiny_checkpoint(Path(scratch) / "tiny")
+    say(f"building the tiny Qwen2.5-VL checkpoint (seed {seed})")
+    return make_tiny_checkpoint(Path(scratch) / f"tiny-seed{seed}", seed=seed)
 
 
 def _hf_model(folder: Path) -> Any:
@@ -376,6 +401,7 @@ _ROWS: tuple[tuple[str, str, str], ...] = (
     ("visual_video2_to_image1_ratio", "visual tokens video(2) / image(1)", "{:.3f}"),
     ("completion_tokens_mean", "completion tokens/step (tiny model)", "{:.1f}"),
     ("prompt_shared_prefix_fraction", "prompt text shared with the previous step", "{:.0%}"),
+    *strategy_rows(),
 )
 
 
