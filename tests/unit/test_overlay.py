@@ -52,3 +52,14 @@ def test_every_circle_is_drawn_inside_the_frame_with_arrows(width: int, height: 
         ring = drawn[round(v), round(u - 0.6 * r)]  # inside the circle, beside the number
         assert tuple(ring) == CIRCLE_FILL_RGB
     assert (drawn == ARROW_RGB).all(axis=2).sum() > 0
+
+
+def test_directions_out_of_view_sit_at_their_edge_apart_from_the_quarter_turns() -> None:
+    spec = AgentSpec()
+    quarter = anchor(Proposal(4, math.pi / 2, 0.0, TURN), spec, 256, 256)
+    beside = anchor(Proposal(1, math.radians(70.0), 2.0, WALK), spec, 256, 256)
+    behind = anchor(Proposal(2, math.radians(170.0), 2.0, WALK), spec, 256, 256)
+    right_behind = anchor(Proposal(3, math.radians(-170.0), 2.0, WALK), spec, 256, 256)
+    r = circle_radius(256, 256)
+    assert beside[0] == behind[0] == quarter[0] < 128 < right_behind[0]
+    assert beside[1] > quarter[1] + 2 * r and behind[1] < quarter[1] - 2 * r

@@ -2,9 +2,9 @@
 bottom centre, so the model answers with a number instead of a geometric description.
 
 Walking proposals sit where their waypoint on the floor projects into the image; one outside the view (a
-panorama's direction behind the agent) sits at the nearer side edge. Turning options sit at a side edge
-(turn left / right) or at the top centre (0, turning around). Sizes scale with the frame, so the
-numbers stay legible from 224x224 to 640x480.
+panorama's direction behind the agent) sits at its side edge, above or below the quarter turn's circle.
+Turning options sit at a side edge (turn left / right) or at the top centre (0, turning around). Sizes
+scale with the frame, so the numbers stay legible from 224x224 to 640x480.
 """
 
 from __future__ import annotations
@@ -43,11 +43,23 @@ def anchor(proposal: Proposal, spec: AgentSpec, width: int, height: int) -> tupl
     forward = proposal.distance_m * math.cos(proposal.angle_rad)
     left = proposal.distance_m * math.sin(proposal.angle_rad)
     f = focal_px(width, spec.hfov_deg)
-    if forward <= 1e-3:
-        return (pad if left > 0 else width - pad, height / 2)
-    u = width / 2 - f * left / forward
+    u = width / 2 - f * left / forward if forward > 1e-3 else math.inf
+    if not pad <= u <= width - pad:
+        return _outside(proposal.angle_rad, spec, width, height, pad)
     v = height / 2 + f * spec.camera_height_m / forward
-    return (min(max(u, pad), width - pad), min(max(v, pad), height - pad))
+    return (u, min(max(v, pad), height - pad))
+
+
+def _outside(angle_rad: float, spec: AgentSpec, width: int, height: int, pad: float) -> tuple[float, float]:
+    """A direction out of view (a panorama's): at its side edge, lower the nearer it is to the view, the
+    top quarter for directions behind; the middle of the edge is left to the quarter turn."""
+    half = math.radians(spec.hfov_deg) / 2
+    share = min(1.0, max(0.0, (abs(angle_rad) - half) / max(math.pi - half, 1e-6)))  # 0 beside the view, 1 behind
+    if share < 0.5:
+        v = height - pad - share / 0.5 * (0.4 * height - pad)
+    else:
+        v = pad + (1.0 - share) / 0.5 * (0.4 * height - pad)
+    return (pad if angle_rad > 0 else width - pad, v)
 
 
 @functools.cache
