@@ -96,6 +96,12 @@ def waypoint_position(position: Point, heading_rad: float, proposal: Proposal) -
     )
 
 
+def _alternative(value: object, numbers: Sequence[int]) -> int | None:
+    """An offered number that a verify_stop reply names instead of stopping ("stop" is no alternative)."""
+    choice = read_choice(value, numbers)
+    return choice if isinstance(choice, int) else None
+
+
 def _planned(action: Action, plan: Plan) -> Decision:
     return Decision(action, extras={"decision": False, "plan_left": plan.left})
 
@@ -200,7 +206,7 @@ class WaypointsAgent:
             verdict, checks = yield from confirm_stop(
                 self.config.stop_votes,
                 lambda: self._verify_call(observation, frame, annotated, proposals),
-                functools.partial(read_choice, numbers=numbers),
+                functools.partial(_alternative, numbers=numbers),
             )
             traces.extend(checks)
             if verdict is not None:
