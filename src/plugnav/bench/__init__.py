@@ -65,6 +65,7 @@ class BenchSettings:
     max_new_tokens: int  # completion budget end to end (the tiny random model uses nearly all of it)
     strategy_episodes: int = 20  # strategies section: episodes per oracle run (at 50 and at 500 steps)
     strategy_model_episodes: int = 3  # strategies section: episodes per tiny-model strategy run
+    strategy_model_limits: tuple[int, ...] = (50, 500)  # strategies section: step limits of the tiny-model runs
 
 
 # The tiny random model writes until its budget runs out, so the budget end to end is set to the length of a real
@@ -87,6 +88,7 @@ QUICK = BenchSettings(
     max_new_tokens=E2E_MAX_NEW_TOKENS,
     strategy_episodes=5,
     strategy_model_episodes=1,
+    strategy_model_limits=(50,),  # the seed strategy calls the model at every one of 500 steps: minutes here
 )
 
 
@@ -201,6 +203,7 @@ def _strategies(folder: Path, settings: BenchSettings, say: Callable[[str], None
         folder,
         episodes=settings.strategy_episodes,
         model_episodes=settings.strategy_model_episodes,
+        model_limits=settings.strategy_model_limits,
         max_new_tokens=settings.max_new_tokens,
         say=say,
     )

@@ -30,16 +30,23 @@ MEASURES = (("success", "sr"), ("decisions", "decisions"), ("model_calls_per_m",
 
 
 def measure_strategies(
-    checkpoint: Path, *, episodes: int, model_episodes: int, max_new_tokens: int, say: Callable[[str], None]
+    checkpoint: Path,
+    *,
+    episodes: int,
+    model_episodes: int,
+    model_limits: tuple[int, ...] = STEP_LIMITS,
+    max_new_tokens: int,
+    say: Callable[[str], None],
 ) -> dict[str, Any]:
     """``strategy_<name>_<measure>_<limit>`` for every run; the model strategies first (transformers before
     MiniWorld in one process)."""
     from plugnav.eval.evaluation import evaluate
 
-    runs = [(name, o, model_episodes) for name, o in MODEL_STRATEGIES] + [(name, o, episodes) for name, o in ORACLES]
+    runs = [(name, o, model_episodes, model_limits) for name, o in MODEL_STRATEGIES]
+    runs += [(name, o, episodes, STEP_LIMITS) for name, o in ORACLES]
     out: dict[str, Any] = {"strategy_episodes": episodes, "strategy_model_episodes": model_episodes}
-    for name, overrides, count in runs:
-        for limit in STEP_LIMITS:
+    for name, overrides, count, limits in runs:
+        for limit in limits:
             say(f"strategies: {name}, {count} episodes, {limit} steps")
             config = build_config(
                 overrides={
