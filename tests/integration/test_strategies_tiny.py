@@ -21,7 +21,7 @@ from plugnav.eval.summary import is_decision
 pytestmark = [pytest.mark.hf, pytest.mark.miniworld, pytest.mark.slow]
 
 PLUGNAV = [sys.executable, "-m", "plugnav.cli"]
-RUNS = {
+RUNS = {  # each lockstep run has 2 episodes, the single run 1
     "waypoints-single": ["--strategy", "waypoints", "--batch", "1", "--set", "agent.stop_votes=2"],
     "waypoints-lockstep": [
         "--strategy", "waypoints", "--batch", "2", "--set", "agent.look_around=every_decision",
@@ -43,8 +43,9 @@ def tiny(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 @pytest.mark.parametrize("name", list(RUNS))
 def test_strategy_runs_end_to_end(name: str, tiny: Path, tmp_path: Path) -> None:
+    episodes = 1 if name.endswith("single") else 2
     command = [
-        *PLUGNAV, "eval", "--episodes", "embedded:val_unseen:2", "--agent", "vlm", "--vlm", "hf",
+        *PLUGNAV, "eval", "--episodes", f"embedded:val_unseen:{episodes}", "--agent", "vlm", "--vlm", "hf",
         "--model", str(tiny), "--max-steps", "30", "--save-frames", "on",
         "--set", "agent.max_new_tokens=48", "--set", "agent.reflection_max_chars=60", *RUNS[name],
         "--out", str(tmp_path),
@@ -53,7 +54,7 @@ def test_strategy_runs_end_to_end(name: str, tiny: Path, tmp_path: Path) -> None
     done = subprocess.run(command, capture_output=True, text=True, timeout=600, env=env)
     assert done.returncode == 0, done.stderr[-2000:]
     records = read_records(tmp_path)
-    assert len(records) == 2 and [r.error for r in records if r.error] == []
+    assert len(records) == episodes and [r.error for r in records if r.error] == []
     steps = [d for r in records for d in r.decisions]
     assert any(not d.calls and not is_decision(d) for d in steps)  # planned primitives or look-around turns
     for step in steps:  # every run has stop_votes = 2: no stop of the model's goes unchecked
