@@ -34,6 +34,14 @@ def test_a_disc_stops_its_radius_short_of_a_point() -> None:
     assert free[1] == pytest.approx(math.hypot(1.0, 0.5) - 0.1)
 
 
+def test_a_wall_the_agent_touches_blocks_only_the_directions_into_it() -> None:
+    wall = np.array([[0.09, y] for y in np.linspace(-2.0, 2.0, 81)])  # 9 cm ahead: inside the 10 cm disc
+    angles = np.radians([0.0, 60.0, 120.0, 180.0, -120.0])
+    free = free_distances(wall, angles, 0.1, 10.0)
+    assert free[0] == 0.0 and free[1] == 0.0
+    assert free[2] == free[3] == free[4] == 10.0
+
+
 def test_a_corridor_offers_straight_ahead_and_turning_around() -> None:
     proposals = propose([View(render_depth(corridor(), SPEC))], SPEC, CONFIG)
     walks = _walks(proposals)

@@ -109,7 +109,8 @@ def free_distances(points: np.ndarray, angles_rad: np.ndarray, radius_m: float, 
     px, py = points[None, :, 0], points[None, :, 1]
     along = px * ux + py * uy
     lateral = np.abs(-px * uy + py * ux)
-    touching = (lateral < radius_m) & (along > -radius_m)
+    # Only points ahead of the centre can be hit: moving away from one (a wall the agent slid along) never is.
+    touching = (lateral < radius_m) & (along > 0)
     contact = along - np.sqrt(np.clip(radius_m**2 - lateral**2, 0.0, None))
     contact = np.where(touching, np.clip(contact, 0.0, None), np.inf)
     return np.minimum(contact.min(axis=1), max_range_m)
