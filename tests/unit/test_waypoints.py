@@ -195,8 +195,9 @@ def test_a_vetoed_stop_is_replaced_by_the_alternative_and_recorded() -> None:
 def test_stop_is_no_alternative_to_a_stop() -> None:
     veto_to_stop = json.dumps({"reached": False, "alternative": "stop", "reflection": "?"})
     record, _ = _run(_agent(stop_votes=2), [_reply(STOP), veto_to_stop])
-    assert record.decisions[0].action == "stop" and "vetoed_stop" not in record.decisions[0].extras
-    assert record.decisions[0].calls[-1].parse_error
+    first = record.decisions[0]
+    assert first.action == "stop" and "vetoed_stop" not in first.extras
+    assert first.extras["verify_stop_unreadable"] and first.parse_error is None  # not a fallback decision
 
 
 def test_look_around_turns_a_full_circle_before_the_first_decision() -> None:

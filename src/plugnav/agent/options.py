@@ -9,7 +9,7 @@ costs no step.
 Stop verification (``agent.stop_votes``): when the model chooses stop, ``stop_votes - 1`` further calls
 (tag ``verify_stop``) show the current view, the instruction and the history and ask whether the end of the
 instruction has been reached; the first "no" vetoes the stop, which is replaced by the alternative that
-reply names. A reply that cannot be read lets the stop stand.
+reply names. A reply that cannot be read lets the stop stand (the record says why).
 """
 
 from __future__ import annotations
@@ -211,22 +211,47 @@ def parse_verdict(text: str, read_alternative: Callable[[object], T | None]) -> 
     return Verdict(True, None, "", "the reply has no JSON object with a 'reached' key")
 
 
-StopCheck = Generator[list[ModelCall], list[Completion], tuple[Verdict[T] | None, tuple[CallTrace, ...]]]
+@dataclass(frozen=True)
+class StopChecked(Generic[T]):
+    """The outcome of the stop check."""
+
+    veto: Verdict[T] | None  # the first verdict that vetoed the stop; None: the stop stands
+    traces: tuple[CallTrace, ...]  # the verify_stop calls, in order
+    unreadable: tuple[str, ...] = ()  # why replies could not be read (they let the stop stand)
+
+    def extras(self) -> dict[str, Any]:
+        """What a decision's record keeps of the check (``vetoed_stop``, ``verify_stop_unreadable``)."""
+        out: dict[str, Any] = {}
+        if self.veto is not None:
+            out["vetoed_stop"] = True
+        if self.unreadable:
+            out["verify_stop_unreadable"] = list(self.unreadable)
+        return out
+
+
+StopCheck = Generator[list[ModelCall], list[Completion], StopChecked[T]]
 
 
 def confirm_stop(
     votes: int, make_call: Callable[[], ModelCall], read_alternative: Callable[[object], T | None]
 ) -> StopCheck[T]:
-    """Ask ``votes - 1`` verify_stop calls in turn; returns the first veto (or ``None``: confirmed) and the traces."""
+    """Ask ``votes - 1`` verify_stop calls in turn, until one vetoes the stop.
+
+    An unreadable reply is kept in ``unreadable``, not as the trace's ``parse_error``: that field says why a
+    decision fell back to its fallback action, and a stop check never makes it fall back.
+    """
     traces: list[CallTrace] = []
+    unreadable: list[str] = []
     for _ in range(votes - 1):
         call = make_call()
         (completion,) = yield [call]
         verdict = parse_verdict(completion.text, read_alternative)
-        traces.append(trace_call(call, completion, parse_error=verdict.parse_error))
+        traces.append(trace_call(call, completion))
+        if verdict.parse_error is not None:
+            unreadable.append(verdict.parse_error)
         if not verdict.reached:
-            return verdict, tuple(traces)
-    return None, tuple(traces)
+            return StopChecked(verdict, tuple(traces), tuple(unreadable))
+    return StopChecked(None, tuple(traces), tuple(unreadable))
 
 
 @functools.cache

@@ -142,12 +142,13 @@ class VLMAgent:
         action = parsed.action
         extras: dict[str, object] = {}
         if action is Action.STOP and self.config.stop_votes > 1:
-            verdict, checks = yield from confirm_stop(
+            checked = yield from confirm_stop(
                 self.config.stop_votes, lambda: self._verify_call(observation), _moving_action
             )
-            traces.extend(checks)
-            if verdict is not None and verdict.alternative is not None:
-                action, extras["vetoed_stop"] = verdict.alternative, True
+            traces.extend(checked.traces)
+            extras.update(checked.extras())
+            if checked.veto is not None and checked.veto.alternative is not None:
+                action = checked.veto.alternative
         if views:
             extras["look_around_views"] = [v.label for v in views]
         self._history.append(state.step, action, reflection)

@@ -203,15 +203,15 @@ class WaypointsAgent:
         choice: Choice | None = parsed.choice
         extras: dict[str, Any] = {}
         if choice == STOP and self.config.stop_votes > 1:
-            verdict, checks = yield from confirm_stop(
+            checked = yield from confirm_stop(
                 self.config.stop_votes,
                 lambda: self._verify_call(observation, frame, annotated, proposals),
                 functools.partial(_alternative, numbers=numbers),
             )
-            traces.extend(checks)
-            if verdict is not None:
-                extras["vetoed_stop"] = True
-                choice = verdict.alternative
+            traces.extend(checked.traces)
+            extras.update(checked.extras())
+            if checked.veto is not None:
+                choice = checked.veto.alternative
         by_number = {p.number: p for p in proposals}
         if choice is None:
             action = self.config.fallback_action
