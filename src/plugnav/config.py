@@ -146,9 +146,9 @@ class Config:
     spec: AgentSpec = field(default_factory=AgentSpec)
     sim: SimConfig = field(default_factory=SimConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
+    waypoints: WaypointsConfig = field(default_factory=WaypointsConfig)  # the waypoints strategy and its oracle
     vlm: VLMConfig = field(default_factory=VLMConfig)
     run: RunConfig = field(default_factory=RunConfig)
-    waypoints: WaypointsConfig = field(default_factory=WaypointsConfig)
 
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -173,14 +173,9 @@ PRESETS: dict[str, dict[str, Any]] = {
 }
 
 
-SECTIONS: dict[str, str] = {
-    "SimConfig": "sim",
-    "AgentConfig": "agent",
-    "VLMConfig": "vlm",
-    "RunConfig": "run",
-    "WaypointsConfig": "waypoints",
-}
+SECTIONS: dict[str, str] = {"SimConfig": "sim", "AgentConfig": "agent", "VLMConfig": "vlm", "RunConfig": "run"}
 """The ``--set`` section of each validated config class."""
+SECTIONS["WaypointsConfig"] = "waypoints"
 
 CHOICES: dict[str, Mapping[str, Entry]] = {
     "sim.backend": SIMULATORS,
