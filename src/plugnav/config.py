@@ -58,6 +58,12 @@ class AgentConfig(_Validated):
     prompt_dir: str = ""  # folder with your own system.j2 / user.j2; overrides `prompt`
     parse_retries: int = 1  # re-ask this many times, with the parse error stated, before falling back
     fallback_action: Action = Action.TURN_LEFT  # used when no reply parses; turning changes the view
+    # Turn a full circle (360 / spec.turn_deg turns, each a counted step) and show a strip of views to the
+    # decision: never, at the episode's start, or before every decision; auto = never for seed, start for waypoints.
+    look_around: Literal["auto", "never", "start", "every_decision"] = "auto"
+    look_around_views: int = 6  # views in the look-around strip, evenly spaced, each labelled with its heading; 1-24
+    # Model calls that must agree before a stop is carried out: 1 = no check, 2 = one verify_stop confirmation; 1-5.
+    stop_votes: int = 1
     structured_output: bool = True  # constrain decoding to the reply schema where the backend can
     max_new_tokens: int = 128  # completion budget per call
     reflection_max_chars: int = 300  # schema cap on the reflection, so constrained replies finish
@@ -65,32 +71,26 @@ class AgentConfig(_Validated):
     random_seed: int = 0  # the random baseline's seed
     random_stop_prob: float = 0.02  # the random baseline's chance to stop at each step
     oracle_stop_m: float = 0.5  # the oracle stops this close to the goal (geodesic)
-    # Turn a full circle (360 / spec.turn_deg turns, each a counted step) and show a strip of views to the
-    # decision: never, at the episode's start, or before every decision; auto = never for seed, start for waypoints.
-    look_around: Literal["auto", "never", "start", "every_decision"] = "auto"
-    look_around_views: int = 6  # views in the look-around strip, evenly spaced (each labelled with its heading)
-    # Model calls that must agree before a stop is carried out: 1 = no check; 2 = one verify_stop confirmation.
-    stop_votes: int = 1
 
 
 @dataclass(frozen=True)
 class WaypointsConfig(_Validated):
     """The waypoints strategy and the waypoints-oracle: navigable directions from depth, drawn on the frame."""
 
-    direction_step_deg: float = 5.0  # free space is measured along a direction every this many degrees
-    min_free_m: float = 1.0  # a direction is navigable when the agent's body can walk at least this far along it
-    max_waypoint_m: float = 2.0  # a waypoint lies at most this far away
-    obstacle_margin_m: float = 0.5  # and this much short of the first obstacle along its direction
-    max_proposals: int = 5  # navigable directions offered at most (turn around is always offered besides)
+    direction_step_deg: float = 5.0  # free space is measured along a direction every this many degrees; 0.5-45
+    min_free_m: float = 1.0  # a direction is navigable when the agent's body can walk this far (metres); >= 0
+    max_waypoint_m: float = 2.0  # a waypoint lies at most this far away (metres); >= 0.05
+    obstacle_margin_m: float = 0.5  # and this much short of the first obstacle along its direction; >= 0
+    max_proposals: int = 5  # navigable directions offered at most (turning is offered besides); 1-9
     # Also offer turning 90 degrees left and right on the spot: a 90-degree camera never sees its sides otherwise
     # (with it off, these two are offered only when no direction is navigable).
     side_turns: bool = True
-    merge_deg: float = 30.0  # neighbouring navigable directions within this span become one proposal
-    edge_margin_deg: float = 5.0  # directions this close to the edge of a view are not proposed (half unseen)
-    obstacle_min_height_m: float = 0.1  # depth points at least this high above the floor are obstacles
-    max_range_m: float = 10.0  # free distance assumed along a direction that shows no obstacle
+    merge_deg: float = 30.0  # neighbouring navigable directions within this span become one proposal; 0.5-180
+    edge_margin_deg: float = 5.0  # directions this close to the edge of a view are not proposed (half unseen); 0-45
+    obstacle_min_height_m: float = 0.1  # depth points at least this high above the floor are obstacles; >= 0
+    max_range_m: float = 10.0  # free distance assumed along a direction that shows no obstacle; >= 0.1
     plain_frame: bool = False  # also send the unannotated frame next to the annotated one
-    goal_stop_m: float = 1.0  # waypoints-oracle: stop this close to the goal (geodesic)
+    goal_stop_m: float = 1.0  # waypoints-oracle: stop this close to the goal (geodesic metres); >= 0
 
 
 @dataclass(frozen=True)
@@ -264,17 +264,9 @@ RANGES: dict[str, tuple[float | None, float | None]] = {
     "spec.radius_m": (0.0, None),
     "spec.camera_height_m": (0.0, None),
     "spec.agent_height_m": (0.0, None),
-    "agent.history_window": (0, None),
-    "agent.frames": (1, None),
-    "agent.parse_retries": (0, None),
-    "agent.max_new_tokens": (1, None),
-    "agent.reflection_max_chars": (1, None),
-    "agent.temperature": (0.0, None),
-    "agent.random_stop_prob": (0.0, 1.0),
-    "agent.oracle_stop_m": (0.0, None),
+    "spec.panorama_views": (0, 36),
     "agent.look_around_views": (1, 24),
     "agent.stop_votes": (1, 5),
-    "spec.panorama_views": (0, 36),
     "waypoints.direction_step_deg": (0.5, 45.0),
     "waypoints.min_free_m": (0.0, None),
     "waypoints.max_waypoint_m": (0.05, None),
@@ -285,6 +277,14 @@ RANGES: dict[str, tuple[float | None, float | None]] = {
     "waypoints.obstacle_min_height_m": (0.0, None),
     "waypoints.max_range_m": (0.1, None),
     "waypoints.goal_stop_m": (0.0, None),
+    "agent.history_window": (0, None),
+    "agent.frames": (1, None),
+    "agent.parse_retries": (0, None),
+    "agent.max_new_tokens": (1, None),
+    "agent.reflection_max_chars": (1, None),
+    "agent.temperature": (0.0, None),
+    "agent.random_stop_prob": (0.0, 1.0),
+    "agent.oracle_stop_m": (0.0, None),
     "vlm.min_pixels": (1, None),
     "vlm.max_pixels": (1, None),
     "vlm.timeout_s": (1e-3, None),

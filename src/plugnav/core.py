@@ -66,7 +66,7 @@ class AgentSpec:
     camera_height_m: float = 1.25  # VLN-CE sensor height above the floor
     agent_height_m: float = 1.5  # VLN-CE agent (cylinder) height
     # Extra views rendered at the agent's pose without turning, evenly spaced around it (12 = every 30 degrees,
-    # the panoramic R2R-CE setting of ETPNav and BEVBert); 0 = the single forward camera.
+    # the panoramic R2R-CE setting of ETPNav and BEVBert); 0 = the single forward camera; 0-36.
     panorama_views: int = 0
 
 

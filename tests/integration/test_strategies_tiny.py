@@ -15,8 +15,8 @@ from pathlib import Path
 
 import pytest
 
+from plugnav.eval.calls import is_decision
 from plugnav.eval.run_folder import frames_dir, read_records
-from plugnav.eval.summary import is_decision
 
 pytestmark = [pytest.mark.hf, pytest.mark.miniworld, pytest.mark.slow]
 

@@ -1,10 +1,8 @@
-"""Panoramic observations: the spec key, habitat-sim's extra sensors, the requirement check, compare's warning."""
+"""Panoramic observations: the spec key, habitat-sim's extra sensors, the requirement check."""
 
 from __future__ import annotations
 
-import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +11,6 @@ from plugnav.config import AgentConfig, Config, SimConfig, apply_overrides
 from plugnav.core import AgentSpec, panorama_yaw_offsets
 from plugnav.errors import ConfigError
 from plugnav.eval.evaluation import with_agent_requirements
-from plugnav.report.table import observation_warnings
 from plugnav.sim.habitat_config import DEPTH_UUID, RGB_UUID, habitat_settings, panorama_from, panorama_uuid
 
 
@@ -65,18 +62,3 @@ def test_an_agent_that_needs_a_panorama_refuses_to_start_without_one() -> None:
 def test_waypoints_turn_depth_on() -> None:
     config = with_agent_requirements(Config(agent=AgentConfig(strategy="waypoints")))
     assert config.sim.depth is True
-
-
-def _run_folder(root: Path, name: str, views: int) -> Path:
-    folder = root / name
-    folder.mkdir()
-    config = {"spec": {"panorama_views": views}, "run": {}}
-    (folder / "config.json").write_text(json.dumps({"config": config}), encoding="utf-8")
-    return folder
-
-
-def test_compare_warns_when_runs_observed_different_views(tmp_path: Path) -> None:
-    single, pano, other = (_run_folder(tmp_path, n, v) for n, v in (("single", 0), ("pano", 12), ("same", 0)))
-    [warning] = observation_warnings([single, pano])
-    assert "spec.panorama_views" in warning and "single 0" in warning and "pano 12" in warning
-    assert observation_warnings([single, other]) == []

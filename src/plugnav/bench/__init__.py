@@ -33,7 +33,6 @@ from typing import Any
 
 from plugnav.bench.instant import InstantModel
 from plugnav.bench.loop import bench_episodes, measure_lockstep, measure_overhead, warm_up_houses
-from plugnav.bench.strategies import strategy_rows
 from plugnav.config import AgentConfig, Config, VLMConfig
 from plugnav.core import AgentSpec
 from plugnav.errors import ConfigError
@@ -404,16 +403,18 @@ _ROWS: tuple[tuple[str, str, str], ...] = (
     ("visual_video2_to_image1_ratio", "visual tokens video(2) / image(1)", "{:.3f}"),
     ("completion_tokens_mean", "completion tokens/step (tiny model)", "{:.1f}"),
     ("prompt_shared_prefix_fraction", "prompt text shared with the previous step", "{:.0%}"),
-    *strategy_rows(),
 )
 
 
 def format_bench(result: dict[str, Any]) -> str:
     """The result as an aligned plain-text table, with each target and whether it was met."""
+    from plugnav.bench.strategies import strategy_rows
+
+    rows = (*_ROWS, *strategy_rows())
     lines = [f"plugnav bench{' --quick' if result.get('quick') else ''} on {result.get('machine', '?')}"]
-    width = max(len(label) for _, label, _ in _ROWS)
+    width = max(len(label) for _, label, _ in rows)
     lines.append(f"  {'measure':<{width}}  {'value':>10}  target")
-    for key, label, fmt in _ROWS:
+    for key, label, fmt in rows:
         if key not in result:
             continue
         value = result[key]

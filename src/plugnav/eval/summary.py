@@ -13,8 +13,9 @@ from pathlib import Path
 from typing import Any
 
 from plugnav.errors import PlugnavError
+from plugnav.eval.calls import call_efficiency
 from plugnav.eval.metrics import aggregate
-from plugnav.eval.records import EpisodeRecord, StepDecision, compute_metrics, finite_json
+from plugnav.eval.records import EpisodeRecord, compute_metrics, finite_json
 from plugnav.eval.run_folder import (
     CONFIG_FILE,
     EPISODES_FILE,
@@ -38,7 +39,6 @@ def summarize(records: Sequence[EpisodeRecord], config: Mapping[str, Any] | None
     summary["episodes"] = len(ordered)
     summary["end_reasons"] = {reason: n for reason, n in Counter(r.end_reason for r in ordered).items()}
     summary.update(_timing(ordered))
-    summary.update(call_efficiency(ordered))
     run = dict((config or {}).get("run", {}))
     summary["stop_on_success"] = bool(run.get("stop_on_success", False))
     if summary["stop_on_success"]:
@@ -49,6 +49,7 @@ def summarize(records: Sequence[EpisodeRecord], config: Mapping[str, Any] | None
         "max_steps": run.get("max_steps"),
         "scenes": len({r.scene_id for r in ordered}),
     }
+    summary.update(call_efficiency(ordered))
     return summary
 
 
@@ -77,38 +78,6 @@ def _timing(records: Sequence[EpisodeRecord]) -> dict[str, float | None]:
         "wall_time_s": busy_s,
         "s_per_step": busy_s / steps if steps else None,
         "episodes_per_hour": 3600.0 * len(records) / busy_s if busy_s > 0 else None,
-    }
-
-
-DECISION_KEY = "decision"
-"""The extras key with which a strategy marks a step that is not a decision of its own (``False``)."""
-
-
-VETOED_KEY = "vetoed_stop"
-"""The extras key with which a strategy marks a stop that its stop check replaced."""
-
-
-def is_decision(decision: StepDecision) -> bool:
-    """Whether a step was a decision: it called the model, or it is not marked ``"decision": false`` in its extras.
-
-    A primitive of a plan being played out and a look-around turn are marked ``false``; a baseline's steps
-    (each decided on its own, with no model) and every step that called the model are decisions.
-    """
-    return bool(decision.calls) or bool(decision.extras.get(DECISION_KEY, True))
-
-
-def call_efficiency(records: Sequence[EpisodeRecord]) -> dict[str, float | None]:
-    """Per episode means of model calls and decisions, model calls per metre travelled, and vetoed stops (a count)."""
-    if not records:
-        return {"model_calls": None, "decisions": None, "model_calls_per_m": None, "vetoed_stops": 0}
-    calls = sum(len(d.calls) for r in records for d in r.decisions)
-    decisions = sum(is_decision(d) for r in records for d in r.decisions)
-    metres = sum(float(r.metrics.get("path_length", 0.0)) for r in records)
-    return {
-        "model_calls": calls / len(records),
-        "decisions": decisions / len(records),
-        "model_calls_per_m": calls / metres if metres > 0 else None,
-        "vetoed_stops": sum(bool(d.extras.get(VETOED_KEY)) for r in records for d in r.decisions),
     }
 
 

@@ -17,9 +17,10 @@ import jinja2
 from PIL import Image, ImageDraw
 
 from plugnav.config import flatten
+from plugnav.eval.calls import is_decision
 from plugnav.eval.records import EpisodeRecord
 from plugnav.eval.run_folder import frames_dir, load_episode_map, read_config_document, read_records, safe_name
-from plugnav.eval.summary import is_decision, write_summary
+from plugnav.eval.summary import write_summary
 from plugnav.report.plots import distance_chart, histogram_chart, path_plot
 from plugnav.report.table import COLUMNS, run_row
 

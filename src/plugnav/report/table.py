@@ -174,34 +174,12 @@ def protocol_warnings(rows: Sequence[Row]) -> list[str]:
     return warnings
 
 
-OBSERVATION_KEYS = ("spec.panorama_views",)
-"""Config keys that change what the agent observes: runs that differ in one are not directly comparable."""
-
-
-def observation_warnings(run_dirs: Sequence[str | Path]) -> list[str]:
-    """One line per observation setting (panorama views) on which the measured runs differ."""
-    warnings = []
-    for key in OBSERVATION_KEYS:
-        section, name = key.split(".")
-        values = {}
-        for run_dir in run_dirs:
-            config = read_config_document(Path(run_dir))["config"]
-            values[Path(run_dir).name] = config.get(section, {}).get(name, 0)
-        if len(set(values.values())) > 1:
-            listed = ", ".join(f"{run} {value}" for run, value in values.items())
-            warnings.append(f"warning: the runs differ in {key} ({listed}): they observed different views.")
-    return warnings
-
-
 def compare(run_dirs: Sequence[str | Path], *, published: bool = False) -> str:
     """The Markdown comparison of runs (``plugnav compare``), with sources and protocol warnings."""
     rows = [run_row(d) for d in run_dirs]
     if published:
         rows.extend(published_rows())
     parts = [format_markdown(rows)]
-    differing = observation_warnings(run_dirs)
-    if differing:
-        parts.append("\n".join(differing))
     if published:
         sources = [f"- {r.name}: {r.source}" for r in rows if r.published]
         parts.append("Published rows (not measured by plugnav):\n" + "\n".join(sources))
