@@ -14,6 +14,7 @@ from typing import Any
 
 from plugnav.errors import PlugnavError
 from plugnav.eval.breakdowns import breakdowns
+from plugnav.eval.calls import call_efficiency
 from plugnav.eval.metrics import aggregate
 from plugnav.eval.records import END_ERROR, EpisodeRecord, compute_metrics, finite_json
 from plugnav.eval.run_folder import (
@@ -69,6 +70,7 @@ def summarize(records: Sequence[EpisodeRecord], config: Mapping[str, Any] | None
         "order": run.get("order", "file"),
         "dtw": dtw,  # nDTW/sDTW above: "exact", or "fastdtw" as VLN-CE (never above the exact values)
     }
+    summary.update(call_efficiency(ordered))
     return summary
 
 

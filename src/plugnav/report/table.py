@@ -1,9 +1,10 @@
 """The results table: one row per run (and per published peer), the paper's columns first.
 
 Columns: DTG (m), SR (%), SPL (%) — the seed paper's — then TL, NE, OS, nDTW, sDTW, mean steps,
-the SR 95% interval, the share of steps with a parse error, tokens per step, seconds per step and
-episodes per hour. DTG and NE are the same quantity (the final geodesic distance to the goal); the
-paper calls it DTG and VLN-CE calls it NE, so both are listed.
+decisions and model calls per episode (``summary.json``'s ``decisions`` and ``model_calls``), the SR 95%
+interval, the share of steps with a parse error, tokens per step, seconds per step and episodes per hour.
+DTG and NE are the same quantity (the final geodesic distance to the goal); the paper calls it DTG and
+VLN-CE calls it NE, so both are listed.
 """
 
 from __future__ import annotations
@@ -61,6 +62,8 @@ COLUMNS: tuple[Column, ...] = (
     Column("nDTW (%)", "ndtw", _percent),
     Column("sDTW (%)", "sdtw", _percent),
     Column("steps", "mean_steps", _number(1)),
+    Column("decisions", "decisions", _number(1)),
+    Column("calls", "model_calls", _number(1)),
     Column("SR 95% CI", "sr_ci95", _interval),
     Column("parse err (%)", "parse_error_share", _percent),
     Column("tokens/step", "tokens_per_step", _number(0)),
