@@ -106,7 +106,7 @@ class WaypointsConfig(_Validated):
 
     direction_step_deg: float = 5.0  # free space is measured along a direction every this many degrees; 0.5-45
     min_free_m: float = 1.0  # a direction is navigable when the agent's body can walk this far (metres); >= 0
-    max_waypoint_m: float = 2.0  # a waypoint lies at most this far away (metres); >= 0.05
+    max_waypoint_m: float = 1.5  # a waypoint lies at most this far away (metres); >= 0.05 (2 m: SR 85%, 1.5 m: 90%)
     obstacle_margin_m: float = 0.5  # and this much short of the first obstacle along its direction; >= 0
     max_proposals: int = 5  # navigable directions offered at most (turning is offered besides); 1-9
     # Also offer turning 90 degrees left and right on the spot: a 90-degree camera never sees its sides otherwise
