@@ -1,9 +1,11 @@
 """The seed agent's records are pinned: the same episodes, actions, replies and poses as before the step protocol.
 
-The golden files were written by plugnav 0.x before the agents became step programs (commit bdaecc2), from
-``plugnav eval`` on the first 6 ``embedded:val_unseen`` episodes with the tiny checkpoint of seed 2; the
-unstructured one runs without a reply schema, so every step goes through re-asks and the fallback. Timing
-fields are left out; everything else a record holds about the agent must match.
+The golden files were written by plugnav before the agents became step programs (commit bdaecc2), from
+``plugnav eval`` on the first 6 ``embedded:val_unseen`` episodes of that version, with the tiny checkpoint of
+seed 2; the unstructured one runs without a reply schema, so every step goes through re-asks and the fallback.
+Those episodes are kept in ``tests/data/seed_golden_episodes.json.gz`` (with its ``_gt`` file), so a change to
+the embedded episode generator does not move the pin. Timing fields are left out; everything else a record
+holds about the agent must match.
 """
 
 from __future__ import annotations
@@ -25,9 +27,10 @@ pytestmark = [pytest.mark.hf, pytest.mark.miniworld, pytest.mark.slow]
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 PLUGNAV = [sys.executable, "-m", "plugnav.cli"]
+EPISODES = str(DATA / "seed_golden_episodes.json.gz")
 RUNS = {
-    "seed_records_golden.json": ("embedded:val_unseen:6", 20, []),
-    "seed_records_golden_unstructured.json": ("embedded:val_unseen:2", 8, ["--set", "agent.structured_output=false"]),
+    "seed_records_golden.json": (EPISODES, 20, []),
+    "seed_records_golden_unstructured.json": (EPISODES, 8, ["--limit", "2", "--set", "agent.structured_output=false"]),
 }
 
 
