@@ -45,12 +45,14 @@ def resolve_model_source(name: str) -> bool:
     if constants.HF_HUB_OFFLINE:
         raise ConfigError(
             f"vlm.model: '{name}' is not in the local Hugging Face cache and HF_HUB_OFFLINE is set; download it "
-            "where there is internet (huggingface-cli download NAME), pass a local folder, or use --vlm openai"
+            "where there is internet (huggingface-cli download NAME), pass a local folder (e.g. one written by "
+            "`plugnav vlm make-tiny --out DIR`), or use --vlm openai with a server"
         )
     if not _hub_reachable(name):
         raise ConfigError(
             f"vlm.model: '{name}' is not in the local Hugging Face cache and the hub cannot be reached within "
-            f"{HUB_PROBE_TIMEOUT_S:g} s; download it where there is internet, pass a local folder, or use --vlm openai"
+            f"{HUB_PROBE_TIMEOUT_S:g} s; download it where there is internet, pass a local folder (e.g. one written "
+            "by `plugnav vlm make-tiny --out DIR`), or use --vlm openai with a server"
         )
     return False
 
