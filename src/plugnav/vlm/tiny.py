@@ -91,18 +91,42 @@ VISION_DIMS: dict[str, Any] = {
     "tokens_per_second": 2,
 }
 # Qwen2.5-VL-7B-Instruct's processor bounds (pixels per image or frame).
+# Larger randomly initialised variants for learning checks (``make_tiny_checkpoint(size=...)``): the same
+# architecture and tokenizer, wider and deeper; every text and vision head stays 32 wide.
+SIZES: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
+    "tiny": ({}, {}),
+    "small": (
+        {"hidden_size": 128, "intermediate_size": 256, "num_hidden_layers": 4, "num_attention_heads": 4},
+        {"depth": 2, "hidden_size": 64, "intermediate_size": 128, "num_heads": 2, "out_hidden_size": 128},
+    ),
+    "base": (
+        {"hidden_size": 256, "intermediate_size": 768, "num_hidden_layers": 6, "num_attention_heads": 8},
+        {"depth": 4, "hidden_size": 128, "intermediate_size": 256, "num_heads": 4, "out_hidden_size": 256},
+    ),
+}
 PROCESSOR_MIN_PIXELS = 256 * 28 * 28
 PROCESSOR_MAX_PIXELS = 640 * 28 * 28
 
 
-def make_tiny_checkpoint(out_dir: str | Path, *, seed: int = 0) -> Path:
+def make_tiny_checkpoint(out_dir: str | Path, *, seed: int = 0, size: str = "tiny") -> Path:
     """Write a tiny random Qwen2.5-VL checkpoint (model, tokenizer, processors) to ``out_dir``.
 
-    The same ``seed`` gives the same files. Takes about a second on a CPU.
+    The same ``seed`` and ``size`` give the same files. Takes about a second on a CPU.
+
+    Args:
+        out_dir: the folder to write.
+        seed: weight initialisation seed.
+        size: a key of ``SIZES``: ``tiny`` (0.3 M parameters), ``small`` (1.1 M), ``base`` (6.2 M).
+
+    Raises:
+        ValueError: an unknown size.
 
     Returns:
         The checkpoint folder, ready for ``from_pretrained``.
     """
+    if size not in SIZES:
+        raise ValueError(f"unknown tiny checkpoint size {size!r}; expected one of {', '.join(SIZES)}")
+    text_dims, vision_dims = ({**TEXT_DIMS, **SIZES[size][0]}, {**VISION_DIMS, **SIZES[size][1]})
     block_triton_if_mesa_llvm_loaded()  # before transformers imports torch._dynamo (and with it triton)
     torch = require("torch", feature=FEATURE)
     transformers = require("transformers", feature=FEATURE)
@@ -113,13 +137,13 @@ def make_tiny_checkpoint(out_dir: str | Path, *, seed: int = 0) -> Path:
     ids = {token: tokenizer.convert_tokens_to_ids(token) for token in SPECIAL_TOKENS}
     config = transformers.Qwen2_5_VLConfig(
         text_config={
-            **TEXT_DIMS,
+            **text_dims,
             "vocab_size": len(tokenizer),
             "bos_token_id": ids["<|endoftext|>"],
             "eos_token_id": ids["<|im_end|>"],
             "pad_token_id": ids["<|endoftext|>"],
         },
-        vision_config=VISION_DIMS,
+        vision_config=vision_dims,
         image_token_id=ids["<|image_pad|>"],
         video_token_id=ids["<|video_pad|>"],
         vision_start_token_id=ids["<|vision_start|>"],
