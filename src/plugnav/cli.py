@@ -53,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_evaluation(sub)
     _add_merge(sub)
     _add_bench(sub)
+    _add_data(sub)
+    _add_train(sub)
     return parser
 
 
@@ -147,6 +149,9 @@ def _add_vlm(sub: argparse._SubParsersAction) -> None:
     tiny = cmds.add_parser("make-tiny", help="write a tiny random Qwen2.5-VL checkpoint (a pipeline check, no skill)")
     tiny.add_argument("--out", required=True, help="folder to write the checkpoint to")
     tiny.add_argument("--seed", type=int, default=0, help="weight initialisation seed (default: 0)")
+    tiny.add_argument(
+        "--size", choices=("tiny", "small", "base"), default="tiny", help="0.3 M, 1.1 M or 6.2 M parameters"
+    )
     tiny.set_defaults(handler=_cmd_vlm_make_tiny)
     check = cmds.add_parser("check", help="one step of the VLM agent on two frames; print reply, tokens, latency")
     check.add_argument("--vlm", choices=names(VLM_BACKENDS), default=None, help="backend (default: vlm.backend)")
@@ -165,7 +170,7 @@ def _add_vlm(sub: argparse._SubParsersAction) -> None:
 def _cmd_vlm_make_tiny(args: argparse.Namespace) -> int:
     from plugnav.vlm.tiny import make_tiny_checkpoint
 
-    print(make_tiny_checkpoint(args.out, seed=args.seed))
+    print(make_tiny_checkpoint(args.out, seed=args.seed, size=args.size))
     return 0
 
 
@@ -385,6 +390,113 @@ def _cmd_bench(args: argparse.Namespace) -> int:
         log=lambda line: print(line, file=sys.stderr),
     )
     print(format_bench(result))
+    return 0
+
+
+# --- data export, train ---------------------------------------------------------------------------
+
+
+def _add_data(sub: argparse._SubParsersAction) -> None:
+    group = sub.add_parser("data", help="export expert trajectories as fine-tuning data")
+    cmds = group.add_subparsers(title="data commands", metavar="COMMAND")
+    export = cmds.add_parser(
+        "export",
+        help="roll out the expert and write the agent's own conversations with the expert's replies (resumable)",
+        description="The prompts are the agent's own, rendered from the same configuration an evaluation uses: "
+        "pass the same --preset/--set/--max-steps/--vlm as the eval that will test the model.",
+    )
+    export.add_argument("--episodes", required=True, help="an R2R VLN-CE file or embedded:SPLIT[:COUNT]")
+    export.add_argument("--strategy", default="seed", help="the agent strategy whose prompts are exported (seed)")
+    export.add_argument("--out", required=True, help="the export folder (a Hugging Face dataset of Parquet shards)")
+    export.add_argument("--limit", type=int, default=0, help="the first N episodes; 0 = all (default: 0)")
+    export.add_argument(
+        "--dagger-rate", type=float, default=0.0, help="chance per step of a random move instead (default: 0)"
+    )
+    export.add_argument("--seed", type=int, default=0, help="seed of the DAgger draws (default: 0)")
+    export.add_argument("--vlm", choices=names(VLM_BACKENDS), help="the backend the model will be evaluated with")
+    export.add_argument("--max-steps", type=int, help="step limit per episode, as in the eval")
+    export.add_argument("--preset", choices=("paper", "vlnce"), help="the eval's protocol preset")
+    export.add_argument("--config", dest="config_file", help="a TOML or JSON file of config sections")
+    export.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="any config key, repeatable")
+    export.set_defaults(handler=_cmd_data_export)
+
+
+def _cmd_data_export(args: argparse.Namespace) -> int:
+    from plugnav.config import build_config, parse_set_args
+    from plugnav.train.export import ExportSettings, export_dataset
+
+    flags = {"vlm.backend": args.vlm, "run.max_steps": args.max_steps, "agent.strategy": args.strategy}
+    overrides = {**parse_set_args(args.set), **{k: v for k, v in flags.items() if v is not None}}
+    cfg = build_config(preset=args.preset, config_file=args.config_file, overrides=overrides)
+    settings = ExportSettings(
+        episodes=args.episodes, strategy=args.strategy, limit=args.limit, dagger_rate=args.dagger_rate, seed=args.seed
+    )
+    result = export_dataset(settings, cfg, args.out, log=lambda line: print(line, file=sys.stderr))
+    print(f"{result.out_dir}: {result.examples} examples from {result.episodes} episodes ({result.exported} new)")
+    return 0
+
+
+def _add_train(sub: argparse._SubParsersAction) -> None:
+    from plugnav.train.sft import SFTSettings
+
+    d = SFTSettings(data="", model="", out="")
+    group = sub.add_parser("train", help="fine-tune a VLM on exported expert data; merge a LoRA adapter")
+    cmds = group.add_subparsers(title="train commands", metavar="COMMAND")
+    sft = cmds.add_parser("sft", help="supervised fine-tuning with TRL (LoRA, or full with --lora-rank 0); resumable")
+    sft.add_argument("--data", required=True, help="an export folder (plugnav data export --out)")
+    sft.add_argument("--model", required=True, help="the base model: hub id or local checkpoint folder")
+    sft.add_argument("--out", required=True, help="the checkpoint folder to write")
+    sft.add_argument("--lora-rank", type=int, default=d.lora_rank, help=f"0 = full fine-tuning ({d.lora_rank})")
+    sft.add_argument("--lora-alpha", type=float, default=d.lora_alpha, help="0 = twice the rank (default: 0)")
+    sft.add_argument("--epochs", type=float, default=d.epochs, help=f"passes over the data ({d.epochs:g})")
+    sft.add_argument("--max-steps", type=int, default=d.max_steps, help="optimizer steps; 0 = from --epochs")
+    sft.add_argument("--batch-size", type=int, default=d.batch_size, help=f"examples per step ({d.batch_size})")
+    sft.add_argument("--grad-accum", type=int, default=d.grad_accum, help=f"gradient accumulation ({d.grad_accum})")
+    sft.add_argument("--lr", type=float, default=d.learning_rate, help=f"peak learning rate ({d.learning_rate:g})")
+    sft.add_argument("--val-fraction", type=float, default=d.val_fraction, help="episodes held out for val loss")
+    sft.add_argument("--train-vision", action="store_true", help="also train the vision tower (frozen by default)")
+    sft.add_argument("--logging-steps", type=int, default=d.logging_steps, help="train loss every N steps")
+    sft.add_argument("--eval-steps", type=int, default=d.eval_steps, help="validation loss every N steps")
+    sft.add_argument("--save-steps", type=int, default=d.save_steps, help="checkpoint every N steps")
+    sft.add_argument("--seed", type=int, default=d.seed, help="data order, split, adapter init (default: 0)")
+    sft.set_defaults(handler=_cmd_train_sft)
+    merge = cmds.add_parser("merge", help="write a LoRA adapter merged into its base model (for vLLM)")
+    merge.add_argument("--adapter", required=True, help="the adapter folder (plugnav train sft --out)")
+    merge.add_argument("--out", required=True, help="the merged checkpoint folder to write")
+    merge.set_defaults(handler=_cmd_train_merge)
+
+
+def _cmd_train_sft(args: argparse.Namespace) -> int:
+    if os.path.isdir(args.model):
+        os.environ.setdefault("HF_HUB_OFFLINE", "1")  # a local base needs nothing from the hub
+    from plugnav.train.sft import SFTSettings, train_sft
+
+    settings = SFTSettings(
+        data=args.data,
+        model=args.model,
+        out=args.out,
+        lora_rank=args.lora_rank,
+        lora_alpha=args.lora_alpha,
+        epochs=args.epochs,
+        max_steps=args.max_steps,
+        batch_size=args.batch_size,
+        grad_accum=args.grad_accum,
+        learning_rate=args.lr,
+        val_fraction=args.val_fraction,
+        train_vision=args.train_vision,
+        logging_steps=args.logging_steps,
+        eval_steps=args.eval_steps,
+        save_steps=args.save_steps,
+        seed=args.seed,
+    )
+    print(train_sft(settings, log=lambda line: print(line, file=sys.stderr)))
+    return 0
+
+
+def _cmd_train_merge(args: argparse.Namespace) -> int:
+    from plugnav.train.merge import merge_checkpoint
+
+    print(merge_checkpoint(args.adapter, args.out))
     return 0
 
 

@@ -150,6 +150,10 @@ class OracleAgent(_Baseline):
         self._last_heading = observation.heading_rad
         return decision
 
+    def overridden(self, action: Action) -> None:
+        """The step just decided was carried out as ``action`` instead (a DAgger rollout): judge progress by it."""
+        self._last_action = action
+
     def _decide(self, observation: Observation) -> Decision:
         position = observation.position
         distance = self.simulator.geodesic_distance(position, self._goal)

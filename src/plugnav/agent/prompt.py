@@ -39,6 +39,7 @@ Template variables (the same for all three templates; ``error`` only in ``retry.
 from __future__ import annotations
 
 import functools
+import hashlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -278,3 +279,17 @@ class PromptBuilder:
         context = {**_context(self.config, self.spec, self.visual_input, state, 0), "error": error}
         text = _render(self.templates.retry, context).strip()
         return [*messages, Message("assistant", (reply,)), Message("user", (text,))]
+
+
+def template_hash(config: AgentConfig) -> str:
+    """SHA-256 (first 16 hex digits) of the prompt templates ``config`` selects: a fine-tuned checkpoint records it.
+
+    Raises:
+        ConfigError: the templates cannot be loaded (see :func:`load_templates`).
+    """
+    folder = load_templates(config).folder
+    digest = hashlib.sha256()
+    for name in (*REQUIRED_TEMPLATES, RETRY_TEMPLATE):
+        path = folder / name if (folder / name).is_file() else PROMPTS_DIR / "default" / name
+        digest.update(name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]
