@@ -18,6 +18,7 @@ from typing import Any
 from plugnav.config import Config, apply_overrides, build_config
 from plugnav.core import Agent, AgentContext, Closeable, Episode, PrefersVisualInput, Simulator, VisionLanguageModel
 from plugnav.errors import ConfigError, PlugnavError
+from plugnav.eval.checkpoint_note import checkpoint_warnings, record_warnings
 from plugnav.eval.frames import FrameWriter, frames_enabled
 from plugnav.eval.progress import Progress
 from plugnav.eval.records import EpisodeRecord
@@ -182,6 +183,7 @@ def evaluate(
     """
     opened = open_run(config, out_dir, command=command, label=label, episodes=episodes)
     config = opened.config
+    record_warnings(opened.run_dir, checkpoint_warnings(config))
     run_dir, episode_list, finished, todo = opened.run_dir, opened.episodes, opened.finished, opened.todo
     ran = 0
     if todo:

@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from plugnav.errors import PlugnavError
+from plugnav.eval.checkpoint_note import read_warnings
 from plugnav.eval.metrics import aggregate
 from plugnav.eval.records import EpisodeRecord, compute_metrics, finite_json
 from plugnav.eval.run_folder import (
@@ -96,6 +97,9 @@ def write_summary(run_dir: str | Path) -> dict[str, Any]:
         raise PlugnavError(f"{run_dir}: not a run folder (it has neither {CONFIG_FILE} nor {EPISODES_FILE})")
     config = read_config_document(run_dir)["config"] if (run_dir / CONFIG_FILE).exists() else None
     summary = summarize(read_records(run_dir), config)
+    warnings = read_warnings(run_dir)
+    if warnings:
+        summary["warnings"] = warnings
     write_atomic(run_dir / SUMMARY_FILE, json.dumps(finite_json(summary), indent=2, allow_nan=False) + "\n")
     return summary
 

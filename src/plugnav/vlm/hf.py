@@ -196,9 +196,11 @@ def _load(config: VLMConfig, torch: Any, transformers: Any) -> tuple[Any, Any]:
     model_class = getattr(transformers, "AutoModelForImageTextToText", None) or (
         transformers.Qwen2_5_VLForConditionalGeneration
     )
+    from plugnav.vlm.checkpoints import load_model, processor_source
+
     try:
-        processor = transformers.AutoProcessor.from_pretrained(config.model)
-        model = model_class.from_pretrained(config.model, dtype=dtype, device_map=device_map)
+        processor = transformers.AutoProcessor.from_pretrained(processor_source(config.model))
+        model = load_model(config.model, model_class, dtype=dtype, device_map=device_map)
     except OSError as exc:
         raise ConfigError(
             f"vlm.model: cannot load '{config.model}': it is not a local checkpoint folder and its weights are not "

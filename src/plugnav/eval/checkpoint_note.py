@@ -1,0 +1,87 @@
+"""What a fine-tuned checkpoint was trained with, and the warnings an evaluation with other settings gets.
+
+``plugnav train sft`` writes ``plugnav_checkpoint.json`` beside the weights (strategy, prompt template hash,
+visual input, base model, export folder). An evaluation whose ``vlm.model`` is such a folder compares it with
+its own configuration: a different strategy or prompt template means the model is asked in words it was not
+trained on. Each mismatch is logged and kept in the run folder's ``warnings.json``, which ``summary.json`` shows.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from pathlib import Path
+from typing import Any
+
+from plugnav.config import Config
+
+NOTE_FILE = "plugnav_checkpoint.json"
+WARNINGS_FILE = "warnings.json"
+log = logging.getLogger(__name__)
+
+
+def write_note(checkpoint_dir: str | Path, note: dict[str, Any]) -> Path:
+    path = Path(checkpoint_dir) / NOTE_FILE
+    path.write_text(json.dumps(note, indent=2, sort_keys=True) + "\n", encoding="utf-8")
+    return path
+
+
+def read_note(model: str) -> dict[str, Any] | None:
+    """The note of a local checkpoint folder; ``None`` for a hub id, a server's model name or a folder without one."""
+    path = Path(model).expanduser() / NOTE_FILE
+    if not path.is_file():
+        return None
+    try:
+        note = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {"unreadable": str(path)}
+    return note if isinstance(note, dict) else {"unreadable": str(path)}
+
+
+def checkpoint_warnings(config: Config) -> list[str]:
+    """Why ``config.vlm.model`` may be evaluated unlike it was trained; empty when it matches or has no note."""
+    if config.agent.kind != "vlm":
+        return []
+    note = read_note(config.vlm.model)
+    if note is None:
+        return []
+    if "unreadable" in note:
+        return [f"{note['unreadable']}: unreadable checkpoint note; cannot check the strategy and prompt"]
+    from plugnav.agent.prompt import template_hash
+
+    problems = []
+    if note.get("strategy") != config.agent.strategy:
+        problems.append(
+            f"the checkpoint was trained for strategy {note.get('strategy')!r}, "
+            f"evaluated with {config.agent.strategy!r}"
+        )
+    try:
+        current = template_hash(config.agent)
+    except Exception as exc:  # a broken prompt fails the run elsewhere, with its own message
+        current = f"unavailable ({exc})"
+    if note.get("prompt_template_hash") != current:
+        problems.append(
+            f"the checkpoint was trained on prompt templates {note.get('prompt_template_hash')!r}, "
+            f"evaluated with {current!r}"
+        )
+    return [f"{config.vlm.model}: {p}" for p in problems]
+
+
+def record_warnings(run_dir: str | Path, warnings: list[str]) -> None:
+    """Log each warning and keep them in ``warnings.json`` (removed when there are none)."""
+    path = Path(run_dir) / WARNINGS_FILE
+    for warning in warnings:
+        log.warning("%s", warning)
+    if warnings:
+        path.write_text(json.dumps(warnings, indent=2) + "\n", encoding="utf-8")
+    elif path.exists():
+        path.unlink()
+
+
+def read_warnings(run_dir: str | Path) -> list[str]:
+    path = Path(run_dir) / WARNINGS_FILE
+    try:
+        warnings = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return []
+    return [str(w) for w in warnings] if isinstance(warnings, list) else []

@@ -1,0 +1,263 @@
+"""``plugnav train sft``: supervised fine-tuning on an export with TRL's ``SFTTrainer`` and peft LoRA.
+
+The loss is on the assistant reply only (:func:`plugnav.vlm.hf_train.encode_for_training` masks every prompt
+token), the prompts are tokenised with the processor settings the export's configuration evaluates with, and
+the vision tower stays frozen unless asked. LoRA (rank > 0) trains adapters on the language model's linear
+layers; rank 0 trains every weight of the language model. On a GPU: bf16 and gradient checkpointing.
+
+The output folder holds the adapter (or the full model), the processor, ``plugnav_checkpoint.json`` (strategy,
+prompt template hash, base model: an evaluation with other settings warns), ``training_log.json`` (train and
+validation loss per logged step) and ``loss.png``. Intermediate checkpoints go to ``OUT/checkpoints/``; a rerun
+of the same command after a kill resumes from the latest one.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import random
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from plugnav._optional import require
+from plugnav.errors import ConfigError
+from plugnav.eval.checkpoint_note import write_note
+from plugnav.train.export import read_manifest, shard_paths
+from plugnav.train.rows import row_conversation
+
+FEATURE = "fine-tuning (plugnav train sft)"
+HINT = "pip install 'plugnav[hf,train]'"
+LANGUAGE_LINEAR = r"^(?!.*visual).*\.(q_proj|k_proj|v_proj|o_proj|gate_proj|up_proj|down_proj)$"
+"""peft target modules: the language model's attention and MLP projections, never the vision tower's."""
+LOG_FILE = "training_log.json"
+CURVE_FILE = "loss.png"
+CHECKPOINTS_DIR = "checkpoints"
+
+
+@dataclass(frozen=True)
+class SFTSettings:
+    """What ``plugnav train sft`` was asked for."""
+
+    data: str  # an export folder (plugnav data export --out)
+    model: str  # the base model: hub id or local checkpoint folder
+    out: str  # the checkpoint folder to write
+    lora_rank: int = 16  # LoRA rank; 0 = full fine-tuning of the language model
+    lora_alpha: float = 0.0  # LoRA scaling numerator; 0 = twice the rank
+    epochs: float = 1.0  # passes over the training split (ignored when max_steps > 0)
+    max_steps: int = 0  # optimizer steps; 0 = as many as the epochs take
+    batch_size: int = 4  # examples per device step
+    grad_accum: int = 1  # device steps per optimizer step
+    learning_rate: float = 2e-4  # AdamW peak learning rate (linear decay, warmup 3 %)
+    val_fraction: float = 0.1  # share of the export's episodes held out for validation loss; [0, 0.5]
+    train_vision: bool = False  # also train the vision tower (frozen by default)
+    logging_steps: int = 5  # log the train loss every N optimizer steps
+    eval_steps: int = 25  # validation loss every N optimizer steps
+    save_steps: int = 50  # checkpoint every N optimizer steps (resumable)
+    seed: int = 0  # data order, split and initialisation of the adapters
+
+    def __post_init__(self) -> None:
+        checks = (
+            ("lora_rank", self.lora_rank >= 0, ">= 0"),
+            ("lora_alpha", self.lora_alpha >= 0, ">= 0"),
+            ("epochs", self.epochs > 0, "> 0"),
+            ("max_steps", self.max_steps >= 0, ">= 0"),
+            ("batch_size", self.batch_size >= 1, ">= 1"),
+            ("grad_accum", self.grad_accum >= 1, ">= 1"),
+            ("learning_rate", self.learning_rate > 0, "> 0"),
+            ("val_fraction", 0.0 <= self.val_fraction <= 0.5, "within [0, 0.5]"),
+            ("logging_steps", self.logging_steps >= 1, ">= 1"),
+            ("eval_steps", self.eval_steps >= 1, ">= 1"),
+            ("save_steps", self.save_steps >= 1, ">= 1"),
+        )
+        for name, ok, expected in checks:
+            if not ok:
+                raise ConfigError(f"train.{name} must be {expected}; got {getattr(self, name)!r}")
+
+
+def split_episodes(episode_ids: Sequence[str], val_fraction: float, seed: int) -> tuple[set[str], set[str]]:
+    """Train and validation episode ids: whole episodes are held out, so no validation step has a training twin."""
+    ids = sorted(set(episode_ids))
+    random.Random(seed).shuffle(ids)
+    n_val = math.ceil(val_fraction * len(ids)) if val_fraction > 0 and len(ids) > 1 else 0
+    n_val = min(n_val, len(ids) - 1)
+    return set(ids[n_val:]), set(ids[:n_val])
+
+
+class ReplyOnlyCollator:
+    """Rows of an export -> padded model inputs whose labels keep only the replies (see ``encode_for_training``)."""
+
+    def __init__(self, processor: Any, *, min_pixels: int, max_pixels: int) -> None:
+        self.processor = processor
+        self.min_pixels = min_pixels
+        self.max_pixels = max_pixels
+
+    def __call__(self, rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+        from plugnav.vlm.hf_train import encode_for_training
+
+        pairs = [row_conversation(row) for row in rows]
+        return encode_for_training(
+            self.processor,
+            [messages for messages, _ in pairs],
+            [reply for _, reply in pairs],
+            min_pixels=self.min_pixels,
+            max_pixels=self.max_pixels,
+        )
+
+
+def load_export(data: str | Path) -> tuple[dict[str, Any], Any]:
+    """The export's manifest (checked) and its rows as one ``datasets.Dataset``."""
+    manifest = read_manifest(data)
+    datasets = require("datasets", feature=FEATURE, hint=HINT)
+    datasets.disable_progress_bars()
+    return manifest, datasets.Dataset.from_parquet([str(p) for p in shard_paths(data)])
+
+
+def train_sft(settings: SFTSettings, *, log: Any = print) -> Path:
+    """Fine-tune ``settings.model`` on the export ``settings.data`` into ``settings.out``; resumes a killed run.
+
+    Raises:
+        PlugnavError: the export is missing, empty, half-written or of another format version.
+        ConfigError: bad settings, or a base model that cannot be loaded.
+    """
+    manifest, rows = load_export(settings.data)
+    train_ids, val_ids = split_episodes(rows["episode_id"], settings.val_fraction, settings.seed)
+    train_rows = rows.filter(lambda r: r["episode_id"] in train_ids, input_columns=None)
+    val_rows = rows.filter(lambda r: r["episode_id"] in val_ids) if val_ids else None
+
+    from plugnav.vlm.triton_guard import block_triton_if_mesa_llvm_loaded
+
+    block_triton_if_mesa_llvm_loaded()
+    torch = require("torch", feature=FEATURE, hint=HINT)
+    transformers = require("transformers", feature=FEATURE, hint=HINT)
+    trl = require("trl", feature=FEATURE, hint=HINT)
+    from plugnav.vlm.checkpoints import checkpoint_kind
+
+    if checkpoint_kind(settings.model, key="--model") == "adapter":
+        raise ConfigError(f"--model: {settings.model} is a LoRA adapter; train from its base or a merged checkpoint")
+    base = str(Path(settings.model).expanduser().resolve()) if Path(settings.model).is_dir() else settings.model
+    cuda = torch.cuda.is_available()
+    model_class = getattr(transformers, "AutoModelForImageTextToText", None) or (
+        transformers.Qwen2_5_VLForConditionalGeneration
+    )
+    try:
+        processor = transformers.AutoProcessor.from_pretrained(base)
+        model = model_class.from_pretrained(base, dtype=torch.bfloat16 if cuda else torch.float32)
+    except OSError as exc:
+        raise ConfigError(f"--model: cannot load '{settings.model}' ({type(exc).__name__}: {exc})") from None
+    if not settings.train_vision:
+        for parameter in _vision_tower(model).parameters():
+            parameter.requires_grad_(False)
+    peft_config = None
+    if settings.lora_rank > 0:
+        peft = require("peft", feature=FEATURE, hint=HINT)
+        peft_config = peft.LoraConfig(
+            r=settings.lora_rank,
+            lora_alpha=settings.lora_alpha or 2 * settings.lora_rank,
+            lora_dropout=0.05,
+            target_modules="all-linear" if settings.train_vision else LANGUAGE_LINEAR,
+            task_type="CAUSAL_LM",
+        )
+    out = Path(settings.out)
+    checkpoints = out / CHECKPOINTS_DIR
+    vlm_cfg = manifest["config"]["vlm"]
+    args = trl.SFTConfig(
+        output_dir=str(checkpoints),
+        num_train_epochs=settings.epochs,
+        max_steps=settings.max_steps or -1,
+        per_device_train_batch_size=settings.batch_size,
+        per_device_eval_batch_size=settings.batch_size,
+        gradient_accumulation_steps=settings.grad_accum,
+        learning_rate=settings.learning_rate,
+        lr_scheduler_type="linear",
+        warmup_steps=0.03,
+        logging_steps=settings.logging_steps,
+        logging_first_step=True,
+        eval_strategy="steps" if val_rows is not None else "no",
+        eval_steps=settings.eval_steps,
+        save_strategy="steps",
+        save_steps=settings.save_steps,
+        save_total_limit=2,
+        seed=settings.seed,
+        bf16=cuda,
+        gradient_checkpointing=cuda,
+        use_cpu=not cuda,
+        remove_unused_columns=False,
+        dataset_kwargs={"skip_prepare_dataset": True},
+        max_length=None,
+        report_to="none",
+        dataloader_num_workers=0,
+        disable_tqdm=False,
+    )
+    trainer = trl.SFTTrainer(
+        model=model,
+        args=args,
+        train_dataset=train_rows,
+        eval_dataset=val_rows,
+        data_collator=ReplyOnlyCollator(processor, min_pixels=vlm_cfg["min_pixels"], max_pixels=vlm_cfg["max_pixels"]),
+        processing_class=processor,
+        peft_config=peft_config,
+    )
+    trainer.remove_callback(transformers.ProgressCallback)
+    trainer.add_callback(_loss_bar(transformers)())
+    last = transformers.trainer_utils.get_last_checkpoint(str(checkpoints)) if checkpoints.is_dir() else None
+    if last is not None:
+        log(f"resuming from {last}")
+    log(
+        f"training on {len(train_rows)} examples ({len(train_ids)} episodes), validating on "
+        f"{len(val_rows) if val_rows is not None else 0} ({len(val_ids)} episodes); "
+        f"{'LoRA rank ' + str(settings.lora_rank) if peft_config else 'full fine-tuning'}, "
+        f"vision tower {'trained' if settings.train_vision else 'frozen'}, {'cuda bf16' if cuda else 'cpu fp32'}"
+    )
+    trainer.train(resume_from_checkpoint=last)
+    if val_rows is not None:
+        trainer.evaluate()
+    trainer.save_model(str(out))
+    processor.save_pretrained(str(out))
+    history = trainer.state.log_history
+    (out / LOG_FILE).write_text(json.dumps(history, indent=2) + "\n", encoding="utf-8")
+    from plugnav.train.curve import plot_losses
+
+    plot_losses(history, out / CURVE_FILE)
+    write_note(
+        out,
+        {
+            "format": 1,
+            "kind": "lora" if peft_config else "full",
+            "base_model": base,
+            "strategy": manifest["strategy"],
+            "prompt_template_hash": manifest["prompt_template_hash"],
+            "visual_input": manifest.get("visual_input"),
+            "export": str(Path(settings.data).resolve()),
+            "export_settings": manifest["settings"],
+            "min_pixels": vlm_cfg["min_pixels"],
+            "max_pixels": vlm_cfg["max_pixels"],
+            "train_examples": len(train_rows),
+            "val_examples": len(val_rows) if val_rows is not None else 0,
+            "settings": asdict(settings),
+            "global_step": trainer.state.global_step,
+        },
+    )
+    return out
+
+
+def _vision_tower(model: Any) -> Any:
+    inner = getattr(model, "model", None)
+    tower = getattr(inner, "visual", None) or getattr(model, "visual", None)
+    if tower is None:
+        raise ConfigError(f"{type(model).__name__} has no vision tower (.visual) to freeze; pass --train-vision")
+    return tower
+
+
+def _loss_bar(transformers: Any) -> Any:
+    """transformers' progress bar (steps, ETA) with the latest train loss shown beside it."""
+
+    class LossBar(transformers.ProgressCallback):
+        def on_log(self, args: Any, state: Any, control: Any, logs: Any = None, **kwargs: Any) -> None:
+            bar = getattr(self, "training_bar", None)
+            if bar is not None and logs and "loss" in logs:
+                bar.set_postfix(loss=f"{logs['loss']:.3f}", refresh=False)
+            super().on_log(args, state, control, logs=logs, **kwargs)
+
+    return LossBar

@@ -1,0 +1,96 @@
+"""Local checkpoint folders: a full (or merged) checkpoint, or a LoRA adapter whose config names its base model.
+
+:func:`checkpoint_kind` tells them apart; :func:`load_model` loads either (an adapter on top of its base,
+merged into it for inference) and :func:`merge_adapter` writes an adapter merged into its base as a plain
+checkpoint that vLLM and ``from_pretrained`` read. A folder that is neither is one clear ``ConfigError``.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Literal
+
+from plugnav._optional import require
+from plugnav.errors import ConfigError
+
+ADAPTER_CONFIG = "adapter_config.json"
+MODEL_CONFIG = "config.json"
+PROCESSOR_FILES = ("preprocessor_config.json", "processor_config.json", "tokenizer_config.json")
+
+Kind = Literal["adapter", "checkpoint", "hub"]
+
+
+def checkpoint_kind(model: str, *, key: str = "vlm.model") -> Kind:
+    """``adapter`` (a LoRA folder), ``checkpoint`` (a full model folder) or ``hub`` (not a local folder).
+
+    Raises:
+        ConfigError: ``model`` is a local folder that holds neither ``config.json`` nor ``adapter_config.json``.
+    """
+    path = Path(model).expanduser()
+    if not path.is_dir():
+        return "hub"
+    if (path / ADAPTER_CONFIG).is_file():
+        return "adapter"
+    if (path / MODEL_CONFIG).is_file():
+        return "checkpoint"
+    raise ConfigError(
+        f"{key}: {path} is a folder but neither a model checkpoint ({MODEL_CONFIG}) nor a LoRA adapter "
+        f"({ADAPTER_CONFIG}); pass the folder `plugnav train sft --out` or `plugnav train merge --out` wrote"
+    )
+
+
+def adapter_base(adapter_dir: str | Path) -> str:
+    """The base model an adapter folder names (``base_model_name_or_path``), resolved against the folder.
+
+    Raises:
+        ConfigError: the adapter config is unreadable or names no base.
+    """
+    path = Path(adapter_dir).expanduser() / ADAPTER_CONFIG
+    try:
+        base = json.loads(path.read_text(encoding="utf-8")).get("base_model_name_or_path")
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"{path}: cannot read the adapter config ({exc})") from None
+    if not isinstance(base, str) or not base:
+        raise ConfigError(f"{path}: names no base model (base_model_name_or_path)")
+    beside = (path.parent / base).resolve()
+    return str(beside) if not Path(base).is_absolute() and beside.is_dir() else base
+
+
+def processor_source(model: str) -> str:
+    """Where the processor of ``model`` lives: the folder itself, or an adapter's base when it saved none."""
+    path = Path(model).expanduser()
+    if checkpoint_kind(model) == "adapter" and not any((path / name).is_file() for name in PROCESSOR_FILES):
+        return adapter_base(path)
+    return model
+
+
+def load_model(model: str, model_class: Any, *, dtype: Any, device_map: Any, merge: bool = True) -> Any:
+    """``model_class.from_pretrained`` of a checkpoint or hub id; an adapter is loaded on its base (and merged)."""
+    if checkpoint_kind(model) != "adapter":
+        return model_class.from_pretrained(model, dtype=dtype, device_map=device_map)
+    peft = require("peft", feature="LoRA adapters", hint="pip install 'plugnav[train]'")
+    base = model_class.from_pretrained(adapter_base(model), dtype=dtype, device_map=device_map)
+    tuned = peft.PeftModel.from_pretrained(base, model)
+    return tuned.merge_and_unload() if merge else tuned
+
+
+def merge_adapter(adapter_dir: str | Path, out_dir: str | Path) -> Path:
+    """Write the adapter merged into its base model, with the processor, as a plain checkpoint in ``out_dir``.
+
+    Raises:
+        ConfigError: ``adapter_dir`` is not a LoRA adapter folder.
+    """
+    transformers = require("transformers", feature="merging an adapter")
+    adapter = str(Path(adapter_dir).expanduser())
+    if checkpoint_kind(adapter, key="--adapter") != "adapter":
+        raise ConfigError(f"--adapter: {adapter} is not a LoRA adapter folder (no {ADAPTER_CONFIG})")
+    model_class = getattr(transformers, "AutoModelForImageTextToText", None) or (
+        transformers.Qwen2_5_VLForConditionalGeneration
+    )
+    merged = load_model(adapter, model_class, dtype="auto", device_map=None, merge=True)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    merged.save_pretrained(out)
+    transformers.AutoProcessor.from_pretrained(processor_source(adapter)).save_pretrained(out)
+    return out

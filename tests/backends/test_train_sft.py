@@ -1,0 +1,82 @@
+"""Training inputs on the tiny checkpoint: only the reply is learned, and the loss falls on a repeated batch."""
+
+from __future__ import annotations
+
+import importlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from plugnav.core import ImagePart, Message, VideoPart
+
+pytestmark = pytest.mark.hf
+
+importlib.import_module("transformers")
+
+PIXELS = 56 * 56  # small frames: 2x2 merged tokens each
+
+
+def _conversation(seed: int, video: bool) -> list[Message]:
+    rng = np.random.default_rng(seed)
+    frames = tuple(rng.integers(0, 256, (64, 64, 3), dtype=np.uint8) for _ in range(2))
+    parts = (VideoPart(frames, (3, 4)),) if video else tuple(ImagePart(f, 3 + k) for k, f in enumerate(frames))
+    text = "Walk past the red box and stop." + " Then wait." * seed
+    return [Message("system", ("You navigate a house.",)), Message("user", (text, *parts, "Reply with JSON."))]
+
+
+REPLIES = [
+    json.dumps({"action": "move_forward", "reflection": "The doorway is ahead."}),
+    json.dumps({"action": "stop", "reflection": "I am next to the red box."}),
+]
+
+
+def _processor(tiny_checkpoint: Path):
+    import transformers
+
+    return transformers.AutoProcessor.from_pretrained(tiny_checkpoint)
+
+
+@pytest.mark.parametrize("video", [True, False])
+def test_prompt_tokens_are_masked_and_only_the_reply_is_learned(tiny_checkpoint: Path, video: bool) -> None:
+    from plugnav.vlm.hf_train import IGNORE_INDEX, encode_for_training
+
+    processor = _processor(tiny_checkpoint)
+    conversations = [_conversation(0, video), _conversation(3, video)]
+    batch = encode_for_training(processor, conversations, REPLIES, min_pixels=PIXELS, max_pixels=PIXELS)
+    tokenizer = processor.tokenizer
+    ids, labels, mask = batch["input_ids"], batch["labels"], batch["attention_mask"]
+    assert int(mask[0].sum()) != int(mask[1].sum())  # the rows differ in length: padding is exercised
+    for row, reply in enumerate(REPLIES):
+        learned = labels[row] != IGNORE_INDEX
+        assert tokenizer.decode(ids[row][learned].tolist()) == reply + "<|im_end|>"
+        first = int(np.flatnonzero(learned.numpy())[0])
+        assert not learned[:first].any() and bool(learned[first : int(mask[row].sum())].all())
+        assert not learned[mask[row] == 0].any()  # pads are never learned
+        prompt = tokenizer.decode(ids[row][:first].tolist())
+        assert prompt.endswith("<|im_start|>assistant\n")
+        assert ("<|video_pad|>" in prompt) == video and ("<|image_pad|>" in prompt) == (not video)
+
+
+def test_the_loss_goes_down_on_a_repeated_batch(tiny_checkpoint: Path) -> None:
+    import torch
+    import transformers
+
+    from plugnav.vlm.hf_train import encode_for_training
+
+    processor = _processor(tiny_checkpoint)
+    model = transformers.Qwen2_5_VLForConditionalGeneration.from_pretrained(tiny_checkpoint, dtype=torch.float32)
+    batch = encode_for_training(
+        processor, [_conversation(0, True), _conversation(1, False)], REPLIES, min_pixels=PIXELS, max_pixels=PIXELS
+    )
+    optimizer = torch.optim.AdamW(model.parameters(), lr=3e-3)
+    model.train()
+    losses = []
+    for _ in range(8):
+        loss = model(**batch).loss
+        loss.backward()
+        optimizer.step()
+        optimizer.zero_grad()
+        losses.append(float(loss.detach()))
+    assert losses[-1] < 0.8 * losses[0], losses
