@@ -2,11 +2,11 @@
 VENV ?= .venv
 PYTHON ?= python3
 BIN := $(VENV)/bin
-EXTRAS ?= hf,serve,ray,dev
+EXTRAS ?= hf,serve,ray,train,dev
 APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 chromium
 DEMO_OUT ?= runs/demo
 
-.PHONY: setup system-packages demo test lint bench clean
+.PHONY: setup system-packages demo test lint bench learn-check learn-check-steps clean
 
 setup: system-packages $(VENV)/.installed
 
@@ -41,6 +41,44 @@ test: lint
 
 bench: setup
 	$(BIN)/plugnav bench
+
+# The learning check: expert data from embedded train houses -> full fine-tuning of a small random
+# Qwen2.5-VL -> evaluation on unseen houses against the untrained model and the blind baselines.
+LEARN_OUT ?= runs/learn-check
+LEARN_SIZE ?= small
+LEARN_TRAIN_EPISODES ?= 60
+LEARN_DAGGER ?= 0.1
+LEARN_EPOCHS ?= 1
+LEARN_LONG_EPISODES ?= 5
+# The prompt and pixels both export and eval use (short prompt, 168x168 frames: a CPU-sized model).
+LEARN_SET ?= --set agent.prompt=compact --set vlm.min_pixels=28224 --set vlm.max_pixels=28224
+PLUGNAV ?= $(BIN)/plugnav
+
+learn-check: setup
+	$(MAKE) learn-check-steps
+
+learn-check-steps:
+	HF_HUB_OFFLINE=1 $(PLUGNAV) vlm make-tiny --size $(LEARN_SIZE) --seed 0 --out $(LEARN_OUT)/base
+	$(PLUGNAV) data export --episodes embedded:train:$(LEARN_TRAIN_EPISODES) --out $(LEARN_OUT)/data \
+	  --preset paper $(LEARN_SET) --dagger-rate $(LEARN_DAGGER)
+	HF_HUB_OFFLINE=1 $(PLUGNAV) train sft --data $(LEARN_OUT)/data --model $(LEARN_OUT)/base --out $(LEARN_OUT)/ckpt \
+	  --lora-rank 0 --epochs $(LEARN_EPOCHS) --batch-size 8 --lr 1e-3 --eval-steps 25 --save-steps 50
+	for agent in zero random forward; do \
+	  $(PLUGNAV) eval --preset paper --episodes embedded:val_unseen --agent $$agent --out $(LEARN_OUT)/paper/$$agent; \
+	  $(PLUGNAV) eval --preset paper --max-steps 500 --limit $(LEARN_LONG_EPISODES) --episodes embedded:val_unseen \
+	    --agent $$agent --out $(LEARN_OUT)/long/$$agent; \
+	done
+	for model in base ckpt; do \
+	  HF_HUB_OFFLINE=1 $(PLUGNAV) eval --preset paper $(LEARN_SET) --episodes embedded:val_unseen --agent vlm --vlm hf \
+	    --model $(LEARN_OUT)/$$model --out $(LEARN_OUT)/paper/$$model; \
+	  HF_HUB_OFFLINE=1 $(PLUGNAV) eval --preset paper --max-steps 500 --limit $(LEARN_LONG_EPISODES) $(LEARN_SET) \
+	    --episodes embedded:val_unseen --agent vlm --vlm hf --model $(LEARN_OUT)/$$model --out $(LEARN_OUT)/long/$$model; \
+	done
+	$(PLUGNAV) compare $(LEARN_OUT)/paper/zero $(LEARN_OUT)/paper/random $(LEARN_OUT)/paper/forward \
+	  $(LEARN_OUT)/paper/base $(LEARN_OUT)/paper/ckpt > $(LEARN_OUT)/paper.md
+	$(PLUGNAV) compare $(LEARN_OUT)/long/zero $(LEARN_OUT)/long/random $(LEARN_OUT)/long/forward \
+	  $(LEARN_OUT)/long/base $(LEARN_OUT)/long/ckpt > $(LEARN_OUT)/long.md
+	cat $(LEARN_OUT)/paper.md $(LEARN_OUT)/long.md
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis .import_linter_cache

@@ -1,0 +1,144 @@
+"""The fine-tuning path end to end on the tiny model: export -> sft (LoRA and full) -> merge -> eval of each.
+
+Seconds-sized (a few dozen examples, a few optimizer steps, 2-episode evaluations), run through the CLI in
+subprocesses as a user runs it (MiniWorld renders the export, transformers trains and evaluates).
+"""
+
+from __future__ import annotations
+
+import importlib
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+pytestmark = [pytest.mark.hf, pytest.mark.miniworld, pytest.mark.slow]
+
+PLUGNAV = [sys.executable, "-m", "plugnav.cli"]
+SETS = ["--set", "agent.prompt=compact", "--set", "vlm.min_pixels=3136", "--set", "vlm.max_pixels=3136"]
+SETS += ["--set", "spec.width=64", "--set", "spec.height=64"]
+ENV = {**os.environ, "HF_HUB_OFFLINE": "1"}
+
+
+def _run(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    result = subprocess.run([*PLUGNAV, *args], capture_output=True, text=True, timeout=600, env=ENV)
+    if check and result.returncode != 0:
+        raise AssertionError(f"plugnav {' '.join(args)} exited {result.returncode}:\n{result.stderr[-3000:]}")
+    return result
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    importlib.import_module("trl")
+    root = tmp_path_factory.mktemp("finetune")
+    _run("vlm", "make-tiny", "--out", str(root / "base"))
+    _run("data", "export", "--episodes", "embedded:train:3", "--max-steps", "10", "--out", str(root / "data"), *SETS)
+    common = [
+        "--data",
+        str(root / "data"),
+        "--model",
+        str(root / "base"),
+        "--batch-size",
+        "4",
+        "--val-fraction",
+        "0.34",
+    ]
+    _run("train", "sft", *common, "--out", str(root / "lora"), "--lora-rank", "4", "--max-steps", "3")
+    _run("train", "sft", *common, "--out", str(root / "full"), "--lora-rank", "0", "--max-steps", "2")
+    _run("train", "merge", "--adapter", str(root / "lora"), "--out", str(root / "merged"))
+    return root
+
+
+def test_export_writes_a_dataset_with_a_card(trained: Path) -> None:
+    manifest = json.loads((trained / "data" / "plugnav_export.json").read_text())
+    assert manifest["complete"] and manifest["episodes"] == 3 and 10 <= manifest["examples"] <= 30
+    assert manifest["scenes"] and all(s.startswith("house/") for s in manifest["scenes"])
+    assert "prompt template hash" in (trained / "data" / "README.md").read_text()
+
+
+@pytest.mark.parametrize("checkpoint", ["lora", "full", "merged"])
+def test_each_checkpoint_evaluates_and_records_what_it_was_trained_with(trained: Path, checkpoint: str) -> None:
+    folder = trained / checkpoint
+    note = json.loads((folder / "plugnav_checkpoint.json").read_text())
+    assert note["strategy"] == "seed" and len(note["prompt_template_hash"]) == 16
+    assert (folder / ("adapter_config.json" if checkpoint == "lora" else "config.json")).is_file()
+    if checkpoint != "merged":
+        log = json.loads((folder / "training_log.json").read_text())
+        assert any("loss" in e for e in log) and any("eval_loss" in e for e in log)
+        assert (folder / "loss.png").stat().st_size > 1000
+    run = trained / f"eval-{checkpoint}"
+    _run(
+        "eval",
+        "--episodes",
+        "embedded:val_unseen:2",
+        "--max-steps",
+        "3",
+        "--agent",
+        "vlm",
+        "--vlm",
+        "hf",
+        "--model",
+        str(folder),
+        *SETS,
+        "--out",
+        str(run),
+    )
+    summary = json.loads((run / "summary.json").read_text())
+    assert summary["episodes"] == 2 and "warnings" not in summary
+
+
+def test_an_eval_with_another_prompt_warns_in_the_log_and_the_summary(trained: Path) -> None:
+    run = trained / "eval-other-prompt"
+    other = SETS[2:]  # the same, but the default prompt instead of the compact one the model was trained on
+    result = _run(
+        "eval",
+        "--episodes",
+        "embedded:val_unseen:1",
+        "--max-steps",
+        "1",
+        "--agent",
+        "vlm",
+        "--vlm",
+        "hf",
+        "--model",
+        str(trained / "lora"),
+        *other,
+        "--out",
+        str(run),
+    )
+    assert "trained on prompt templates" in result.stderr
+    (warning,) = json.loads((run / "summary.json").read_text())["warnings"]
+    assert "trained on prompt templates" in warning
+
+
+def test_bad_folders_give_one_line(trained: Path, tmp_path: Path) -> None:
+    (tmp_path / "neither").mkdir()
+    (tmp_path / "neither" / "notes.txt").write_text("hello")
+    result = _run(
+        "eval",
+        "--episodes",
+        "embedded:val_unseen:1",
+        "--agent",
+        "vlm",
+        "--vlm",
+        "hf",
+        "--model",
+        str(tmp_path / "neither"),
+        "--out",
+        str(tmp_path / "run"),
+        check=False,
+    )
+    assert result.returncode == 2
+    assert result.stderr.strip().count("\n") == 0 and "neither a model checkpoint" in result.stderr
+    manifest = json.loads((trained / "data" / "plugnav_export.json").read_text())
+    half = tmp_path / "half"
+    half.mkdir()
+    (half / "plugnav_export.json").write_text(json.dumps({**manifest, "complete": False}))
+    result = _run(
+        "train", "sft", "--data", str(half), "--model", str(trained / "base"), "--out", str(tmp_path / "x"), check=False
+    )
+    assert result.returncode == 2
+    assert "half-written export" in result.stderr and result.stderr.strip().count("\n") == 0
