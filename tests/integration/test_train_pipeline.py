@@ -142,3 +142,35 @@ def test_bad_folders_give_one_line(trained: Path, tmp_path: Path) -> None:
     )
     assert result.returncode == 2
     assert "half-written export" in result.stderr and result.stderr.strip().count("\n") == 0
+
+
+def test_full_fine_tuning_keeps_the_vision_tower_frozen(trained: Path) -> None:
+    from safetensors.numpy import load_file
+
+    base, full = load_file(trained / "base" / "model.safetensors"), load_file(trained / "full" / "model.safetensors")
+    visual = [k for k in base if ".visual." in k or k.startswith("visual.")]
+    language = [k for k in base if ".layers." in k and k not in visual]
+    assert visual and language
+    assert all((base[k] == full[k]).all() for k in visual)
+    assert any((base[k] != full[k]).any() for k in language)
+
+
+def test_a_killed_training_resumes_from_its_last_checkpoint(trained: Path, tmp_path: Path) -> None:
+    import signal
+    import time
+
+    out = tmp_path / "killed"
+    args = [*PLUGNAV, "train", "sft", "--data", str(trained / "data"), "--model", str(trained / "base")]
+    args += ["--out", str(out), "--lora-rank", "4", "--max-steps", "8", "--save-steps", "2", "--batch-size", "2"]
+    process = subprocess.Popen(args, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    state = out / "checkpoints" / "checkpoint-2" / "trainer_state.json"
+    deadline = time.monotonic() + 300
+    while not state.exists() and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.2)
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    assert state.exists() and not (out / "plugnav_checkpoint.json").exists()
+    result = subprocess.run(args, capture_output=True, text=True, timeout=600, env=ENV)
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert "resuming from" in result.stderr
+    assert json.loads((out / "plugnav_checkpoint.json").read_text())["global_step"] == 8

@@ -1,0 +1,67 @@
+"""Training settings, the validation split, checkpoint folders and the warnings of a mismatched evaluation."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from plugnav.agent.prompt import template_hash
+from plugnav.config import build_config
+from plugnav.errors import ConfigError
+from plugnav.eval.checkpoint_note import checkpoint_warnings, record_warnings, write_note
+from plugnav.eval.run_folder import prepare_run_folder
+from plugnav.eval.summary import write_summary
+from plugnav.train.sft import SFTSettings, split_episodes
+from plugnav.vlm.checkpoints import adapter_base, checkpoint_kind
+
+
+def test_whole_episodes_are_held_out_the_same_way_for_a_seed() -> None:
+    ids = [str(i) for i in range(20) for _ in range(3)]  # three steps per episode
+    train, val = split_episodes(ids, 0.1, seed=3)
+    assert len(val) == 2 and not train & val and train | val == set(ids)
+    assert split_episodes(ids, 0.1, seed=3) == (train, val)
+    assert split_episodes(ids, 0.1, seed=4) != (train, val)
+    assert split_episodes(["a"], 0.5, seed=0) == ({"a"}, set())  # one episode: nothing to hold out
+    assert split_episodes(ids, 0.0, seed=0)[1] == set()
+
+
+@pytest.mark.parametrize(("field", "value"), [("lora_rank", -1), ("val_fraction", 0.6), ("batch_size", 0)])
+def test_bad_training_settings_name_the_key(field: str, value: float) -> None:
+    with pytest.raises(ConfigError, match=f"train.{field}"):
+        SFTSettings(data="d", model="m", out="o", **{field: value})
+
+
+def test_checkpoint_folders_are_told_apart_and_a_folder_of_neither_is_one_error(tmp_path: Path) -> None:
+    (tmp_path / "full").mkdir()
+    (tmp_path / "full" / "config.json").write_text("{}")
+    (tmp_path / "lora").mkdir()
+    (tmp_path / "lora" / "adapter_config.json").write_text(json.dumps({"base_model_name_or_path": "../full"}))
+    (tmp_path / "junk").mkdir()
+    assert checkpoint_kind(str(tmp_path / "full")) == "checkpoint"
+    assert checkpoint_kind(str(tmp_path / "lora")) == "adapter"
+    assert checkpoint_kind("Qwen/Qwen2.5-VL-7B-Instruct") == "hub"
+    assert adapter_base(tmp_path / "lora") == str((tmp_path / "full").resolve())
+    with pytest.raises(ConfigError, match="neither a model checkpoint"):
+        checkpoint_kind(str(tmp_path / "junk"))
+
+
+def test_an_eval_of_a_checkpoint_trained_otherwise_warns_in_the_summary(tmp_path: Path) -> None:
+    checkpoint = tmp_path / "ckpt"
+    checkpoint.mkdir()
+    config = build_config(overrides={"vlm.model": str(checkpoint)})
+    write_note(checkpoint, {"strategy": "seed", "prompt_template_hash": template_hash(config.agent)})
+    assert checkpoint_warnings(config) == []
+    compact = build_config(overrides={"vlm.model": str(checkpoint), "agent.prompt": "compact"})
+    (warning,) = checkpoint_warnings(compact)
+    assert "trained on prompt templates" in warning
+    write_note(checkpoint, {"strategy": "waypoints", "prompt_template_hash": template_hash(config.agent)})
+    (warning,) = checkpoint_warnings(config)
+    assert "strategy 'waypoints'" in warning
+    run = tmp_path / "run"
+    prepare_run_folder(run, config, ["plugnav", "eval"])
+    record_warnings(run, [warning])
+    assert write_summary(run)["warnings"] == [warning]
+    record_warnings(run, [])
+    assert "warnings" not in write_summary(run)
