@@ -413,6 +413,9 @@ def _add_data(sub: argparse._SubParsersAction) -> None:
         "--dagger-rate", type=float, default=0.0, help="chance per step of a random move instead (default: 0)"
     )
     export.add_argument("--seed", type=int, default=0, help="seed of the DAgger draws (default: 0)")
+    export.add_argument(
+        "--dagger-model", default="", help="DAgger steps follow this checkpoint's action (default: a random move)"
+    )
     export.add_argument("--vlm", choices=names(VLM_BACKENDS), help="the backend the model will be evaluated with")
     export.add_argument("--max-steps", type=int, help="step limit per episode, as in the eval")
     export.add_argument("--preset", choices=("paper", "vlnce"), help="the eval's protocol preset")
@@ -429,7 +432,12 @@ def _cmd_data_export(args: argparse.Namespace) -> int:
     overrides = {**parse_set_args(args.set), **{k: v for k, v in flags.items() if v is not None}}
     cfg = build_config(preset=args.preset, config_file=args.config_file, overrides=overrides)
     settings = ExportSettings(
-        episodes=args.episodes, strategy=args.strategy, limit=args.limit, dagger_rate=args.dagger_rate, seed=args.seed
+        episodes=args.episodes,
+        strategy=args.strategy,
+        limit=args.limit,
+        dagger_rate=args.dagger_rate,
+        seed=args.seed,
+        dagger_model=args.dagger_model,
     )
     result = export_dataset(settings, cfg, args.out, log=lambda line: print(line, file=sys.stderr))
     print(f"{result.out_dir}: {result.examples} examples from {result.episodes} episodes ({result.exported} new)")

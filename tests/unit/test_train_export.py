@@ -83,6 +83,20 @@ def test_dagger_steps_follow_another_action_and_the_agent_is_told_so(tmp_path: P
     assert read_manifest(tmp_path / "data")["dagger_steps"] == len(off)
 
 
+def test_dagger_steps_can_follow_the_current_model(tmp_path: Path) -> None:
+    model = ScriptedModel([json.dumps({"action": "turn_right", "reflection": "model"})])
+    config = build_config(overrides=OVERRIDES)
+    settings = ExportSettings(SOURCE, dagger_rate=0.5, dagger_model="scripted")
+    export_dataset(settings, config, tmp_path / "data", make_simulator=_plane, dagger_model=model)
+    rows = _rows(tmp_path / "data")
+    driven = [r for r in rows if r["action"] != r["executed_action"]]
+    assert driven and all(r["executed_action"] == "turn_right" for r in driven)
+    assert len(model.conversations) >= len(driven)  # asked on every DAgger step, even where it agreed
+    assert render_messages(model.conversations[0]) in {r["prompt"] for r in rows}
+    with pytest.raises(ConfigError, match="dagger_rate above 0"):
+        ExportSettings(SOURCE, dagger_model="scripted")
+
+
 def test_the_same_seed_gives_the_same_rows_and_a_rerun_resumes(tmp_path: Path) -> None:
     _export(tmp_path / "a", dagger=0.3, seed=4)
     _export(tmp_path / "b", dagger=0.3, seed=4)

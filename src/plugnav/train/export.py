@@ -5,9 +5,10 @@ shortest-path follower) instead of a model, so every exported conversation is th
 (system prompt, history, frames as video or images) and the target is the expert's reply in the agent's
 reply format, with a reflection written from the expert's state (:mod:`plugnav.train.narration`).
 
-With ``dagger_rate`` P, each step follows a random moving action with probability P; the label stays the
-expert's action from the state reached, so the data also shows how to recover from mistakes. The agent is
-told the action that was carried out, so its history shows what happened, as at test time.
+With ``dagger_rate`` P, each step follows another action with probability P: the current model's (asked the
+agent's own conversation, ``dagger_model``) or a random moving one. The label stays the expert's action from
+the state reached, so the data also shows how to recover from mistakes. The agent is told the action that
+was carried out, so its history shows what happened, as at test time.
 
 Output: a folder with ``data/episode-NNNNNN.parquet`` (one shard per episode, written atomically), the
 manifest ``plugnav_export.json`` (format version, settings, configuration, prompt template hash, counts,
@@ -21,12 +22,12 @@ import json
 import random
 from collections import Counter
 from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
 from plugnav.agent.baselines import OracleAgent
-from plugnav.agent.parsing import reply_schema
+from plugnav.agent.parsing import parse_reply, reply_schema
 from plugnav.agent.prompt import template_hash
 from plugnav.config import Config, to_dict
 from plugnav.core import (
@@ -38,6 +39,7 @@ from plugnav.core import (
     GenerationSettings,
     ModelCall,
     Simulator,
+    VisionLanguageModel,
 )
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.evaluation import DEFAULT_COMPONENTS, with_agent_requirements
@@ -62,6 +64,7 @@ class ExportSettings:
     limit: int = 0  # the first N episodes; 0 = all
     dagger_rate: float = 0.0  # chance per step of following a random moving action instead of the expert, [0, 1)
     seed: int = 0  # seeds the DAgger draws (per episode)
+    dagger_model: str = ""  # a checkpoint whose action DAgger steps follow (through vlm.backend); "" = random
 
     def __post_init__(self) -> None:
         if self.strategy not in SUPPORTED_STRATEGIES:
@@ -71,6 +74,8 @@ class ExportSettings:
             )
         if not 0.0 <= self.dagger_rate < 1.0:
             raise ConfigError(f"export.dagger_rate must be within [0, 1); got {self.dagger_rate}")
+        if self.dagger_model and self.dagger_rate == 0.0:
+            raise ConfigError("export.dagger_model needs a dagger_rate above 0 (the share of steps it drives)")
         if self.limit < 0:
             raise ConfigError(f"export.limit must be >= 0; got {self.limit}")
 
@@ -104,6 +109,7 @@ def export_dataset(
     out_dir: str | Path,
     *,
     make_simulator: Callable[[Config], Simulator] | None = None,
+    dagger_model: VisionLanguageModel | None = None,
     log: Callable[[str], None] = lambda line: None,
 ) -> ExportResult:
     """Roll out the expert on ``settings.episodes`` and write (or finish) the export in ``out_dir``.
@@ -113,6 +119,7 @@ def export_dataset(
         config: the evaluation configuration the prompts must match (spec, agent, vlm backend, ``run.max_steps``).
         out_dir: the export folder.
         make_simulator: builds the simulator (default: the one ``config.sim`` names).
+        dagger_model: the model DAgger steps ask (default: ``settings.dagger_model`` through ``config.vlm``).
         log: receives one line per episode written.
 
     Raises:
@@ -124,6 +131,10 @@ def export_dataset(
     if not episodes:
         raise ConfigError(f"{settings.episodes}: no episodes to export")
     manifest = _start_manifest(out, settings, config, episodes)
+    if dagger_model is None and settings.dagger_model:
+        from plugnav.vlm import make_vlm
+
+        dagger_model = make_vlm(replace(config, vlm=replace(config.vlm, model=settings.dagger_model)))
     simulator = (make_simulator or DEFAULT_COMPONENTS.simulator)(config)
     expert_model = ExpertModel()
     try:
@@ -135,7 +146,7 @@ def export_dataset(
             shard = out / DATA_DIR / f"episode-{index:06d}.parquet"
             if shard.exists():
                 continue
-            rows = list(_rollout(simulator, agent, expert, expert_model, episode, config, settings))
+            rows = list(_rollout(simulator, agent, expert, expert_model, dagger_model, episode, config, settings))
             _write_shard(rows, shard)
             exported += 1
             log(f"episode {episode.episode_id}: {len(rows)} examples ({index + 1}/{len(episodes)})")
@@ -149,6 +160,7 @@ def _rollout(
     agent: Agent,
     expert: OracleAgent,
     expert_model: ExpertModel,
+    dagger_model: VisionLanguageModel | None,
     episode: Episode,
     config: Config,
     settings: ExportSettings,
@@ -166,12 +178,16 @@ def _rollout(
             episode, observation.position, remaining, label, max_chars=config.agent.reflection_max_chars
         )
         executed = label
-        if label is not Action.STOP and rng.random() < settings.dagger_rate:
+        dagger = label is not Action.STOP and rng.random() < settings.dagger_rate
+        if dagger and dagger_model is None:
             executed = rng.choice(MOVING_ACTIONS)
-            expert.overridden(executed)
         target = reply_text(label, reflection)
         expert_model.reply = reply_text(executed, reflection)
-        for call in _calls(agent.plan_step(observation), expert_model):
+        for k, call in enumerate(_calls(agent.plan_step(observation), expert_model)):
+            if dagger and dagger_model is not None and k == 0:
+                (completion,) = dagger_model.generate([call.messages], call.settings)
+                executed = parse_reply(completion.text, fallback=config.agent.fallback_action).action
+                expert_model.reply = reply_text(executed, reflection)
             row = conversation_row(call.messages, target)
             row.update(
                 episode_id=episode.episode_id,
@@ -182,6 +198,8 @@ def _rollout(
                 executed_action=executed.value,
             )
             yield row
+        if executed is not label:
+            expert.overridden(executed)
         if executed is Action.STOP:
             return
         observation = simulator.step(executed)
