@@ -53,6 +53,7 @@ LEARN_LONG_EPISODES ?= 5
 # The prompt and pixels both export and eval use (short prompt, 168x168 frames: a CPU-sized model).
 LEARN_SET ?= --set agent.prompt=compact --set vlm.min_pixels=28224 --set vlm.max_pixels=28224
 PLUGNAV ?= $(BIN)/plugnav
+LEARN_PYTHON ?= $(BIN)/python
 
 learn-check: setup
 	$(MAKE) learn-check-steps
@@ -78,7 +79,9 @@ learn-check-steps:
 	  $(LEARN_OUT)/paper/base $(LEARN_OUT)/paper/ckpt > $(LEARN_OUT)/paper.md
 	$(PLUGNAV) compare $(LEARN_OUT)/long/zero $(LEARN_OUT)/long/random $(LEARN_OUT)/long/forward \
 	  $(LEARN_OUT)/long/base $(LEARN_OUT)/long/ckpt > $(LEARN_OUT)/long.md
-	cat $(LEARN_OUT)/paper.md $(LEARN_OUT)/long.md
+	$(LEARN_PYTHON) -m plugnav.train.learn_check $(LEARN_OUT)/paper/ckpt $(LEARN_OUT)/paper/base \
+	  $(LEARN_OUT)/paper/zero $(LEARN_OUT)/paper/random $(LEARN_OUT)/paper/forward > $(LEARN_OUT)/paper-paired.md
+	cat $(LEARN_OUT)/paper.md $(LEARN_OUT)/paper-paired.md $(LEARN_OUT)/long.md
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis .import_linter_cache

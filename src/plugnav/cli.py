@@ -416,6 +416,7 @@ def _add_data(sub: argparse._SubParsersAction) -> None:
     export.add_argument(
         "--dagger-model", default="", help="DAgger steps follow this checkpoint's action (default: a random move)"
     )
+    export.add_argument("--sim", choices=names(SIMULATORS), help="simulator backend (default: house)")
     export.add_argument("--vlm", choices=names(VLM_BACKENDS), help="the backend the model will be evaluated with")
     export.add_argument("--max-steps", type=int, help="step limit per episode, as in the eval")
     export.add_argument("--preset", choices=("paper", "vlnce"), help="the eval's protocol preset")
@@ -428,7 +429,12 @@ def _cmd_data_export(args: argparse.Namespace) -> int:
     from plugnav.config import build_config, parse_set_args
     from plugnav.train.export import ExportSettings, export_dataset
 
-    flags = {"vlm.backend": args.vlm, "run.max_steps": args.max_steps, "agent.strategy": args.strategy}
+    flags = {
+        "sim.backend": args.sim,
+        "vlm.backend": args.vlm,
+        "run.max_steps": args.max_steps,
+        "agent.strategy": args.strategy,
+    }
     overrides = {**parse_set_args(args.set), **{k: v for k, v in flags.items() if v is not None}}
     cfg = build_config(preset=args.preset, config_file=args.config_file, overrides=overrides)
     settings = ExportSettings(
