@@ -161,7 +161,7 @@ def train_sft(settings: SFTSettings, *, log: Any = print) -> Path:
         )
     out = Path(settings.out)
     checkpoints = out / CHECKPOINTS_DIR
-    vlm_cfg = manifest["config"]["vlm"]
+    vlm_cfg = _pixel_section(manifest["config"])
     args = trl.SFTConfig(
         output_dir=str(checkpoints),
         num_train_epochs=settings.epochs,
@@ -240,6 +240,15 @@ def train_sft(settings: SFTSettings, *, log: Any = print) -> Path:
         },
     )
     return out
+
+
+def _pixel_section(config: dict[str, Any]) -> dict[str, Any]:
+    """The section of an export's configuration that holds the processor's pixel bounds (``hf``, or older ``vlm``)."""
+    for name in ("hf", "vlm"):
+        section = config.get(name, {})
+        if "min_pixels" in section and "max_pixels" in section:
+            return section
+    raise ConfigError("the export's configuration has no min_pixels/max_pixels (hf or vlm section); export it again")
 
 
 def _vision_tower(model: Any) -> Any:
