@@ -220,11 +220,12 @@ _ANY_SETTINGS = GenerationSettings(max_new_tokens=1, temperature=0.0, json_schem
 
 
 def _write_shard(rows: list[dict[str, Any]], shard: Path) -> None:
-    from datasets import Dataset
+    import datasets
 
+    datasets.disable_progress_bars()  # one bar per shard of one episode is only noise
     shard.parent.mkdir(parents=True, exist_ok=True)
     partial = shard.with_name(shard.name + ".partial")
-    Dataset.from_list(rows, features=features()).to_parquet(str(partial))
+    datasets.Dataset.from_list(rows, features=features()).to_parquet(str(partial))
     partial.replace(shard)
 
 
