@@ -49,7 +49,7 @@ LEARN_SIZE ?= small
 LEARN_TRAIN_EPISODES ?= 60
 LEARN_DAGGER ?= 0.1
 LEARN_EPOCHS ?= 1
-LEARN_LONG_EPISODES ?= 5
+LEARN_LONG_EPISODES ?= 10
 # The prompt and pixels both export and eval use (short prompt, 168x168 frames: a CPU-sized model).
 LEARN_SET ?= --set agent.prompt=compact --set vlm.min_pixels=28224 --set vlm.max_pixels=28224
 PLUGNAV ?= $(BIN)/plugnav
@@ -69,10 +69,10 @@ learn-check-steps:
 	  $(PLUGNAV) eval --preset paper --max-steps 500 --limit $(LEARN_LONG_EPISODES) --episodes embedded:val_unseen \
 	    --agent $$agent --out $(LEARN_OUT)/long/$$agent; \
 	done
-	for model in base ckpt; do \
-	  HF_HUB_OFFLINE=1 $(PLUGNAV) eval --preset paper $(LEARN_SET) --episodes embedded:val_unseen --agent vlm --vlm hf \
+	for model in ckpt base; do \
+	  HF_HUB_OFFLINE=1 $(PLUGNAV) eval --preset paper $(LEARN_SET) --batch 4 --episodes embedded:val_unseen --agent vlm --vlm hf \
 	    --model $(LEARN_OUT)/$$model --out $(LEARN_OUT)/paper/$$model; \
-	  HF_HUB_OFFLINE=1 $(PLUGNAV) eval --preset paper --max-steps 500 --limit $(LEARN_LONG_EPISODES) $(LEARN_SET) \
+	  HF_HUB_OFFLINE=1 $(PLUGNAV) eval --preset paper --max-steps 500 --limit $(LEARN_LONG_EPISODES) $(LEARN_SET) --batch 5 \
 	    --episodes embedded:val_unseen --agent vlm --vlm hf --model $(LEARN_OUT)/$$model --out $(LEARN_OUT)/long/$$model; \
 	done
 	$(PLUGNAV) compare $(LEARN_OUT)/paper/zero $(LEARN_OUT)/paper/random $(LEARN_OUT)/paper/forward \
