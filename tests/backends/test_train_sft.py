@@ -80,3 +80,22 @@ def test_the_loss_goes_down_on_a_repeated_batch(tiny_checkpoint: Path) -> None:
         optimizer.zero_grad()
         losses.append(float(loss.detach()))
     assert losses[-1] < 0.8 * losses[0], losses
+
+
+def test_an_images_export_is_trls_own_vision_format(tiny_checkpoint: Path, tmp_path: Path) -> None:
+    pytest.importorskip("trl")
+    from datasets import Dataset
+    from trl.trainer.sft_trainer import DataCollatorForVisionLanguageModeling
+
+    from plugnav.config import build_config
+    from plugnav.testing import PlaneSimulator
+    from plugnav.train.export import ExportSettings, export_dataset, shard_paths
+
+    config = build_config(overrides={"run.max_steps": 3, "agent.visual_input": "images"})
+    export_dataset(
+        ExportSettings("embedded:val_unseen:1"), config, tmp_path, make_simulator=lambda c: PlaneSimulator(c.spec)
+    )
+    rows = Dataset.from_parquet([str(p) for p in shard_paths(tmp_path)])
+    collator = DataCollatorForVisionLanguageModeling(processor=_processor(tiny_checkpoint))
+    batch = collator([{"messages": r["messages"], "images": r["images"]} for r in rows.select(range(2))])
+    assert batch["input_ids"].shape[0] == 2 and "pixel_values" in batch
