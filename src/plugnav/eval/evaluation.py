@@ -19,6 +19,7 @@ from typing import Any
 from plugnav.config import Config, apply_overrides, build_config
 from plugnav.core import Agent, AgentContext, Closeable, Episode, PrefersVisualInput, Simulator, VisionLanguageModel
 from plugnav.errors import ConfigError, PlugnavError, RunAborted
+from plugnav.eval.checkpoint_note import checkpoint_warnings, record_warnings
 from plugnav.eval.frames import FrameWriter, frames_enabled
 from plugnav.eval.order import order_episodes
 from plugnav.eval.progress import Progress, note_nothing_to_do
@@ -253,6 +254,7 @@ def evaluate(
     """
     opened = open_run(config, out_dir, command=command, label=label, episodes=episodes)
     config = opened.config
+    record_warnings(opened.run_dir, checkpoint_warnings(config))
     run_dir, episode_list, todo = opened.run_dir, opened.episodes, opened.todo
     ran = 0
     try:

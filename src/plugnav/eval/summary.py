@@ -15,6 +15,7 @@ from typing import Any
 from plugnav.errors import PlugnavError
 from plugnav.eval.breakdowns import breakdowns
 from plugnav.eval.calls import call_efficiency
+from plugnav.eval.checkpoint_note import read_warnings
 from plugnav.eval.metrics import aggregate
 from plugnav.eval.records import END_ERROR, EpisodeRecord, compute_metrics, finite_json
 from plugnav.eval.run_folder import (
@@ -119,6 +120,9 @@ def write_summary(run_dir: str | Path) -> dict[str, Any]:
         raise PlugnavError(f"{run_dir}: not a run folder (it has neither {CONFIG_FILE} nor {EPISODES_FILE})")
     config = read_config_document(run_dir)["config"] if (run_dir / CONFIG_FILE).exists() else None
     summary = summarize(read_records(run_dir), config)
+    warnings = read_warnings(run_dir)
+    if warnings:
+        summary["warnings"] = warnings
     write_atomic(run_dir / SUMMARY_FILE, json.dumps(finite_json(summary), indent=2, allow_nan=False) + "\n")
     return summary
 
