@@ -172,3 +172,23 @@ def test_a_format_1_decision_without_model_output_has_no_trace() -> None:
     assert StepDecision.from_dict({"action": "stop", "raw_text": "", "retries": 0}) == StepDecision("stop")
     retried = StepDecision.from_dict({"action": "stop", "retries": 2})
     assert retried.extras == {FORMAT1_RETRIES: 2} and retried.retries == 2
+
+
+def test_success_uses_the_records_own_success_distance() -> None:
+    record = _walk((6.0, 4.0, 2.5), success_distance=1.0)  # a stricter goal radius than VLN-CE's 3 m
+    assert compute_metrics(record)["success"] == 0.0
+    assert compute_metrics(replace(record, success_distance=3.0))["success"] == 1.0
+
+
+def test_ndtw_of_a_record_with_fastdtw() -> None:
+    # A zig-zag where fastdtw's radius-1 window misses the best warping: the two nDTW differ.
+    zigzag = [
+        (float(x), 0.0, float(z)) for x, z in [(4, 7), (7, 5), (7, 6), (2, 0), (8, 1), (3, 6), (0, 0), (4, 3), (6, 1)]
+    ]
+    reference = [
+        (float(x), 0.0, float(z)) for x, z in [(0, 0), (0, 8), (6, 8), (0, 7), (1, 6), (0, 5), (5, 6), (6, 6), (3, 3)]
+    ]
+    record = _walk((), positions=tuple(zigzag), headings=(0.0,) * 9, reference_path=tuple(reference))
+    exact, approx = compute_metrics(record)["ndtw"], compute_metrics(record, dtw="fastdtw")["ndtw"]
+    assert (exact, approx) == (ndtw(zigzag, reference), ndtw(zigzag, reference, dtw="fastdtw"))
+    assert approx < exact

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from PIL import Image
+from tests.old_configs import save_with_old_key_names
 
 from plugnav import __version__
 from plugnav.config import Config, RunConfig
@@ -20,6 +22,7 @@ from plugnav.eval.run_folder import (
     CONFIG_FILE,
     EPISODES_FILE,
     LOCK_FILE,
+    RecordWriter,
     RunLock,
     clear_frames,
     config_document,
@@ -27,6 +30,7 @@ from plugnav.eval.run_folder import (
     frames_dir,
     load_episode_map,
     load_run_config,
+    make_run_dir,
     prepare_run_folder,
     read_config_document,
     read_records,
@@ -121,6 +125,35 @@ def test_a_bad_value_in_config_json_names_the_file(tmp_path: Path) -> None:
 def test_secrets_in_lists_and_urls() -> None:
     scrubbed = scrub_secrets(["https://bob:pw@host/v1", {"hf_token": "t", "token": ""}, 3])
     assert scrubbed == ["https://<redacted>@host/v1", {"hf_token": "<redacted>", "token": ""}, 3]
+
+
+def test_make_run_dir_creates_the_folder_or_says_why_not(tmp_path: Path) -> None:
+    assert make_run_dir(tmp_path / "a" / "b") == tmp_path / "a" / "b"
+    assert (tmp_path / "a" / "b").is_dir()
+    assert make_run_dir(str(tmp_path / "a" / "b")) == tmp_path / "a" / "b"  # an existing folder is fine
+    for path, message in (
+        ("  ", "--out: the run folder's path is empty"),
+        (tmp_path / "file", f"--out {tmp_path / 'file'}: is a file, not a folder; give a folder for the run"),
+        (tmp_path / "file" / "x", f"--out {tmp_path / 'file' / 'x'}: cannot create the run folder (Not a directory)"),
+    ):
+        (tmp_path / "file").write_text("")
+        with pytest.raises(PlugnavError) as caught:
+            make_run_dir(path)
+        assert str(caught.value) == message
+
+
+def test_make_run_dir_refuses_a_folder_it_cannot_write(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    asked: list[int] = []
+
+    def no_write(path: object, mode: int) -> bool:  # as for a user without write permission (root always has it)
+        asked.append(mode)
+        return False
+
+    monkeypatch.setattr(os, "access", no_write)
+    with pytest.raises(PlugnavError) as caught:
+        make_run_dir(tmp_path)
+    assert str(caught.value) == f"--out {tmp_path}: the folder is not writable"
+    assert asked == [os.W_OK | os.X_OK]
 
 
 # --- episodes.jsonl ------------------------------------------------------------------------------
@@ -259,3 +292,71 @@ def test_a_missing_or_broken_map_is_none(tmp_path: Path, damage: str) -> None:
         (tmp_path / "maps" / "e.png").unlink()
     assert load_episode_map(tmp_path, "e") is None
     assert load_episode_map(tmp_path, "other") is None
+
+
+# --- a caller that holds the folder's lock -------------------------------------------------------
+
+
+def test_a_caller_holding_the_lock_can_repair_drop_and_append(tmp_path: Path) -> None:
+    path = tmp_path / EPISODES_FILE
+    path.write_text(_lines(_record("a")) + '{"cut')
+    lock = RunLock(tmp_path)
+    try:
+        assert [r.episode_id for r in read_records(tmp_path, repair=True, lock=lock)] == ["a"]
+        path.write_text(_lines(_record("a"), _record("b", "error")) + '{"cut')
+        assert drop_error_records(tmp_path, lock=lock) == ["b"]
+        with RecordWriter(tmp_path, lock=lock) as writer:
+            writer.append(_record("c"))
+    finally:
+        lock.release()
+    assert path.read_text() == _lines(_record("a"), _record("c"))
+
+
+def test_dropping_no_errors_still_repairs_a_cut_line(tmp_path: Path) -> None:
+    path = tmp_path / EPISODES_FILE
+    path.write_text(_lines(_record("a")) + '{"cut')
+    assert drop_error_records(tmp_path) == []
+    assert path.read_text() == _lines(_record("a"))
+
+
+def test_a_lock_file_removed_while_it_was_taken_is_taken_again(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    import fcntl
+
+    real_flock = fcntl.flock
+    calls: list[int] = []
+
+    def racing_flock(fd: int, operation: int) -> None:
+        real_flock(fd, operation)
+        if not calls:  # the previous holder released and removed run.lock just after we opened it
+            (tmp_path / LOCK_FILE).unlink()
+        calls.append(fd)
+
+    monkeypatch.setattr(fcntl, "flock", racing_flock)
+    lock = RunLock(tmp_path)
+    assert len(calls) == 2 and (tmp_path / LOCK_FILE).exists()
+    monkeypatch.setattr(fcntl, "flock", real_flock)
+    with pytest.raises(PlugnavError, match="another plugnav process"):
+        RunLock(tmp_path)  # the lock is on the file that is there
+    (tmp_path / LOCK_FILE).unlink()  # someone removed it by hand: releasing still works
+    lock.release()
+
+
+def test_config_json_with_old_key_names_is_read(tmp_path: Path) -> None:
+    prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=9)))
+    assert read_config_document(tmp_path)["label"] == ""  # no label given
+    save_with_old_key_names(tmp_path)
+    assert load_run_config(tmp_path).run.max_steps == 9
+
+
+def test_maps_go_into_new_folders_and_existing_ones(tmp_path: Path) -> None:
+    run_dir = tmp_path / "not" / "yet"
+    for episode_id in ("a", "b"):
+        save_episode_map(run_dir, episode_id, TopDownMap(np.zeros((2, 2, 3), np.uint8), 1.0, 0.0, 0.0))
+    assert sorted(p.name for p in (run_dir / "maps").iterdir()) == ["a.json", "a.png", "b.json", "b.png"]
+
+
+def test_a_map_saved_with_transparency_is_read_as_rgb(tmp_path: Path) -> None:
+    save_episode_map(tmp_path, "e", TopDownMap(np.zeros((2, 2, 3), np.uint8), 1.0, 0.0, 0.0))
+    Image.fromarray(np.full((2, 3, 4), 200, np.uint8), "RGBA").save(tmp_path / "maps" / "e.png")
+    again = load_episode_map(tmp_path, "e")
+    assert again is not None and again.image.shape == (2, 3, 3)

@@ -10,7 +10,7 @@ import pytest
 
 from plugnav.core import CallTrace
 from plugnav.errors import PlugnavError
-from plugnav.eval.metrics import METRIC_KEYS, wilson_interval
+from plugnav.eval.metrics import METRIC_KEYS, ndtw, wilson_interval
 from plugnav.eval.records import EpisodeRecord, StepDecision
 from plugnav.eval.run_folder import CONFIG_FILE, EPISODES_FILE, SUMMARY_FILE, RecordWriter
 from plugnav.eval.summary import read_summary, summarize, write_summary
@@ -51,7 +51,7 @@ def _two_runs() -> list[EpisodeRecord]:
         started_at=100.0,
         wall_time_s=10.0,
     )
-    b = _record("b", [StepDecision("stop", calls=(_call(None, 20, 1.0),))], scene="house/2", stop=False)
+    b = _record("b", [StepDecision("stop", calls=(_call(40, 20, 1.0),))], scene="house/2", stop=False)
     return [a, replace(b, started_at=200.0, wall_time_s=30.0)]
 
 
@@ -59,9 +59,9 @@ def test_timing_and_token_figures() -> None:
     summary = summarize(_two_runs())
     assert summary["mean_steps"] == 2.0 and summary["total_steps"] == 4
     assert summary["parse_error_share"] == 0.25  # one step of four ended on a reply that did not parse
-    assert summary["prompt_tokens_per_step"] == 150.0  # steps whose backend reported prompt tokens
+    assert summary["prompt_tokens_per_step"] == (100 + 200 + 40) / 3  # steps whose backend reported prompt tokens
     assert summary["completion_tokens_per_step"] == 15.0
-    assert summary["tokens_per_step"] == 110.0  # steps that reported both
+    assert summary["tokens_per_step"] == (110 + 60) / 2  # steps that reported both
     assert summary["model_s_per_step"] == pytest.approx((0.5 + 0.25 + 1.0) / 4)
     assert summary["wall_time_s"] == 40.0
     assert summary["s_per_step"] == 10.0
@@ -147,3 +147,18 @@ def test_read_summary_says_what_is_wrong(tmp_path: Path) -> None:
     with pytest.raises(PlugnavError) as caught:
         read_summary(tmp_path)
     assert str(caught.value).startswith(f"{path}: not valid JSON (")
+
+
+def test_the_protocol_names_the_episode_order_and_the_dtw_used() -> None:
+    zigzag = [
+        (float(x), 0.0, float(z)) for x, z in [(4, 7), (7, 5), (7, 6), (2, 0), (8, 1), (3, 6), (0, 0), (4, 3), (6, 1)]
+    ]
+    reference = [
+        (float(x), 0.0, float(z)) for x, z in [(0, 0), (0, 8), (6, 8), (0, 7), (1, 6), (0, 5), (5, 6), (6, 6), (3, 3)]
+    ]
+    record = replace(_record("z"), positions=tuple(zigzag), reference_path=tuple(reference), distances=())
+    exact = summarize([record])
+    approx = summarize([record], {"run": {"order": "habitat"}, "metrics": {"dtw": "fastdtw"}})
+    assert (exact["protocol"]["order"], exact["protocol"]["dtw"]) == ("file", "exact")
+    assert (approx["protocol"]["order"], approx["protocol"]["dtw"]) == ("habitat", "fastdtw")
+    assert approx["ndtw"] == ndtw(zigzag, reference, dtw="fastdtw") < exact["ndtw"] == ndtw(zigzag, reference)
