@@ -46,6 +46,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except PlugnavError as exc:
         print(f"plugnav: error: {exc}", file=sys.stderr)
         return 2
+    except BrokenPipeError:  # the reader went away (plugnav ... | head): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 1
     except Terminated:
         print("plugnav: terminated", file=sys.stderr)
         return EXIT_TERMINATED
@@ -154,6 +157,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def refuse_ignored_flags(cfg: Any, model_flags: dict[str, str | None]) -> None:
+    """Flags that the configured run would not use are errors, not silently dropped settings."""
+    given = [flag for flag, value in model_flags.items() if value is not None]
+    if given and cfg.agent.kind != "vlm":
+        raise PlugnavError(f"{', '.join(given)}: only used with --agent vlm; this run's agent is {cfg.agent.kind}")
+    if model_flags.get("--base-url") is not None and cfg.vlm.backend != "openai":
+        raise PlugnavError(f"--base-url: only used with --vlm openai; this run's backend is {cfg.vlm.backend}")
+
+
 def output_file(path: str | Path, *, force: bool) -> Path:
     """Where a command may write a file, or a ``PlugnavError`` that says in one line why not."""
     out = Path(path)
@@ -195,7 +207,7 @@ def _add_episodes(sub: argparse._SubParsersAction) -> None:
     group = sub.add_parser("episodes", help="inspect and build R2R VLN-CE episode files")
     cmds = group.add_subparsers(title="episodes commands", metavar="COMMAND")
     info = cmds.add_parser("info", help="count, scenes, geodesic distances and instruction lengths of a file")
-    info.add_argument("file", help="an R2R VLN-CE episode file (.json or .json.gz)")
+    info.add_argument("file", help="an R2R VLN-CE episode file (.json or .json.gz), or embedded:SPLIT[:COUNT]")
     info.add_argument("--gt", default=None, help="the split's *_gt.json.gz (default: none)")
     info.set_defaults(handler=_cmd_episodes_info)
     build = cmds.add_parser("build", help="write an embedded split (procedural houses) as an R2R VLN-CE file")
@@ -211,7 +223,8 @@ def _add_episodes(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_episodes_build(args: argparse.Namespace) -> int:
-    from plugnav.data.r2r import default_gt_path, save_episodes
+    from plugnav.data.r2r import default_gt_path
+    from plugnav.eval.expert import write_embedded_split
     from plugnav.sim.house.episodes import DEFAULT_COUNTS, make_episodes
 
     count = DEFAULT_COUNTS[args.split] if args.count is None else args.count
@@ -219,15 +232,16 @@ def _cmd_episodes_build(args: argparse.Namespace) -> int:
     for path in (args.out, gt_path):
         if path is not None:
             output_file(path, force=args.force)
-    save_episodes(make_episodes(args.split, count, seed=args.seed), args.out, gt_path=gt_path)
+    write_embedded_split(make_episodes(args.split, count, seed=args.seed), args.out, gt_path=gt_path)
     print(f"wrote {count} {args.split} episodes to {args.out}" + (f" (dense paths: {gt_path})" if gt_path else ""))
     return 0
 
 
 def _cmd_episodes_info(args: argparse.Namespace) -> int:
-    from plugnav.data.r2r import format_summary, load_episodes, summarize_episodes
+    from plugnav.data.r2r import format_summary, summarize_episodes
+    from plugnav.eval.sources import load_episode_source
 
-    episodes = load_episodes(args.file, gt_path=args.gt)
+    episodes = load_episode_source(args.file, gt_path=args.gt)
     print(format_summary(args.file, summarize_episodes(episodes)))
     return 0
 
@@ -398,6 +412,9 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
         "--retry-errors", action="store_true", help="run again the episodes that ended in an error (default: keep)"
     )
     ev.add_argument(
+        "--episode-ids", metavar="ID,ID,...", help="run only these episodes; run them again if the folder holds them"
+    )
+    ev.add_argument(
         "--allow-off-map", action="store_true", help="run episodes whose start or goal is off the navigable floor"
     )
     ev.add_argument("--label", default="", help="the run's name in tables and reports (default: the folder name)")
@@ -442,6 +459,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         "ray.address": args.ray_address,
         "run.retry_errors": True if args.retry_errors else None,
         "run.allow_off_map": True if args.allow_off_map else None,
+        "run.episode_ids": args.episode_ids,
     }
     overrides = {**parse_set_args(args.set), **{k: v for k, v in flags.items() if v is not None}}
     cfg = resolve_run_config(
@@ -452,6 +470,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         resume=args.resume,
         workers=args.workers,
     )
+    refuse_ignored_flags(cfg, {"--vlm": args.vlm, "--model": args.model, "--base-url": args.base_url})
     try:
         result = evaluate_with_executor(cfg, args.out, command=sys.argv, label=args.label)
     except Terminated:
