@@ -328,8 +328,10 @@ def test_the_dtw_choice_is_checked(monkeypatch: pytest.MonkeyPatch) -> None:
     with pytest.raises(ValueError, match=r"^DTW needs two non-empty sequences, got lengths 0 and 9$"):
         fastdtw_distance([], ZIGZAG)
     monkeypatch.setitem(sys.modules, "fastdtw", None)  # not installed
-    with pytest.raises(MissingDependency, match=r"^metrics\.dtw = fastdtw needs the Python package 'fastdtw' \("):
+    with pytest.raises(MissingDependency) as caught:
         fastdtw_distance(ZIGZAG, ZIGZAG)
+    assert str(caught.value).startswith("metrics.dtw = fastdtw needs the Python package 'fastdtw' (")
+    assert str(caught.value).endswith("). Install it with: pip install fastdtw  (or 'plugnav[habitat]')")
 
 
 def test_dtw_squares_exactly() -> None:

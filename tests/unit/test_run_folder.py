@@ -27,6 +27,7 @@ from plugnav.eval.run_folder import (
     clear_frames,
     config_document,
     drop_error_records,
+    drop_records,
     frames_dir,
     load_episode_map,
     load_run_config,
@@ -360,3 +361,16 @@ def test_a_map_saved_with_transparency_is_read_as_rgb(tmp_path: Path) -> None:
     Image.fromarray(np.full((2, 3, 4), 200, np.uint8), "RGBA").save(tmp_path / "maps" / "e.png")
     again = load_episode_map(tmp_path, "e")
     assert again is not None and again.image.shape == (2, 3, 3)
+
+
+def test_drop_records_drops_the_chosen_ones_and_repairs_under_a_held_lock(tmp_path: Path) -> None:
+    path = tmp_path / EPISODES_FILE
+    path.write_text(_lines(_record("a"), _record("b")) + '{"cut')
+    lock = RunLock(tmp_path)
+    try:
+        assert drop_records(tmp_path, {"x"}, lock=lock) == []  # none of them there: only the repair
+        assert path.read_text() == _lines(_record("a"), _record("b"))
+        assert drop_records(tmp_path, {"a", "x"}, lock=lock) == ["a"]
+    finally:
+        lock.release()
+    assert path.read_text() == _lines(_record("b"))
