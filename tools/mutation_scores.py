@@ -103,6 +103,8 @@ def collect(targets: dict[str, float], equivalents: dict[str, str]) -> tuple[lis
     for name, line in equivalents.items():
         if name not in seen:
             stale.append(f"{name}: no such mutant any more")
+        elif seen[name] is None:
+            stale.append(f"{name}: not checked in the last run")
         elif seen[name] not in SURVIVED:
             stale.append(f"{name}: no longer survives (exit code {seen[name]}); take it off the list")
         elif not any(name in module.equivalent for module in scores):
