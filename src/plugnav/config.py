@@ -160,6 +160,11 @@ class RunConfig(_Validated):
     # Episode order: "file" as the source lists them; "habitat" grouped by scene, scenes in order of first
     # appearance (habitat-lab's EpisodeIterator default, which VLN-CE's evaluation keeps). Before run.limit.
     order: Literal["file", "habitat"] = "file"
+    # MP4 per episode (frames beside the top-down map, action and reflection as caption); auto = on for runs up to
+    # 20 episodes that save frames. Needs the `video` extra (imageio, imageio-ffmpeg); auto without it says so once.
+    video: Literal["auto", "on", "off"] = "auto"
+    # RxR-CE: keep only instructions in this language (VLN-CE's RxR LANGUAGES); "all" keeps every one.
+    language: Literal["all", "en-US", "en-IN", "hi-IN", "te-IN"] = "all"
 
 
 @dataclass(frozen=True)
@@ -223,6 +228,22 @@ PRESETS: dict[str, dict[str, Any]] = {
         "run.order": "habitat",
     },
 }
+
+
+RXR_PRESET: dict[str, Any] = {
+    # VLN-CE's RxR-CE task (habitat_extensions/config/rxr_vlnce_english_task.yaml): 30 degree turns, 640x480 RGB
+    # at HFOV 79, sensor and agent 0.88 m high, radius 0.18 m, success within 3 m, 500 steps.
+    "spec.turn_deg": 30.0,
+    "spec.width": 640,
+    "spec.height": 480,
+    "spec.hfov_deg": 79.0,
+    "spec.camera_height_m": 0.88,
+    "spec.agent_height_m": 0.88,
+    "spec.radius_m": 0.18,
+    "spec.forward_step_m": 0.25,
+    "run.max_steps": 500,
+}
+PRESETS["rxr"] = RXR_PRESET
 
 
 SECTIONS: dict[str, str] = {

@@ -121,7 +121,8 @@ def test_shared_example_summary(example_path: Path) -> None:
     assert format_summary(example_path, summary) == (
         f"file: {example_path}\nepisodes: 1\nscenes: 1\n  mp3d/7y3sRwLe3Va/7y3sRwLe3Va.glb  1\n"
         "geodesic distance (m): mean 6.43, range 6.43 - 6.43 (1 episodes)\n"
-        "instruction length (words): mean 13.0, range 13 - 13"
+        "instruction length (words): mean 13.0, median 13, 10th-90th percentile 13 - 13, range 13 - 13\n"
+        "  R2R val_unseen for comparison: mean 26.1, median 24, 10th-90th percentile 14 - 41"
     )
 
 
@@ -266,7 +267,6 @@ def test_missing_episodes_list(tmp_path: Path, document: Any) -> None:
         ("scene_id", ("scene_id",)),
         ("start_position", ("start_position",)),
         ("start_rotation", ("start_rotation",)),
-        ("goals", ("goals",)),
         ("goals[0].position", ("goals", 0, "position")),
         ("instruction", ("instruction",)),
         ("instruction.instruction_text", ("instruction", "instruction_text")),
@@ -340,6 +340,26 @@ def test_rotation_within_tolerance_is_accepted(tmp_path: Path, example_document:
     example_document["episodes"][0]["start_rotation"] = [0.0, 0.0, 0.0, 1.0009]
     (episode,) = load_episodes(write(tmp_path / "e.json", example_document))
     assert episode.start_rotation == (0.0, 0.0, 0.0, 1.0009)
+
+
+def test_episodes_without_goals_load_as_a_test_split(tmp_path: Path, example_document: dict[str, Any]) -> None:
+    for raw in example_document["episodes"]:
+        del raw["goals"]
+    episodes = load_episodes(write(tmp_path / "test.json", example_document))
+    assert episodes and not any(e.has_goal for e in episodes)
+    assert all(e.goal_position == e.start_position for e in episodes)
+    save_episodes(episodes, tmp_path / "again.json")
+    assert [e.has_goal for e in load_episodes(tmp_path / "again.json")] == [False] * len(episodes)
+
+
+def test_goals_on_some_episodes_only_is_an_error(tmp_path: Path, example_document: dict[str, Any]) -> None:
+    if len(example_document["episodes"]) < 2:
+        example_document["episodes"].append({**example_document["episodes"][0], "episode_id": 99})
+    del example_document["episodes"][1]["goals"]
+    path = write(tmp_path / "mixed.json", example_document)
+    with pytest.raises(EpisodeFormatError) as caught:
+        load_episodes(path)
+    assert_names(str(caught.value), str(path), "episode #1", "field 'goals'", "every episode")
 
 
 def test_no_goal(tmp_path: Path, example_document: dict[str, Any]) -> None:
@@ -470,8 +490,11 @@ def _set(*path_and_value):
             _set("start_rotation", [0.0, 0.0, 0.0, 2.0]),
             f"field 'start_rotation': expected {_QUATERNION}, got list [0.0, 0.0, 0.0, 2.0] (norm 2)",
         ),
-        (_drop("goals"), "field 'goals': expected a non-empty list of goals {'position', 'radius'}, it is missing"),
-        (_set("goals", []), "field 'goals': expected a non-empty list of goals {'position', 'radius'}, got list []"),
+        (
+            _set("goals", []),
+            "field 'goals': expected a non-empty list of goals {'position', 'radius'} (or none: a test split), "
+            "got list []",
+        ),
         (_set("goals", [[1, 2, 3]]), "field 'goals[0]': expected a JSON object, got list [1, 2, 3]"),
         (_drop("goals", 0, "position"), "field 'goals[0].position': expected [x, y, z], it is missing"),
         (_set("goals", 0, "radius", "3"), "field 'goals[0].radius': expected a finite number, got str \"3\""),
@@ -629,5 +652,6 @@ def test_summary_text_of_nothing_and_of_one() -> None:
     )
     assert format_summary("x.json", summarize_episodes(rich_episodes()[1:2])) == (
         "file: x.json\nepisodes: 1\nscenes: 1\n  house/3  1\ngeodesic distance (m): not in the file\n"
-        "instruction length (words): mean 7.0, range 7 - 7"
+        "instruction length (words): mean 7.0, median 7, 10th-90th percentile 7 - 7, range 7 - 7\n"
+        "  R2R val_unseen for comparison: mean 26.1, median 24, 10th-90th percentile 14 - 41"
     )

@@ -40,6 +40,7 @@ from plugnav.eval.runner import Slot, model_driver, run_lockstep
 from plugnav.eval.shards import select_shard
 from plugnav.eval.sources import load_episode_source
 from plugnav.eval.summary import write_summary
+from plugnav.eval.video import VideoWriter, videos_enabled
 from plugnav.tables import AGENTS, STRATEGIES, resolve
 
 log = logging.getLogger(__name__)
@@ -156,9 +157,10 @@ def load_run_episodes(config: Config) -> list[Episode]:
     run = config.run
     limit = run.limit or None
     if run.order == "file":
-        episodes = load_episode_source(run.episodes, gt_path=run.gt_path or None, limit=limit)
+        episodes = load_episode_source(run.episodes, gt_path=run.gt_path or None, limit=limit, language=run.language)
     else:  # the limit applies to the reordered list, as VLN-CE's "first N" do
-        episodes = order_episodes(load_episode_source(run.episodes, gt_path=run.gt_path or None), run.order)[:limit]
+        loaded = load_episode_source(run.episodes, gt_path=run.gt_path or None, language=run.language)
+        episodes = order_episodes(loaded, run.order)[:limit]
     repeated = sorted(k for k, n in Counter(e.episode_id for e in episodes).items() if n > 1)
     if repeated:
         raise PlugnavError(f"{run.episodes}: episode id(s) appear more than once: {', '.join(repeated[:20])}")
@@ -276,6 +278,7 @@ def _run(opened: OpenedRun, components: Components, show_progress: bool | None, 
     pool = None  # worker processes (sim.workers; Habitat batches: one per simulator) host the simulators
     frames: FrameWriter | None = None
     progress: Progress | None = None
+    video: VideoWriter | None = None
     ran = 0
     try:
         model = components.model(config)
@@ -287,7 +290,11 @@ def _run(opened: OpenedRun, components: Components, show_progress: bool | None, 
         for _ in range(max(1, min(config.run.batch, len(todo)))):
             simulator = pool.simulator() if pool is not None else components.simulator(config)
             slots.append(Slot(simulator, components.agent(config, simulator, model)))
-        frames = FrameWriter(run_dir) if frames_enabled(config.run.save_frames, total) else None
+        # Videos are made from the saved frames: "auto" follows run.save_frames, "on" saves frames whatever it says.
+        save_frames = frames_enabled(config.run.save_frames, total)
+        wants_video = videos_enabled(config.run.video, total) and (save_frames or config.run.video == "on")
+        video = VideoWriter(run_dir) if wants_video else None
+        frames = FrameWriter(run_dir) if save_frames or video is not None else None
         progress = Progress(
             len(todo),
             done=len(finished),
@@ -308,6 +315,8 @@ def _run(opened: OpenedRun, components: Components, show_progress: bool | None, 
                 parallel=pool is not None and len(slots) > 1,
             ):
                 writer.append(record)
+                if video is not None and frames is not None:
+                    video.put(record, frames.barrier())
                 ran += 1
                 progress.episode(record.metrics.get("success", 0.0) > 0)
                 breaker.check(record)
@@ -322,8 +331,12 @@ def _run(opened: OpenedRun, components: Components, show_progress: bool | None, 
         if isinstance(model, Closeable):
             with contextlib.suppress(Exception):
                 model.close()
-        if frames is not None:
-            frames.close()
+        try:
+            if frames is not None:
+                frames.close()
+        finally:
+            if video is not None:
+                video.close()
     return ran
 
 

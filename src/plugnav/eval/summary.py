@@ -13,6 +13,7 @@ from pathlib import Path
 from typing import Any
 
 from plugnav.errors import PlugnavError
+from plugnav.eval.breakdowns import breakdowns
 from plugnav.eval.metrics import aggregate
 from plugnav.eval.records import END_ERROR, EpisodeRecord, compute_metrics, finite_json
 from plugnav.eval.run_folder import (
@@ -39,12 +40,22 @@ def summarize(records: Sequence[EpisodeRecord], config: Mapping[str, Any] | None
     run = dict((config or {}).get("run", {}))
     dtw = dict((config or {}).get("metrics", {})).get("dtw", "exact")
     score_errors = bool(run.get("score_errors", False))
-    scored = [r for r in ordered if score_errors or r.end_reason != END_ERROR]
+    scored = [r for r in ordered if r.has_goal and (score_errors or r.end_reason != END_ERROR)]
     summary: dict[str, Any] = dict(aggregate([compute_metrics(r, dtw=dtw) for r in scored]))
     summary["episodes"] = len(ordered)
     summary["errors"] = sum(r.end_reason == END_ERROR for r in ordered)
     summary["scored_episodes"] = len(scored)  # the episodes the metric means are over
     summary["score_errors"] = score_errors
+    goal_free = sum(not r.has_goal for r in ordered)
+    if goal_free:
+        summary["unscored"] = (
+            f"{goal_free} episode(s) have no goal (a test split): they have no metrics, "
+            "and the metric means cover the other episodes only"
+        )
+    summary["breakdowns"] = breakdowns(scored)
+    languages = Counter(r.language for r in ordered if r.language is not None)
+    if languages:  # an RxR-CE run: its tables lead with nDTW, RxR's primary metric
+        summary["languages"] = dict(sorted(languages.items()))
     summary["end_reasons"] = {reason: n for reason, n in Counter(r.end_reason for r in ordered).items()}
     summary.update(_timing(ordered))
     summary["stop_on_success"] = bool(run.get("stop_on_success", False))
