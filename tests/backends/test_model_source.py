@@ -14,7 +14,7 @@ pytestmark = pytest.mark.hf
 
 def test_a_folder_without_a_checkpoint_is_refused_with_what_to_pass(tmp_path: Path) -> None:
     (tmp_path / "weights.bin").write_bytes(b"x")
-    with pytest.raises(ConfigError, match=r"is not a checkpoint folder .* pass a folder written by save_pretrained"):
+    with pytest.raises(ConfigError, match=r"is not a checkpoint folder: .* pass a folder written by save_pretrained"):
         resolve_model_source(str(tmp_path))
     with pytest.raises(ConfigError, match="does not exist"):
         resolve_model_source(str(tmp_path / "missing" / "ckpt"))

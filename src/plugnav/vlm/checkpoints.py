@@ -35,8 +35,9 @@ def checkpoint_kind(model: str, *, key: str = "vlm.model") -> Kind:
     if (path / MODEL_CONFIG).is_file():
         return "checkpoint"
     raise ConfigError(
-        f"{key}: {path} is a folder but neither a model checkpoint ({MODEL_CONFIG}) nor a LoRA adapter "
-        f"({ADAPTER_CONFIG}); pass the folder `plugnav train sft --out` or `plugnav train merge --out` wrote"
+        f"{key}: {path} is not a checkpoint folder: it holds neither a model checkpoint ({MODEL_CONFIG}) nor a "
+        f"LoRA adapter ({ADAPTER_CONFIG}); pass a folder written by save_pretrained (`plugnav vlm make-tiny`, "
+        "`plugnav train sft` or `plugnav train merge`) or a hub id"
     )
 
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 from pathlib import Path
 
 from plugnav.errors import ConfigError
+from plugnav.vlm.checkpoints import checkpoint_kind
 
-CHECKPOINT_FILES = ("config.json", "adapter_config.json")  # a model's, or a LoRA adapter's
 HUB_PROBE_TIMEOUT_S = 10.0  # how long to wait for the hub before saying it cannot be reached
 
 
@@ -31,11 +31,9 @@ def resolve_model_source(name: str) -> bool:
         folder = Path(name).expanduser()
         if not folder.exists():
             raise ConfigError(f"vlm.model: {folder} does not exist; pass a checkpoint folder or a hub id")
-        if not folder.is_dir() or not any((folder / f).is_file() for f in CHECKPOINT_FILES):
-            raise ConfigError(
-                f"vlm.model: {folder} is not a checkpoint folder (it has no config.json or adapter_config.json); "
-                "pass a folder written by save_pretrained (e.g. `plugnav vlm make-tiny --out DIR`) or a hub id"
-            )
+        if not folder.is_dir():
+            raise ConfigError(f"vlm.model: {folder} is a file; pass a checkpoint folder or a hub id")
+        checkpoint_kind(str(folder))  # raises, in one line, for a folder that holds no checkpoint
         return False
     from huggingface_hub import constants, try_to_load_from_cache
 
