@@ -46,6 +46,9 @@ def _view(folder: Path) -> list[tuple]:
 
 def test_a_run_interrupted_by_every_kind_of_signal_ends_as_an_uninterrupted_one(tmp_path: Path) -> None:
     rng = random.Random(20261215)
+    straight = tmp_path / "straight"
+    # The uninterrupted run goes on beside the interrupted one: each takes about one of CI's two cores.
+    reference = subprocess.Popen(_command(straight), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     soaked = tmp_path / "soaked"
     statuses = []
     for number in range(INTERRUPTIONS):
@@ -68,9 +71,8 @@ def test_a_run_interrupted_by_every_kind_of_signal_ends_as_an_uninterrupted_one(
     finish = subprocess.run(_command(soaked), capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
     assert finish.returncode == 0, finish.stderr[-2000:]
 
-    straight = tmp_path / "straight"
-    done = subprocess.run(_command(straight), capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
-    assert done.returncode == 0, done.stderr[-2000:]
+    _, err = reference.communicate(timeout=RUN_TIMEOUT_S)
+    assert reference.returncode == 0, err[-2000:]
 
     assert len(read_records(soaked)) == EPISODES
     assert _view(soaked) == _view(straight)
