@@ -7,7 +7,7 @@ import io
 import pytest
 from runner_doubles import GoalSeekingAgent, PlaneSimulator, make_episode
 
-from plugnav.config import Config, RunConfig, SimConfig
+from plugnav.config import AgentConfig, Config, RunConfig, SimConfig
 from plugnav.eval.evaluation import Components, evaluate
 from plugnav.eval.progress import Progress
 from plugnav.report.table import COLUMNS, compare, published_rows, run_protocol
@@ -144,3 +144,11 @@ def test_compare_recomputes_a_stale_summary(tmp_path) -> None:
     with RecordWriter(tmp_path) as writer:
         writer.append(run_episode(PlaneSimulator(), GoalSeekingAgent(), make_episode(7), config.run, index=2))
     assert "| 3 |" in compare([tmp_path])  # three episodes, though summary.json still says two
+
+
+def test_compare_takes_different_agents_as_the_point_but_warns_on_different_vlm_strategies(tmp_path) -> None:
+    _run_folder(tmp_path / "zero", Config(agent=AgentConfig(kind="zero"), run=RunConfig(max_steps=50)))
+    _run_folder(tmp_path / "seed", Config(run=RunConfig(max_steps=50)))
+    _run_folder(tmp_path / "other", Config(agent=AgentConfig(strategy="waypoints"), run=RunConfig(max_steps=50)))
+    assert "differ in" not in compare([tmp_path / "zero", tmp_path / "seed"])
+    assert "warning: the runs differ in VLM strategy" in compare([tmp_path / "seed", tmp_path / "other"])

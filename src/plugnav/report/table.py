@@ -158,7 +158,7 @@ PROTOCOL_KEYS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("max steps", ("run.max_steps",)),
     ("simulator", ("sim.backend",)),
     ("embodiment", tuple(f"spec.{name}" for name in AGENT_SPEC_FIELDS)),
-    ("strategy", ("agent.kind", "agent.strategy")),
+    ("VLM strategy", ("agent.strategy",)),  # among runs of agent.kind = vlm: who acts is what a table compares
     ("success distance and stop", ("run.stop_on_success",)),
 )
 
@@ -171,7 +171,8 @@ def run_differences(run_dirs: Sequence[str | Path]) -> list[str]:
         configs[str(document.get("label") or Path(run_dir).name)] = flatten(document["config"])
     warnings = []
     for label, keys in PROTOCOL_KEYS:
-        values = {name: ", ".join(f"{k}={flat.get(k)}" for k in keys if k in flat) for name, flat in configs.items()}
+        compared = {n: f for n, f in configs.items() if label != "VLM strategy" or f.get("agent.kind") == "vlm"}
+        values = {name: ", ".join(f"{k}={flat.get(k)}" for k in keys if k in flat) for name, flat in compared.items()}
         if len(set(values.values())) > 1:
             per_run = "; ".join(f"{name}: {value}" for name, value in values.items())
             warnings.append(f"warning: the runs differ in {label}, so their numbers are not comparable ({per_run})")
