@@ -7,6 +7,7 @@ houses).
 
 from __future__ import annotations
 
+import abc
 import math
 import random
 
@@ -34,7 +35,7 @@ STALL_PROGRESS = 0.2
 """A forward step that brings the oracle less than this fraction of a step closer to the goal (geodesic) stalled."""
 
 
-class _Baseline:
+class _Baseline(abc.ABC):
     """A model-free agent: each step is one decision made at once (a step program that yields nothing)."""
 
     requires: frozenset[str] = frozenset()
@@ -50,9 +51,9 @@ class _Baseline:
     def plan_step(self, observation: Observation) -> StepProgram:
         return decided(self.act(observation))
 
+    @abc.abstractmethod
     def act(self, observation: Observation) -> Decision:
         """This step's decision."""
-        raise NotImplementedError
 
 
 class ZeroAgent(_Baseline):
