@@ -377,11 +377,11 @@ def _cmd_vlm_make_tiny(args: argparse.Namespace) -> int:
 
 def _cmd_vlm_check(args: argparse.Namespace) -> int:
     from plugnav.bench.vlm_check import check_vlm, format_check, load_frame
-    from plugnav.config import build_config, parse_set_args
+    from plugnav.config import build_config, command_overrides
     from plugnav.errors import ConfigError
 
     flags = {"vlm.backend": args.vlm, "vlm.model": args.model, "openai.base_url": args.base_url}
-    cfg = build_config(overrides={**parse_set_args(args.set), **{k: v for k, v in flags.items() if v is not None}})
+    cfg = build_config(overrides=command_overrides(args.set, flags))
     if args.image and len(args.image) != 2:
         raise ConfigError(f"--image: give exactly two frames (before the last action, now); got {len(args.image)}")
     frames = (load_frame(args.image[0]), load_frame(args.image[1])) if args.image else None
@@ -490,7 +490,7 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
-    from plugnav.config import parse_set_args
+    from plugnav.config import command_overrides
     from plugnav.eval.evaluation import resolve_run_config, resume_hint
     from plugnav.eval.executors import evaluate_with_executor
     from plugnav.report.html import write_report
@@ -517,7 +517,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         "run.allow_off_map": True if args.allow_off_map else None,
         "run.episode_ids": args.episode_ids,
     }
-    overrides = {**parse_set_args(args.set), **{k: v for k, v in flags.items() if v is not None}}
+    overrides = command_overrides(args.set, flags)
     cfg = resolve_run_config(
         args.out,
         preset=args.preset,
@@ -653,7 +653,7 @@ def _add_sweep(sub: argparse._SubParsersAction) -> None:
     sweep.add_argument("--language", help="RxR-CE language filter (comma-separated: swept)")
     sweep.add_argument("--executor", choices=("local", "ray"), help="where each cell's episodes run")
     sweep.add_argument("--ray-address", help="Ray: auto, or HOST:PORT (default: a private Ray)")
-    sweep.add_argument("--workers", type=int, help="worker processes per cell, as for eval")
+    sweep.add_argument("--workers", type=bounded(0, None), help="worker processes per cell, as for eval")
     sweep.add_argument("--out", required=True, help="the sweep folder, e.g. runs/sweep-NAME")
     sweep.set_defaults(handler=_cmd_sweep)
 
@@ -787,17 +787,19 @@ def _add_data(sub: argparse._SubParsersAction) -> None:
     export.add_argument("--episodes", required=True, help="an R2R VLN-CE file or embedded:SPLIT[:COUNT]")
     export.add_argument("--strategy", default="seed", help="the agent strategy whose prompts are exported (seed)")
     export.add_argument("--out", required=True, help="the export folder (a Hugging Face dataset of Parquet shards)")
-    export.add_argument("--limit", type=int, default=0, help="the first N episodes; 0 = all (default: 0)")
+    export.add_argument(
+        "--limit", type=bounded(0, MAX_EPISODES), default=0, help="the first N episodes; 0 = all (default: 0)"
+    )
     export.add_argument(
         "--dagger-rate", type=float, default=0.0, help="chance per step of a random move instead (default: 0)"
     )
-    export.add_argument("--seed", type=int, default=0, help="seed of the DAgger draws (default: 0)")
+    export.add_argument("--seed", type=bounded(0, None), default=0, help="seed of the DAgger draws (default: 0)")
     export.add_argument(
         "--dagger-model", default="", help="DAgger steps follow this checkpoint's action (default: a random move)"
     )
     export.add_argument("--sim", choices=names(SIMULATORS), help="simulator backend (default: house)")
     export.add_argument("--vlm", choices=names(VLM_BACKENDS), help="the backend the model will be evaluated with")
-    export.add_argument("--max-steps", type=int, help="step limit per episode, as in the eval")
+    export.add_argument("--max-steps", type=key_range("run.max_steps"), help="step limit per episode, as in the eval")
     export.add_argument("--preset", choices=("paper", "vlnce"), help="the eval's protocol preset")
     export.add_argument("--config", dest="config_file", help="a TOML or JSON file of config sections")
     export.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="any config key, repeatable")
@@ -805,7 +807,7 @@ def _add_data(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_data_export(args: argparse.Namespace) -> int:
-    from plugnav.config import build_config, parse_set_args
+    from plugnav.config import build_config, command_overrides
     from plugnav.train.export import ExportSettings, export_dataset
 
     flags = {
@@ -814,7 +816,7 @@ def _cmd_data_export(args: argparse.Namespace) -> int:
         "run.max_steps": args.max_steps,
         "agent.strategy": args.strategy,
     }
-    overrides = {**parse_set_args(args.set), **{k: v for k, v in flags.items() if v is not None}}
+    overrides = command_overrides(args.set, flags)
     cfg = build_config(preset=args.preset, config_file=args.config_file, overrides=overrides)
     settings = ExportSettings(
         episodes=args.episodes,

@@ -591,6 +591,11 @@ def parse_set_args(items: list[str]) -> dict[str, str]:
     return out
 
 
+def command_overrides(set_items: list[str], flags: Mapping[str, Any]) -> dict[str, Any]:
+    """A command's overrides: its ``--set`` items, then the flags it was given (``None``: not given; flags win)."""
+    return {**parse_set_args(set_items), **{k: v for k, v in flags.items() if v is not None}}
+
+
 def build_config(
     *,
     preset: str | None = None,
