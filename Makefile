@@ -6,7 +6,8 @@ EXTRAS ?= hf,serve,ray,video,train,dev
 APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 chromium
 DEMO_OUT ?= runs/demo
 
-.PHONY: setup system-packages demo test lint bench mutation learn-check learn-check-steps clean
+.PHONY: setup system-packages demo test lint bench mutation learn-check learn-check-steps learn-check-waypoints \
+  learn-check-waypoints-steps clean
 
 setup: system-packages $(VENV)/.installed
 
@@ -93,6 +94,41 @@ learn-check-steps:
 	$(LEARN_PYTHON) -m plugnav.train.learn_check $(LEARN_OUT)/paper/ckpt $(LEARN_OUT)/paper/base \
 	  $(LEARN_OUT)/paper/zero $(LEARN_OUT)/paper/random $(LEARN_OUT)/paper/forward > $(LEARN_OUT)/paper-paired.md
 	cat $(LEARN_OUT)/paper.md $(LEARN_OUT)/paper-paired.md $(LEARN_OUT)/long.md
+
+# The same check for the waypoints strategy: the waypoints oracle labels the choices, 500 steps (a choice
+# walks up to 1.5 m), against the blind baselines, the untrained model and the oracle chooser itself.
+LEARN_WP_OUT ?= runs/learn-check-waypoints
+LEARN_WP_TRAIN_EPISODES ?= 200
+LEARN_WP_EPISODES ?= 20
+LEARN_WP_BASE_EPISODES ?= 5
+LEARN_WP_PROTOCOL ?= --preset paper --max-steps 500
+LEARN_WP_SET ?= --set hf.min_pixels=28224 --set hf.max_pixels=28224
+
+learn-check-waypoints: setup
+	$(MAKE) learn-check-waypoints-steps
+
+learn-check-waypoints-steps:
+	HF_HUB_OFFLINE=1 $(PLUGNAV) vlm make-tiny --size $(LEARN_SIZE) --seed 0 --out $(LEARN_WP_OUT)/base
+	$(PLUGNAV) data export --strategy waypoints --episodes embedded:train:$(LEARN_WP_TRAIN_EPISODES) \
+	  --out $(LEARN_WP_OUT)/data $(LEARN_WP_PROTOCOL) $(LEARN_WP_SET) --dagger-rate $(LEARN_DAGGER)
+	HF_HUB_OFFLINE=1 $(PLUGNAV) train sft --data $(LEARN_WP_OUT)/data --model $(LEARN_WP_OUT)/base \
+	  --out $(LEARN_WP_OUT)/ckpt --lora-rank 0 --epochs $(LEARN_EPOCHS) --batch-size 8 --lr 1e-3 --eval-steps 25 \
+	  --save-steps 50
+	for agent in zero random forward waypoints-oracle; do \
+	  $(PLUGNAV) eval $(LEARN_WP_PROTOCOL) --limit $(LEARN_WP_EPISODES) --episodes embedded:val_unseen \
+	    --agent $$agent --out $(LEARN_WP_OUT)/eval/$$agent; \
+	done
+	HF_HUB_OFFLINE=1 $(PLUGNAV) eval $(LEARN_WP_PROTOCOL) $(LEARN_WP_SET) --limit $(LEARN_WP_EPISODES) --batch 4 \
+	  --episodes embedded:val_unseen --agent vlm --strategy waypoints --vlm hf --model $(LEARN_WP_OUT)/ckpt \
+	  --out $(LEARN_WP_OUT)/eval/ckpt
+	HF_HUB_OFFLINE=1 $(PLUGNAV) eval $(LEARN_WP_PROTOCOL) $(LEARN_WP_SET) --limit $(LEARN_WP_BASE_EPISODES) --batch 5 \
+	  --episodes embedded:val_unseen --agent vlm --strategy waypoints --vlm hf --model $(LEARN_WP_OUT)/base \
+	  --out $(LEARN_WP_OUT)/eval/base
+	$(PLUGNAV) compare $(foreach r,zero random forward waypoints-oracle base ckpt,$(LEARN_WP_OUT)/eval/$(r)) \
+	  > $(LEARN_WP_OUT)/table.md
+	$(LEARN_PYTHON) -m plugnav.train.learn_check $(LEARN_WP_OUT)/eval/ckpt \
+	  $(foreach r,base zero random forward waypoints-oracle,$(LEARN_WP_OUT)/eval/$(r)) > $(LEARN_WP_OUT)/paired.md
+	cat $(LEARN_WP_OUT)/table.md $(LEARN_WP_OUT)/paired.md
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis .import_linter_cache mutants

@@ -19,7 +19,7 @@ from typing import Any, NoReturn
 
 from plugnav import __version__
 from plugnav.errors import PlugnavError, Terminated
-from plugnav.tables import AGENTS, SIMULATORS, STRATEGIES, VLM_BACKENDS, describe, names
+from plugnav.tables import AGENTS, EXPERTS, SIMULATORS, STRATEGIES, VLM_BACKENDS, describe, names
 
 # Process settings the library never changes itself, read by libraries when they load: no Ray usage reports from
 # evaluation jobs; nothing from the Hugging Face hub for a local checkpoint folder (the bench and the demo build
@@ -785,17 +785,25 @@ def _add_data(sub: argparse._SubParsersAction) -> None:
         "pass the same --preset/--set/--max-steps/--vlm as the eval that will test the model.",
     )
     export.add_argument("--episodes", required=True, help="an R2R VLN-CE file or embedded:SPLIT[:COUNT]")
-    export.add_argument("--strategy", default="seed", help="the agent strategy whose prompts are exported (seed)")
+    export.add_argument(
+        "--strategy",
+        default="seed",
+        choices=names(EXPERTS),
+        help="the agent strategy whose prompts are exported and whose expert labels them (default: seed)",
+    )
     export.add_argument("--out", required=True, help="the export folder (a Hugging Face dataset of Parquet shards)")
     export.add_argument(
         "--limit", type=bounded(0, MAX_EPISODES), default=0, help="the first N episodes; 0 = all (default: 0)"
     )
     export.add_argument(
-        "--dagger-rate", type=float, default=0.0, help="chance per step of a random move instead (default: 0)"
+        "--dagger-rate",
+        type=bounded(0, 1, kind=float),
+        default=0.0,
+        help="chance per decision of following a random offered answer instead of the expert's, [0, 1) (default: 0)",
     )
     export.add_argument("--seed", type=bounded(0, None), default=0, help="seed of the DAgger draws (default: 0)")
     export.add_argument(
-        "--dagger-model", default="", help="DAgger steps follow this checkpoint's action (default: a random move)"
+        "--dagger-model", default="", help="DAgger decisions follow this checkpoint's answer (default: a random one)"
     )
     export.add_argument("--sim", choices=names(SIMULATORS), help="simulator backend (default: house)")
     export.add_argument("--vlm", choices=names(VLM_BACKENDS), help="the backend the model will be evaluated with")

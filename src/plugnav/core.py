@@ -228,6 +228,15 @@ class VisionLanguageModel(Protocol):
 
 
 @runtime_checkable
+class HashesPrompts(Protocol):
+    """A strategy class that fingerprints the prompt templates a configuration selects (a checkpoint records it)."""
+
+    def template_hash(self, config: Any) -> str:
+        """A short hex digest that changes whenever a template the strategy would render changes."""
+        ...
+
+
+@runtime_checkable
 class PrefersVisualInput(Protocol):
     """A model backend that says how frames are cheapest for it: ``"video"`` or ``"images"``."""
 

@@ -65,11 +65,20 @@ STRATEGIES: Mapping[str, Entry] = {
 }
 """How ``agent.kind = vlm`` decides; ``agent.strategy`` names one."""
 
+EXPERTS: Mapping[str, Entry] = {
+    "seed": Entry("plugnav.train.experts:ActionExpert", "the shortest-path follower, one action per step"),
+    "waypoints": Entry(
+        "plugnav.train.experts:WaypointsExpert", "the waypoints oracle: the offered waypoint nearest the goal"
+    ),
+}
+"""The expert that labels ``plugnav data export`` for each strategy; built by ``from_config(config, simulator)``."""
+
 TABLES: Mapping[str, Mapping[str, Entry]] = {
     "simulator": SIMULATORS,
     "VLM backend": VLM_BACKENDS,
     "agent": AGENTS,
     "strategy": STRATEGIES,
+    "expert": EXPERTS,
 }
 
 

@@ -174,3 +174,20 @@ def test_a_killed_training_resumes_from_its_last_checkpoint(trained: Path, tmp_p
     assert result.returncode == 0, result.stderr[-2000:]
     assert "resuming from" in result.stderr
     assert json.loads((out / "plugnav_checkpoint.json").read_text())["global_step"] == 8
+
+
+def test_a_waypoints_export_trains_a_checkpoint_that_chooses_waypoints(trained: Path, tmp_path: Path) -> None:
+    waypoints = ["--strategy", "waypoints", *SETS, "--set", "agent.look_around=never"]
+    data, lora = tmp_path / "data", tmp_path / "lora"
+    _run("data", "export", "--episodes", "embedded:train:2", "--max-steps", "40", "--out", str(data), *waypoints)
+    manifest = json.loads((data / "plugnav_export.json").read_text())
+    assert manifest["strategy"] == "waypoints" and manifest["calls_by_tag"]["decide"] == manifest["examples"] >= 4
+    _run("train", "sft", "--data", str(data), "--model", str(trained / "base"), "--out", str(lora), "--max-steps", "2")
+    note = json.loads((lora / "plugnav_checkpoint.json").read_text())
+    assert (note["strategy"], note["prompt_template_hash"]) == ("waypoints", manifest["prompt_template_hash"])
+    evaluate = ["eval", "--episodes", "embedded:val_unseen:1", "--max-steps", "6", "--agent", "vlm", "--vlm", "hf"]
+    _run(*evaluate, "--model", str(lora), *waypoints, "--out", str(tmp_path / "run"))
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["episodes"] == 1 and "warnings" not in summary
+    result = _run(*evaluate, "--model", str(lora), *SETS, "--out", str(tmp_path / "seed-run"))
+    assert "trained for strategy 'waypoints', evaluated with 'seed'" in result.stderr

@@ -18,6 +18,7 @@ PACKAGES = {
     "VLM backend": "plugnav.vlm.",
     "agent": "plugnav.agent.",
     "strategy": "plugnav.agent.",
+    "expert": "plugnav.train.",
 }
 
 
@@ -31,6 +32,12 @@ def test_every_entry_lives_in_its_package_and_builds_itself(kind: str) -> None:
             assert "rgb" in cls.provides
         if kind in ("agent", "strategy"):
             assert isinstance(cls.requires, frozenset)
+
+
+def test_every_strategy_of_plugnav_has_an_expert_to_label_its_export() -> None:
+    from plugnav.tables import EXPERTS
+
+    assert list(EXPERTS) == list(STRATEGIES)
 
 
 def test_importing_the_tables_imports_no_backend() -> None:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -10,7 +11,7 @@ import pytest
 from plugnav.agent.prompt import template_hash
 from plugnav.config import build_config
 from plugnav.errors import ConfigError
-from plugnav.eval.checkpoint_note import checkpoint_warnings, record_warnings, write_note
+from plugnav.eval.checkpoint_note import checkpoint_warnings, prompt_template_hash, record_warnings, write_note
 from plugnav.eval.run_folder import prepare_run_folder
 from plugnav.eval.summary import write_summary
 from plugnav.train.sft import SFTSettings, split_episodes
@@ -65,3 +66,34 @@ def test_an_eval_of_a_checkpoint_trained_otherwise_warns_in_the_summary(tmp_path
     assert write_summary(run)["warnings"] == [warning]
     record_warnings(run, [])
     assert "warnings" not in write_summary(run)
+
+
+def test_the_prompt_hash_is_the_strategys_own_and_follows_the_options_it_renders(tmp_path: Path) -> None:
+    checkpoint = tmp_path / "ckpt"
+    checkpoint.mkdir()
+    waypoints = build_config(overrides={"vlm.model": str(checkpoint), "agent.strategy": "waypoints"})
+    seed = build_config(overrides={"vlm.model": str(checkpoint)})
+    assert prompt_template_hash(seed) == template_hash(seed.agent)
+    assert prompt_template_hash(waypoints) != prompt_template_hash(seed)
+    write_note(checkpoint, {"strategy": "waypoints", "prompt_template_hash": prompt_template_hash(waypoints)})
+    assert checkpoint_warnings(waypoints) == []
+    checked = replace(waypoints, agent=replace(waypoints.agent, stop_votes=3))
+    (warning,) = checkpoint_warnings(checked)  # the stop check's template is rendered now
+    assert "trained on prompt templates" in warning
+    assert prompt_template_hash(replace(seed, agent=replace(seed.agent, look_around="start"))) != template_hash(
+        seed.agent
+    )
+    own = replace(seed, agent=replace(seed.agent, strategy="tests.integration.two_call_strategy:TwoCallStrategy"))
+    assert prompt_template_hash(own) == "unhashed:tests.integration.two_call_strategy:TwoCallStrategy"
+
+
+def test_the_template_digest_changes_with_any_byte_of_a_template(tmp_path: Path) -> None:
+    from plugnav.agent.prompt import hash_templates
+
+    path = tmp_path / "system.j2"
+    path.write_text("You are an agent.")
+    before = hash_templates([("system.j2", path)])
+    assert before == hash_templates([("system.j2", path)]) and len(before) == 16
+    path.write_text("You are an agent!")
+    assert hash_templates([("system.j2", path)]) != before
+    assert hash_templates([("user.j2", path)]) != hash_templates([("system.j2", path)])

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import json
+import re
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -24,7 +26,7 @@ OVERRIDES = {"run.max_steps": 12, "agent.visual_input": "images", "spec.width": 
 
 
 def _plane(config) -> PlaneSimulator:
-    return PlaneSimulator(config.spec)
+    return PlaneSimulator(config.spec, depth=config.sim.depth)
 
 
 def _export(out: Path, *, dagger: float = 0.0, seed: int = 0, overrides: dict | None = None):
@@ -144,8 +146,8 @@ def test_the_manifest_records_strategy_template_hash_and_counts(tmp_path: Path) 
 
 
 def test_a_strategy_without_an_expert_and_a_bad_rate_are_refused() -> None:
-    with pytest.raises(ConfigError, match="waypoints"):
-        ExportSettings(SOURCE, strategy="waypoints")
+    with pytest.raises(ConfigError, match=r"'two-call' has no expert to label it; known: seed, waypoints"):
+        ExportSettings(SOURCE, strategy="two-call")
     with pytest.raises(ConfigError, match="dagger_rate"):
         ExportSettings(SOURCE, dagger_rate=1.0)
 
@@ -154,3 +156,138 @@ def test_a_folder_holding_something_else_is_not_overwritten(tmp_path: Path) -> N
     (tmp_path / "other.txt").write_text("mine")
     with pytest.raises(ConfigError, match="not an export folder"):
         _export(tmp_path)
+
+
+WAYPOINTS = {
+    "run.max_steps": 40,
+    "spec.width": 32,
+    "spec.height": 32,
+    "agent.strategy": "waypoints",
+    "agent.look_around": "never",
+    "agent.stop_votes": 2,
+}
+
+
+def _waypoints_export(out: Path, *, dagger: float = 0.0, model=None, overrides: dict | None = None):
+    config = build_config(overrides={**WAYPOINTS, **(overrides or {})})
+    settings = ExportSettings(
+        SOURCE, strategy="waypoints", dagger_rate=dagger, dagger_model="scripted" if model else ""
+    )
+    return export_dataset(settings, config, out, make_simulator=_plane, dagger_model=model)
+
+
+def _reply(row: dict) -> dict:
+    return json.loads(row["messages"][-1]["content"][0]["text"])
+
+
+def test_a_waypoints_export_is_the_waypoint_agents_own_conversation(tmp_path: Path) -> None:
+    _waypoints_export(tmp_path / "data")
+    rows = _rows(tmp_path / "data")
+    replies = [row["messages"][-1]["content"][0]["text"] for row in rows]
+    config = build_config(overrides={**WAYPOINTS, "run.episodes": SOURCE, "run.save_frames": "off"})
+    components = Components(simulator=_plane, model=lambda c: ScriptedModel(replies), agent=DEFAULT_COMPONENTS.agent)
+    evaluate(config, tmp_path / "run", components=components, progress=False)
+    records = sorted(read_records(tmp_path / "run"), key=lambda r: r.index)
+    traces = [(k, call) for r in records for k, d in enumerate(r.decisions, 1) for call in d.calls]
+    assert len(traces) == len(rows) > 4
+    for row, (step, trace) in zip(rows, traces, strict=True):
+        messages, reply = row_conversation(row)
+        assert render_messages(messages) == trace.prompt == row["prompt"]
+        assert (row["step"], row["tag"], reply) == (step, trace.tag, trace.reply)
+    assert [r.metrics["success"] for r in records] == [1.0, 0.0]  # the second runs out of its 40 steps
+
+
+def test_waypoint_labels_are_the_oracle_choosers_among_the_offered_numbers(tmp_path: Path) -> None:
+    _waypoints_export(tmp_path / "data")
+    rows = _rows(tmp_path / "data")
+    config = build_config(
+        overrides={**WAYPOINTS, "agent.kind": "waypoints-oracle", "run.episodes": SOURCE, "run.save_frames": "off"}
+    )
+    evaluate(config, tmp_path / "oracle", components=replace(DEFAULT_COMPONENTS, simulator=_plane), progress=False)
+    oracle = [
+        (r.episode_id, k, str(d.extras["choice"]))
+        for r in sorted(read_records(tmp_path / "oracle"), key=lambda r: r.index)
+        for k, d in enumerate(r.decisions, 1)
+        if d.extras.get("decision")
+    ]
+    decide = [r for r in rows if r["tag"] == "decide"]
+    assert [(r["episode_id"], r["step"], r["label"]) for r in decide] == oracle
+    for row in decide:
+        reply = _reply(row)
+        assert list(reply) == ["choice", "reflection"]
+        assert str(reply["choice"]) == row["label"] == row["executed_label"]
+        offered = [int(n) for n in re.findall(r"^- (\d+):", row["prompt"], re.M)]
+        assert reply["choice"] == "stop" or reply["choice"] in offered
+        assert 0 < len(reply["reflection"]) <= 300
+    walks = [r for r in decide if re.search(rf"^- {r['label']}: walk", r["prompt"], re.M)]
+    assert walks and all(f"I take waypoint {r['label']}," in _reply(r)["reflection"] for r in walks)
+
+
+def test_a_stop_check_is_answered_with_the_verdict_the_label_implies(tmp_path: Path) -> None:
+    _waypoints_export(tmp_path / "data")
+    rows = _rows(tmp_path / "data")
+    checks = [r for r in rows if r["tag"] == "verify_stop"]
+    assert len(checks) == 1  # the first episode's stop, confirmed
+    reply = _reply(checks[0])
+    assert list(reply) == ["reached", "alternative", "reflection"]
+    assert reply["reached"] is True and checks[0]["label"] == "reached"
+    assert "Has the end of the instruction been reached" in checks[0]["prompt"]
+    manifest = read_manifest(tmp_path / "data")
+    assert manifest["calls_by_tag"] == {"decide": len(rows) - 1, "verify_stop": 1}
+    assert manifest["expert_success"] == 1
+    ended = manifest["outcomes"]["1"]
+    assert (ended["steps"], ended["stopped"]) == (40, False) and ended["distance_m"] > 3.0
+
+
+def test_waypoint_dagger_decisions_take_another_offered_number_and_the_history_shows_it(tmp_path: Path) -> None:
+    _waypoints_export(tmp_path / "data", dagger=0.5)
+    rows = _rows(tmp_path / "data")
+    off = [i for i, r in enumerate(rows) if r["label"] != r["executed_label"]]
+    assert off, "a 0.5 DAgger rate left every decision to the expert"
+    for i in off:
+        row = rows[i]
+        assert row["executed_label"] != "stop"
+        assert _reply(row)["choice"] == _choice(row["label"])  # the target stays the expert's
+        nxt = rows[i + 1] if i + 1 < len(rows) and rows[i + 1]["episode_id"] == row["episode_id"] else None
+        if nxt is not None:
+            history = nxt["prompt"].split("# Part 4 - History", 1)[1]
+            assert f"chose {row['executed_label']}: " in history.split("\n- step ")[-1]  # the latest entry
+    assert read_manifest(tmp_path / "data")["dagger_steps"] == len(off)
+
+
+def test_a_dagger_model_that_stops_too_early_is_vetoed_by_the_experts_stop_check(tmp_path: Path) -> None:
+    model = ScriptedModel([json.dumps({"choice": "stop", "reflection": "model"})])
+    _waypoints_export(tmp_path / "data", dagger=0.5, model=model)
+    rows = _rows(tmp_path / "data")
+    early = [i for i, r in enumerate(rows) if r["executed_label"] == "stop" and r["label"] != "stop"]
+    assert early
+    for i in early:
+        check = rows[i + 1]
+        assert (check["tag"], check["step"]) == ("verify_stop", rows[i]["step"])
+        reply = _reply(check)
+        assert reply["reached"] is False and reply["alternative"] == _choice(rows[i]["label"])
+        assert check["executed_action"] == rows[i]["action"] != "stop"  # the veto carried out the expert's choice
+
+
+def test_each_strategy_exports_under_its_own_prompt_template_hash(tmp_path: Path) -> None:
+    from plugnav.agent.waypoints import WaypointsAgent
+
+    _waypoints_export(tmp_path / "data")
+    manifest = read_manifest(tmp_path / "data")
+    assert manifest["strategy"] == manifest["config"]["agent"]["strategy"] == "waypoints"
+    assert manifest["prompt_template_hash"] == WaypointsAgent.template_hash(build_config(overrides=WAYPOINTS))
+    _export(tmp_path / "seed")
+    assert read_manifest(tmp_path / "seed")["prompt_template_hash"] != manifest["prompt_template_hash"]
+
+
+def test_an_older_export_trains_but_does_not_resume(tmp_path: Path) -> None:
+    _export(tmp_path / "data")
+    manifest = json.loads((tmp_path / "data" / MANIFEST).read_text())
+    (tmp_path / "data" / MANIFEST).write_text(json.dumps({**manifest, "format_version": 1}))
+    assert read_manifest(tmp_path / "data")["format_version"] == 1
+    with pytest.raises(ConfigError, match=r"format version 1 .* only version 2 exports resume"):
+        _export(tmp_path / "data")
+
+
+def _choice(value: str) -> int | str:
+    return value if value == "stop" else int(value)

@@ -299,15 +299,31 @@ class PromptBuilder:
         return [*messages, Message("assistant", (reply,)), Message("user", (text,))]
 
 
+def hash_templates(files: Sequence[tuple[str, Path]]) -> str:
+    """SHA-256 (first 16 hex digits) over ``(name, path)`` pairs, in order: names and contents both count."""
+    digest = hashlib.sha256()
+    for name, path in files:
+        digest.update(name.encode() + b"\0" + path.read_bytes() + b"\0")
+    return digest.hexdigest()[:16]
+
+
 def template_hash(config: AgentConfig) -> str:
-    """SHA-256 (first 16 hex digits) of the prompt templates ``config`` selects: a fine-tuned checkpoint records it.
+    """The seed strategy's :func:`hash_templates` of the prompt templates ``config`` selects.
+
+    A fine-tuned checkpoint records it. The look-around and stop-check templates count only when
+    those options are on, so a default configuration hashes as it always has.
 
     Raises:
         ConfigError: the templates cannot be loaded (see :func:`load_templates`).
     """
     folder = load_templates(config).folder
-    digest = hashlib.sha256()
-    for name in (*REQUIRED_TEMPLATES, RETRY_TEMPLATE):
-        path = folder / name if (folder / name).is_file() else PROMPTS_DIR / "default" / name
-        digest.update(name.encode() + b"\0" + path.read_bytes() + b"\0")
-    return digest.hexdigest()[:16]
+    files = [
+        (name, folder / name if (folder / name).is_file() else PROMPTS_DIR / "default" / name)
+        for name in (*REQUIRED_TEMPLATES, RETRY_TEMPLATE)
+    ]
+    look_around = config.look_around not in ("auto", "never")
+    if look_around:
+        files.append(("options/views.j2", PROMPTS_DIR / "options" / "views.j2"))
+    if config.stop_votes > 1:
+        files.append(("options/verify_stop.j2", PROMPTS_DIR / "options" / "verify_stop.j2"))
+    return hash_templates(files)

@@ -32,6 +32,7 @@ from plugnav.agent.prompt import (
     language_name,
     load_templates,
 )
+from plugnav.agent.prompt import template_hash as seed_template_hash
 from plugnav.config import AgentConfig, Config
 from plugnav.core import (
     MOVING_ACTIONS,
@@ -71,6 +72,11 @@ class VLMAgent:
         if context.model is None:
             raise ConfigError("agent.kind = vlm needs a vision-language model (configure the vlm section)")
         return cls(config.agent, visual_input=context.visual_input)
+
+    @classmethod
+    def template_hash(cls, config: Config) -> str:
+        """``core.HashesPrompts``: the fingerprint of the templates ``config.agent`` selects."""
+        return seed_template_hash(config.agent)
 
     def __init__(self, config: AgentConfig, *, visual_input: str) -> None:
         if visual_input not in VISUAL_INPUTS:

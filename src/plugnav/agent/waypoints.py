@@ -26,6 +26,8 @@ import numpy as np
 from plugnav.agent.choice import STOP, Choice, choice_schema, parse_choice, read_choice
 from plugnav.agent.controller import Plan, primitives
 from plugnav.agent.options import (
+    LOOK_NEVER,
+    OPTIONS_DIR,
     VERIFY_TAG,
     AroundView,
     LookAround,
@@ -36,7 +38,7 @@ from plugnav.agent.options import (
     verify_schema,
 )
 from plugnav.agent.overlay import draw_proposals
-from plugnav.agent.prompt import FRAMES_MARKER, PROMPTS_DIR
+from plugnav.agent.prompt import FRAMES_MARKER, PROMPTS_DIR, hash_templates
 from plugnav.agent.proposals import SIDE_TURN_RAD, TURN, TURN_AROUND_RAD, WALK, Proposal, View, propose
 from plugnav.config import AgentConfig, Config, WaypointsConfig
 from plugnav.core import (
@@ -144,12 +146,23 @@ class WaypointsAgent:
     """``core.Agent``: the VLM chooses among numbered waypoints drawn on its view (``--strategy waypoints``)."""
 
     requires = frozenset({"rgb", "depth"})
+    visual_input = "images"  # the annotated view (and the plain one) go in as single images, never as video
 
     @classmethod
     def from_config(cls, config: Config, context: AgentContext) -> WaypointsAgent:
         if context.model is None:
             raise ConfigError("--strategy waypoints needs a vision-language model (configure the vlm section)")
         return cls(config.agent, config.waypoints)
+
+    @classmethod
+    def template_hash(cls, config: Config) -> str:
+        """``core.HashesPrompts``: this strategy's templates, and the option templates ``config`` turns on."""
+        files = [(f"waypoints/{name}.j2", PROMPT_FOLDER / f"{name}.j2") for name in ("system", "user", "retry")]
+        if resolve_look_around(config.agent.look_around, DEFAULT_LOOK_AROUND) != LOOK_NEVER:
+            files.append(("options/views.j2", OPTIONS_DIR / "views.j2"))
+        if config.agent.stop_votes > 1:
+            files.append(("options/verify_stop.j2", OPTIONS_DIR / "verify_stop.j2"))
+        return hash_templates(files)
 
     def __init__(self, config: AgentConfig, waypoints: WaypointsConfig) -> None:
         self.config = config
@@ -304,6 +317,19 @@ class WaypointsAgent:
         return ModelCall((message,), settings, VERIFY_TAG)
 
 
+@dataclass(frozen=True)
+class OracleChoice:
+    """The waypoints oracle's answer at one decision."""
+
+    proposal: Proposal | None  # the chosen walk or turn; None = stop
+    reason: str  # why, in the oracle's words
+    distance_m: float  # geodesic distance to the goal where it was asked
+
+    @property
+    def choice(self) -> Choice:
+        return STOP if self.proposal is None else self.proposal.number
+
+
 class WaypointsOracleAgent:
     """The waypoints proposals with a privileged chooser (upper bound): the waypoint nearest the goal (geodesic).
 
@@ -344,13 +370,24 @@ class WaypointsOracleAgent:
         yield []  # unreachable; makes this method a generator
 
     def _decide(self, observation: Observation) -> Decision:
-        position = observation.position
-        distance = self.simulator.geodesic_distance(position, self._goal)
         proposals = propose(observation_views(observation), self._spec, self.waypoints)
         pictures = {OVERLAY: draw_proposals(observation.rgb, proposals, self._spec)}
+        chosen = self.choose(observation, proposals)
+        if chosen.proposal is None:
+            return Decision(Action.STOP, chosen.reason, extras=_chosen_extras(STOP, proposals, 0), pictures=pictures)
+        self.carried_out(observation, chosen.proposal)
+        plan = primitives(chosen.proposal, self._spec)
+        action = self._plan.start(plan)
+        extras = _chosen_extras(chosen.proposal.number, proposals, len(plan))
+        return Decision(action, chosen.reason, extras=extras, pictures=pictures)
+
+    def choose(self, observation: Observation, proposals: Sequence[Proposal]) -> OracleChoice:
+        """The oracle's answer among ``proposals`` at ``observation``; asked once per decision (it counts turns)."""
+        position = observation.position
+        distance = self.simulator.geodesic_distance(position, self._goal)
         if not math.isfinite(distance) or distance <= self.waypoints.goal_stop_m:
             why = "the goal is unreachable" if not math.isfinite(distance) else f"{distance:.2f} m from the goal"
-            return Decision(Action.STOP, why, extras=_chosen_extras(STOP, proposals, 0), pictures=pictures)
+            return OracleChoice(None, why, distance)
         best: tuple[float, Proposal] | None = None
         for proposal in proposals:
             if proposal.kind != WALK or self._was_tried(position, observation.heading_rad + proposal.angle_rad):
@@ -361,26 +398,23 @@ class WaypointsOracleAgent:
             if math.isfinite(target) and target <= distance - PROGRESS_M and (best is None or target < best[0]):
                 best = (target, proposal)
         if best is not None:
-            chosen = best[1]
-            self._tried.append((position, observation.heading_rad + chosen.angle_rad))
-            why = f"waypoint {chosen.number} is {best[0]:.2f} m from the goal ({distance:.2f} m here)"
-        else:
-            if self._turn_spot is None or _flat(self._turn_spot, position) >= self._spec.forward_step_m:
-                self._turn_spot, self._turns_here = position, 0
-            # Around, a quarter left, around again: all four sides seen before giving up.
-            sequence = (TURN_AROUND_RAD, SIDE_TURN_RAD, TURN_AROUND_RAD)
-            wanted = sequence[self._turns_here] if self._turns_here < len(sequence) else None
-            turns = [p for p in proposals if p.kind == TURN and wanted is not None and abs(p.angle_rad - wanted) < 1e-6]
-            if not turns:
-                return Decision(
-                    Action.STOP, "no proposal gets closer", extras=_chosen_extras(STOP, proposals, 0), pictures=pictures
-                )
-            self._turns_here += 1
-            chosen = turns[0]
-            why = f"no waypoint gets closer than {distance:.2f} m; {describe(chosen)}"
-        plan = primitives(chosen, self._spec)
-        action = self._plan.start(plan)
-        return Decision(action, why, extras=_chosen_extras(chosen.number, proposals, len(plan)), pictures=pictures)
+            why = f"waypoint {best[1].number} is {best[0]:.2f} m from the goal ({distance:.2f} m here)"
+            return OracleChoice(best[1], why, distance)
+        if self._turn_spot is None or _flat(self._turn_spot, position) >= self._spec.forward_step_m:
+            self._turn_spot, self._turns_here = position, 0
+        # Around, a quarter left, around again: all four sides seen before giving up.
+        sequence = (TURN_AROUND_RAD, SIDE_TURN_RAD, TURN_AROUND_RAD)
+        wanted = sequence[self._turns_here] if self._turns_here < len(sequence) else None
+        turns = [p for p in proposals if p.kind == TURN and wanted is not None and abs(p.angle_rad - wanted) < 1e-6]
+        if not turns:
+            return OracleChoice(None, "no proposal gets closer", distance)
+        self._turns_here += 1
+        return OracleChoice(turns[0], f"no waypoint gets closer than {distance:.2f} m; {describe(turns[0])}", distance)
+
+    def carried_out(self, observation: Observation, proposal: Proposal) -> None:
+        """``proposal`` was taken at ``observation``: a walk is not chosen again from the same spot."""
+        if proposal.kind == WALK:
+            self._tried.append((observation.position, observation.heading_rad + proposal.angle_rad))
 
     def _was_tried(self, position: Point, yaw: float) -> bool:
         near = self._spec.forward_step_m

@@ -14,6 +14,8 @@ from pathlib import Path
 from typing import Any
 
 from plugnav.config import Config
+from plugnav.core import HashesPrompts
+from plugnav.tables import STRATEGIES, resolve
 
 NOTE_FILE = "plugnav_checkpoint.json"
 WARNINGS_FILE = "warnings.json"
@@ -47,8 +49,6 @@ def checkpoint_warnings(config: Config) -> list[str]:
         return []
     if "unreadable" in note:
         return [f"{note['unreadable']}: unreadable checkpoint note; cannot check the strategy and prompt"]
-    from plugnav.agent.prompt import template_hash
-
     problems = []
     if note.get("strategy") != config.agent.strategy:
         problems.append(
@@ -56,7 +56,7 @@ def checkpoint_warnings(config: Config) -> list[str]:
             f"evaluated with {config.agent.strategy!r}"
         )
     try:
-        current = template_hash(config.agent)
+        current = prompt_template_hash(config)
     except Exception as exc:  # a broken prompt fails the run elsewhere, with its own message
         current = f"unavailable ({exc})"
     if note.get("prompt_template_hash") != current:
@@ -65,6 +65,21 @@ def checkpoint_warnings(config: Config) -> list[str]:
             f"evaluated with {current!r}"
         )
     return [f"{config.vlm.model}: {p}" for p in problems]
+
+
+def prompt_template_hash(config: Config) -> str:
+    """The fingerprint of the prompt templates ``config``'s strategy renders (``core.HashesPrompts``).
+
+    A strategy of one's own that does not hash its templates gets ``"unhashed:<strategy>"``, so a checkpoint
+    trained on it still warns when evaluated with another strategy, but not when its templates change.
+
+    Raises:
+        ConfigError: the strategy is unknown, or its templates cannot be loaded.
+    """
+    strategy = resolve(STRATEGIES, config.agent.strategy, key="agent.strategy")
+    if isinstance(strategy, HashesPrompts):
+        return strategy.template_hash(config)
+    return f"unhashed:{config.agent.strategy}"
 
 
 def record_warnings(run_dir: str | Path, warnings: list[str]) -> None:

@@ -1,19 +1,22 @@
 """``plugnav data export``: expert rollouts written as the conversations the agent itself would send.
 
-The real strategy agent runs in the simulator; each of its model calls is answered by the expert (the
-shortest-path follower) instead of a model, so every exported conversation is the agent's own prompt
-(system prompt, history, frames as video or images) and the target is the expert's reply in the agent's
-reply format, with a reflection written from the expert's state (:mod:`plugnav.train.narration`).
+The real strategy agent runs in the simulator; each of its model calls is answered by the strategy's expert
+(:mod:`plugnav.train.experts`: the shortest-path follower for ``seed``, the waypoints oracle chooser for
+``waypoints``) instead of a model, so every exported conversation is the agent's own prompt (system prompt,
+history, frames as video or images, numbered waypoints) and the target is the expert's reply in the agent's
+reply format, with a reflection written from the expert's state (:mod:`plugnav.train.narration`). Steps
+with no call (a waypoint plan being walked, looking around) write no row; a stop check (``verify_stop``)
+writes one, answered with the verdict the expert's label implies.
 
-With ``dagger_rate`` P, each step follows another action with probability P: the current model's (asked the
-agent's own conversation, ``dagger_model``) or a random moving one. The label stays the expert's action from
-the state reached, so the data also shows how to recover from mistakes. The agent is told the action that
-was carried out, so its history shows what happened, as at test time.
+With ``dagger_rate`` P, each decision follows another answer with probability P: the current model's (asked
+the agent's own conversation, ``dagger_model``) or a random one among those offered (never stop). The label
+stays the expert's from the state reached, so the data also shows how to recover from mistakes. The agent
+is given the answer that was carried out, so its history shows what happened, as at test time.
 
 Output: a folder with ``data/episode-NNNNNN.parquet`` (one shard per episode, written atomically), the
 manifest ``plugnav_export.json`` (format version, settings, configuration, prompt template hash, counts,
-``complete``) and a dataset card ``README.md``. A rerun with the same arguments resumes: finished episodes
-are skipped, and the same seed always gives the same rows.
+where each expert rollout ended, ``complete``) and a dataset card ``README.md``. A rerun with the same
+arguments resumes: finished episodes are skipped, and the same seed always gives the same rows.
 """
 
 from __future__ import annotations
@@ -21,38 +24,41 @@ from __future__ import annotations
 import json
 import random
 from collections import Counter
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from plugnav.agent.baselines import OracleAgent
-from plugnav.agent.parsing import parse_reply, reply_schema
-from plugnav.agent.prompt import template_hash
+from plugnav.agent.options import VERIFY_TAG
 from plugnav.config import Config, to_dict
 from plugnav.core import (
-    MOVING_ACTIONS,
     Action,
     Agent,
     Completion,
+    Decision,
     Episode,
     GenerationSettings,
     ModelCall,
+    Observation,
     Simulator,
+    StepProgram,
     VisionLanguageModel,
 )
 from plugnav.errors import ConfigError, PlugnavError
+from plugnav.eval.checkpoint_note import prompt_template_hash
 from plugnav.eval.evaluation import DEFAULT_COMPONENTS, with_agent_requirements
+from plugnav.eval.metrics import DEFAULT_SUCCESS_DISTANCE
 from plugnav.eval.sources import load_episode_source
-from plugnav.train.narration import narrate
+from plugnav.tables import EXPERTS, resolve
+from plugnav.train.experts import Expert, Label, verdict_value
 from plugnav.train.rows import conversation_row, features
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""2 added the ``label`` and ``executed_label`` columns and the manifest's ``outcomes``."""
+READABLE_VERSIONS = (1, 2)  # training reads both; only this version's exports resume
 MANIFEST = "plugnav_export.json"
 CARD = "README.md"
 DATA_DIR = "data"
-SUPPORTED_STRATEGIES = ("seed",)
-"""Strategies whose expert exists here; the waypoint strategy's oracle chooser is not on this branch."""
 
 
 @dataclass(frozen=True)
@@ -60,17 +66,18 @@ class ExportSettings:
     """What ``plugnav data export`` was asked for; a resumed export must be asked the same."""
 
     episodes: str  # an R2R VLN-CE file or embedded:SPLIT[:COUNT]
-    strategy: str = "seed"  # the agent strategy whose prompts are exported
+    strategy: str = (
+        "seed"  # the agent strategy whose prompts are exported, and whose expert labels them: seed|waypoints
+    )
     limit: int = 0  # the first N episodes; 0 = all
-    dagger_rate: float = 0.0  # chance per step of following a random moving action instead of the expert, [0, 1)
-    seed: int = 0  # seeds the DAgger draws (per episode)
-    dagger_model: str = ""  # a checkpoint whose action DAgger steps follow (through vlm.backend); "" = random
+    dagger_rate: float = 0.0  # chance per decision of following another answer than the expert's, [0, 1)
+    seed: int = 0  # seeds the DAgger draws (per episode), >= 0
+    dagger_model: str = ""  # a checkpoint whose answer DAgger decisions follow (through vlm.backend); "" = random
 
     def __post_init__(self) -> None:
-        if self.strategy not in SUPPORTED_STRATEGIES:
+        if self.strategy not in EXPERTS:
             raise ConfigError(
-                f"export.strategy: {self.strategy!r} has no expert here; supported: {', '.join(SUPPORTED_STRATEGIES)}"
-                " (the waypoints strategy is not on this branch)"
+                f"export.strategy: {self.strategy!r} has no expert to label it; known: {', '.join(EXPERTS)}"
             )
         if not 0.0 <= self.dagger_rate < 1.0:
             raise ConfigError(f"export.dagger_rate must be within [0, 1); got {self.dagger_rate}")
@@ -88,19 +95,20 @@ class ExportResult:
     exported: int  # episodes written by this call (the rest were already there)
 
 
-class ExpertModel:
-    """Stands in for the model: answers each call with the reply it is told to give."""
-
-    def __init__(self) -> None:
-        self.reply = ""
+class AnsweredCalls:
+    """Stands in for the model when the agent is built: the export answers every call itself."""
 
     def generate(self, batch: Any, settings: GenerationSettings) -> list[Completion]:
-        return [Completion(self.reply, 0.0) for _ in batch]
+        raise PlugnavError("an export answers the agent's calls with its expert; nothing may ask this stand-in")
 
 
-def reply_text(action: Action, reflection: str) -> str:
-    """A reply in the agent's reply format (the schema's key order, as a constrained decoder writes it)."""
-    return json.dumps({"action": action.value, "reflection": reflection}, ensure_ascii=False)
+@dataclass(frozen=True)
+class Outcome:
+    """Where one rollout ended (kept in the manifest per episode)."""
+
+    steps: int
+    stopped: bool  # ended by stop, not by the step limit
+    distance_m: float  # geodesic distance to the goal at the end
 
 
 def export_dataset(
@@ -125,7 +133,7 @@ def export_dataset(
     Raises:
         ConfigError: ``out_dir`` holds an export of other settings or another format version.
     """
-    config = with_agent_requirements(config)
+    config = with_agent_requirements(replace(config, agent=replace(config.agent, strategy=settings.strategy)))
     out = Path(out_dir)
     episodes = load_episode_source(settings.episodes, limit=settings.limit or None)
     if not episodes:
@@ -136,20 +144,26 @@ def export_dataset(
 
         dagger_model = make_vlm(replace(config, vlm=replace(config.vlm, model=settings.dagger_model)))
     simulator = (make_simulator or DEFAULT_COMPONENTS.simulator)(config)
-    expert_model = ExpertModel()
     try:
-        agent = DEFAULT_COMPONENTS.agent(config, simulator, expert_model)
+        agent = DEFAULT_COMPONENTS.agent(config, simulator, AnsweredCalls())
         manifest["visual_input"] = getattr(agent, "visual_input", None)
-        expert = OracleAgent(simulator, stop_m=config.agent.oracle_stop_m)
+        expert: Expert = resolve(EXPERTS, settings.strategy, key="export.strategy").from_config(config, simulator)
+        outcomes = manifest.setdefault("outcomes", {})
         exported = 0
         for index, episode in enumerate(episodes):
             shard = out / DATA_DIR / f"episode-{index:06d}.parquet"
             if shard.exists():
                 continue
-            rows = list(_rollout(simulator, agent, expert, expert_model, dagger_model, episode, config, settings))
+            rows, outcome = _rollout(simulator, agent, expert, dagger_model, episode, config, settings)
             _write_shard(rows, shard)
+            outcomes[episode.episode_id] = asdict(outcome)
+            _write_json(out / MANIFEST, manifest)
             exported += 1
-            log(f"episode {episode.episode_id}: {len(rows)} examples ({index + 1}/{len(episodes)})")
+            ended = "stopped" if outcome.stopped else "step limit"
+            log(
+                f"episode {episode.episode_id}: {len(rows)} examples, {outcome.steps} steps, {ended} "
+                f"{outcome.distance_m:.2f} m from the goal ({index + 1}/{len(episodes)})"
+            )
     finally:
         simulator.close()
     return _finish(out, manifest, episodes, exported)
@@ -158,65 +172,109 @@ def export_dataset(
 def _rollout(
     simulator: Simulator,
     agent: Agent,
-    expert: OracleAgent,
-    expert_model: ExpertModel,
+    expert: Expert,
     dagger_model: VisionLanguageModel | None,
     episode: Episode,
     config: Config,
     settings: ExportSettings,
-) -> Iterator[dict[str, Any]]:
-    """One episode's rows: at each step the agent's calls answered with the expert's reply."""
+) -> tuple[list[dict[str, Any]], Outcome]:
+    """One episode's rows (a row per model call, answered by the expert) and where the rollout ended."""
     rng = random.Random(f"{settings.seed}:{episode.episode_id}")  # str seeds hash stably across processes
     max_steps = config.run.max_steps
     observation = simulator.reset(episode)
     agent.reset(episode, simulator.spec, max_steps)
     expert.reset(episode, simulator.spec, max_steps)
+    rows: list[dict[str, Any]] = []
+    step, stopped = 0, False
     for step in range(1, max_steps + 1):
-        label = expert.act(observation).action
-        remaining = simulator.geodesic_distance(observation.position, episode.goal_position)
-        reflection = narrate(
-            episode, observation.position, remaining, label, max_chars=config.agent.reflection_max_chars
-        )
-        executed = label
-        dagger = label is not Action.STOP and rng.random() < settings.dagger_rate
-        if dagger and dagger_model is None:
-            executed = rng.choice(MOVING_ACTIONS)
-        target = reply_text(label, reflection)
-        expert_model.reply = reply_text(executed, reflection)
-        for k, call in enumerate(_calls(agent.plan_step(observation), expert_model)):
-            if dagger and dagger_model is not None and k == 0:
-                (completion,) = dagger_model.generate([call.messages], call.settings)
-                executed = parse_reply(completion.text, fallback=config.agent.fallback_action).action
-                expert_model.reply = reply_text(executed, reflection)
-            row = conversation_row(call.messages, target)
+        answers = _StepAnswers(expert, observation, rng, settings.dagger_rate, dagger_model)
+        decision, answered = _play(agent.plan_step(observation), answers)
+        for call, answer in answered:
+            row = conversation_row(call.messages, answer.target)
             row.update(
                 episode_id=episode.episode_id,
                 scene_id=episode.scene_id,
                 step=step,
                 tag=call.tag,
-                action=label.value,
-                executed_action=executed.value,
+                action=answer.label.action.value,
+                executed_action=decision.action.value,
+                label=answer.value,
+                executed_label=answer.executed,
             )
-            yield row
-        if executed is not label:
-            expert.overridden(executed)
-        if executed is Action.STOP:
-            return
-        observation = simulator.step(executed)
+            rows.append(row)
+        if answers.label is not None:
+            expert.carried_out(observation, decision)
+        if decision.action is Action.STOP:
+            stopped = True
+            break
+        observation = simulator.step(decision.action)
+    distance = simulator.geodesic_distance(observation.position, episode.goal_position)
+    return rows, Outcome(step, stopped, round(distance, 4))
 
 
-def _calls(program: Any, model: ExpertModel) -> Iterator[ModelCall]:
-    """Every call a step program makes, each round answered by ``model``; the program runs to its decision."""
+@dataclass(frozen=True)
+class _Answer:
+    label: Label  # the expert's answer at this decision
+    target: str  # the row's reply: what the model should have answered this call
+    given: str  # what the agent was answered (differs on a DAgger decision)
+    value: str  # ``target``'s answer in the reply's terms
+    executed: str  # ``given``'s
+
+
+class _StepAnswers:
+    """Answers one step's calls; the expert labels the step at its first call (a step without calls is not asked)."""
+
+    def __init__(
+        self,
+        expert: Expert,
+        observation: Observation,
+        rng: random.Random,
+        dagger_rate: float,
+        model: VisionLanguageModel | None,
+    ) -> None:
+        self.expert = expert
+        self.observation = observation
+        self.rng = rng
+        self.dagger_rate = dagger_rate
+        self.model = model
+        self.label: Label | None = None
+        self.executed = ""
+        self._dagger = False
+
+    def answer(self, call: ModelCall) -> _Answer:
+        label = self._label()
+        if call.tag == VERIFY_TAG:
+            verdict = self.expert.verdict(label)
+            value = verdict_value(label.action is Action.STOP)
+            return _Answer(label, verdict, verdict, value, value)
+        if self._dagger and self.model is not None:
+            self._dagger = False  # the model is asked once, at the decision's first call
+            (completion,) = self.model.generate([call.messages], call.settings)
+            self.executed = self.expert.read(completion.text, label) or label.value
+        target = self.expert.reply(label.value, label)
+        return _Answer(label, target, self.expert.reply(self.executed, label), label.value, self.executed)
+
+    def _label(self) -> Label:
+        if self.label is None:
+            self.label = self.expert.label(self.observation)
+            self.executed = self.label.value
+            self._dagger = self.label.action is not Action.STOP and self.rng.random() < self.dagger_rate
+            if self._dagger and self.model is None:
+                self.executed = self.rng.choice(self.label.alternatives)
+        return self.label
+
+
+def _play(program: StepProgram, answers: _StepAnswers) -> tuple[Decision, list[tuple[ModelCall, _Answer]]]:
+    """Run one step program to its decision, every round answered by ``answers``."""
+    answered: list[tuple[ModelCall, _Answer]] = []
     try:
         calls = next(program)
         while True:
-            yield from calls
-            calls = program.send(model.generate([c.messages for c in calls], _ANY_SETTINGS))
-    except StopIteration:
-        return
-
-
-_ANY_SETTINGS = GenerationSettings(max_new_tokens=1, temperature=0.0, json_schema=reply_schema())
+            round_ = [(call, answers.answer(call)) for call in calls]
+            answered.extend(round_)
+            calls = program.send([Completion(answer.given, 0.0) for _, answer in round_])
+    except StopIteration as stop:
+        return stop.value, answered
 
 
 def _write_shard(rows: list[dict[str, Any]], shard: Path) -> None:
@@ -238,6 +296,11 @@ def _start_manifest(out: Path, settings: ExportSettings, config: Config, episode
     path = out / MANIFEST
     if path.exists():
         manifest = read_manifest(out, require_complete=False)
+        if manifest["format_version"] != FORMAT_VERSION:
+            raise ConfigError(
+                f"{out}: an export of format version {manifest['format_version']} (an older plugnav); it trains as "
+                f"it is, but only version {FORMAT_VERSION} exports resume: export again to a new --out"
+            )
         have = {"settings": manifest.get("settings"), "config": manifest.get("config")}
         if have != json.loads(json.dumps(wanted)):
             raise ConfigError(
@@ -251,7 +314,7 @@ def _start_manifest(out: Path, settings: ExportSettings, config: Config, episode
         "format_version": FORMAT_VERSION,
         **wanted,
         "strategy": settings.strategy,
-        "prompt_template_hash": template_hash(config.agent),
+        "prompt_template_hash": prompt_template_hash(config),
         "planned_episodes": len(episodes),
         "complete": False,
     }
@@ -265,18 +328,24 @@ def _finish(out: Path, manifest: dict[str, Any], episodes: list[Episode], export
 
     shards = sorted((out / DATA_DIR).glob("episode-*.parquet"))
     actions: Counter[str] = Counter()
+    tags: Counter[str] = Counter()
     examples = dagger_steps = 0
+    columns = ["action", "tag", "label", "executed_label"]
     for shard in shards:
-        table = Dataset.from_parquet(str(shard), columns=["action", "executed_action"], keep_in_memory=True)
+        table = Dataset.from_parquet(str(shard), columns=columns, keep_in_memory=True)
         examples += len(table)
         actions.update(table["action"])
-        dagger_steps += sum(a != e for a, e in zip(table["action"], table["executed_action"], strict=True))
+        tags.update(table["tag"])
+        dagger_steps += sum(a != e for a, e in zip(table["label"], table["executed_label"], strict=True))
+    ended = [manifest["outcomes"][e.episode_id] for e in episodes if e.episode_id in manifest.get("outcomes", {})]
     manifest.update(
         complete=len(shards) == len(episodes),
         episodes=len(shards),
         examples=examples,
         dagger_steps=dagger_steps,
         label_actions=dict(sorted(actions.items())),
+        calls_by_tag=dict(sorted(tags.items())),
+        expert_success=sum(o["stopped"] and o["distance_m"] < DEFAULT_SUCCESS_DISTANCE for o in ended),
         scenes=sorted({e.scene_id for e in episodes}),
     )
     _write_json(out / MANIFEST, manifest)
@@ -311,7 +380,10 @@ def dataset_card(manifest: dict[str, Any]) -> str:
         f"| DAgger rate | {settings['dagger_rate']} (seed {settings['seed']}) |",
         f"| episodes | {manifest.get('episodes')} of {manifest['planned_episodes']} |",
         f"| examples | {manifest.get('examples')} ({manifest.get('dagger_steps')} on DAgger steps) |",
-        f"| label actions | {manifest.get('label_actions')} |",
+        f"| calls by purpose | {manifest.get('calls_by_tag')} |",
+        f"| label actions (each label's first primitive) | {manifest.get('label_actions')} |",
+        f"| expert rollouts that succeeded (stop within {DEFAULT_SUCCESS_DISTANCE:g} m) | "
+        f"{manifest.get('expert_success')} of {manifest.get('episodes')} |",
         f"| scenes | {len(manifest.get('scenes', []))} |",
         f"| format version | {manifest['format_version']} |",
         "",
@@ -336,9 +408,10 @@ def read_manifest(out_dir: str | Path, *, require_complete: bool = True) -> dict
     except ValueError as exc:
         raise PlugnavError(f"{path}: not valid JSON ({exc})") from None
     version = manifest.get("format_version") if isinstance(manifest, dict) else None
-    if version != FORMAT_VERSION:
+    if version not in READABLE_VERSIONS:
+        readable = ", ".join(map(str, READABLE_VERSIONS))
         raise PlugnavError(
-            f"{out}: export format version {version!r}, this plugnav reads version {FORMAT_VERSION}; export it again"
+            f"{out}: export format version {version!r}, this plugnav reads versions {readable}; export it again"
         )
     shards = sorted((out / DATA_DIR).glob("episode-*.parquet"))
     if require_complete and not manifest.get("complete"):

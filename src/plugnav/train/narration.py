@@ -55,7 +55,15 @@ def _room(plan: HousePlan, point: Point) -> int:
     return room
 
 
-def narrate(episode: Episode, position: Point, remaining_m: float, action: Action, *, max_chars: int) -> str:
+def narrate(
+    episode: Episode,
+    position: Point,
+    remaining_m: float,
+    action: Action,
+    *,
+    max_chars: int,
+    doing: str | None = None,
+) -> str:
     """The expert's reflection at ``position`` before taking ``action``, at most ``max_chars`` characters.
 
     Args:
@@ -64,15 +72,18 @@ def narrate(episode: Episode, position: Point, remaining_m: float, action: Actio
         remaining_m: geodesic distance from ``position`` to the goal, metres.
         action: the expert's action at this step.
         max_chars: the agent's reflection cap.
+        doing: what the expert does, in its words (``"I take waypoint 2, ..."``); default: the action's
+            (``"I walk forward"``). Ignored for stop.
     """
+    move = doing or (_MOVES[action] if action is not Action.STOP else "")
     route = _route(episode.scene_id, tuple(episode.reference_path), episode.goal_position)
-    text = _house_text(route, position, remaining_m, action) if route is not None else None
+    text = _house_text(route, position, remaining_m, action, move) if route is not None else None
     if text is None:
-        text = _distance_text(episode, remaining_m, action)
+        text = _distance_text(episode, remaining_m, action, move)
     return text[:max_chars]
 
 
-def _house_text(route: Route, position: Point, remaining_m: float, action: Action) -> str | None:
+def _house_text(route: Route, position: Point, remaining_m: float, action: Action, move: str) -> str | None:
     room = route.plan.room_at(position[0], position[2])
     if room is None:
         return None
@@ -82,7 +93,7 @@ def _house_text(route: Route, position: Point, remaining_m: float, action: Actio
         return f"I am next to {route.goal_landmark} in {here}: the route is done, so I stop."
     if room not in route.rooms:
         target = route.plan.rooms[route.rooms[-1]].description
-        return f"I am in {here}, off the route; {remaining_m:.1f} m to go. {_MOVES[action]} to head back to {target}."
+        return f"I am in {here}, off the route; {remaining_m:.1f} m to go. {move} to head back to {target}."
     k = max(i for i, r in enumerate(route.rooms) if r == room)
     if k == 0:
         done = f"I am still in the start room, {here}"
@@ -92,14 +103,14 @@ def _house_text(route: Route, position: Point, remaining_m: float, action: Actio
         nxt = f"next is the doorway into {route.plan.rooms[route.rooms[k + 1]].description}"
     else:
         nxt = f"this is the last room; next I go to {route.goal_landmark} and stop"
-    return f"{done}; {nxt}. {remaining_m:.1f} m to go, {_MOVES[action]}."
+    return f"{done}; {nxt}. {remaining_m:.1f} m to go, {move}."
 
 
-def _distance_text(episode: Episode, remaining_m: float, action: Action) -> str:
+def _distance_text(episode: Episode, remaining_m: float, action: Action, move: str) -> str:
     total = episode.geodesic_distance
     if action is Action.STOP:
         return "I have reached the end of the route, so I stop."
     if total and total > 0:
         done = max(0.0, min(1.0, 1.0 - remaining_m / total))
-        return f"About {100 * done:.0f}% of the route is done, {remaining_m:.1f} m to go; {_MOVES[action]}."
-    return f"{remaining_m:.1f} m to go; {_MOVES[action]}."
+        return f"About {100 * done:.0f}% of the route is done, {remaining_m:.1f} m to go; {move}."
+    return f"{remaining_m:.1f} m to go; {move}."

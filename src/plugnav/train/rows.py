@@ -28,6 +28,8 @@ COLUMNS = (
     "tag",
     "action",
     "executed_action",
+    "label",
+    "executed_label",
     "prompt",
 )
 
@@ -47,8 +49,12 @@ def features() -> Any:
             "scene_id": Value("string"),
             "step": Value("int32"),  # 1-based step of the episode
             "tag": Value("string"),  # the call's purpose ("decide", ...)
-            "action": Value("string"),  # the expert's action: the label
-            "executed_action": Value("string"),  # what the rollout did (differs on DAgger steps)
+            "action": Value("string"),  # the primitive action the expert's answer begins with at this step
+            "executed_action": Value("string"),  # the primitive action the rollout carried out at this step
+            # The expert's answer in the reply's terms: an action name (seed), a waypoint number or "stop"
+            # (waypoints), "reached" or "not reached" (a verify_stop call); and the answer the rollout was given.
+            "label": Value("string"),
+            "executed_label": Value("string"),  # differs from label on DAgger decisions
             "prompt": Value("string"),  # core.render_messages of the conversation, frames as indices
         }
     )
