@@ -58,7 +58,7 @@ def _two_runs() -> list[EpisodeRecord]:
 def test_timing_and_token_figures() -> None:
     summary = summarize(_two_runs())
     assert summary["mean_steps"] == 2.0 and summary["total_steps"] == 4
-    assert summary["parse_error_share"] == 0.25  # one step of four ended on a reply that did not parse
+    assert summary["parse_error_share"] == 1 / 3  # of the three steps that asked the model, one could not use it
     assert summary["prompt_tokens_per_step"] == (100 + 200 + 40) / 3  # steps whose backend reported prompt tokens
     assert summary["completion_tokens_per_step"] == 15.0
     assert summary["tokens_per_step"] == (110 + 60) / 2  # steps that reported both

@@ -78,6 +78,8 @@ def summarize(records: Sequence[EpisodeRecord], config: Mapping[str, Any] | None
 def _timing(records: Sequence[EpisodeRecord]) -> dict[str, float | None]:
     decisions = [d for r in records for d in r.decisions]
     steps = len(decisions)
+    called = [d for d in decisions if d.calls]
+    zero = 0.0 if steps else None
     busy_s = _union_length((r.started_at, r.started_at + r.wall_time_s) for r in records)
     prompt = [d.prompt_tokens for d in decisions if d.prompt_tokens is not None]
     completion = [d.completion_tokens for d in decisions if d.completion_tokens is not None]
@@ -89,7 +91,8 @@ def _timing(records: Sequence[EpisodeRecord]) -> dict[str, float | None]:
     return {
         "mean_steps": steps / len(records) if records else None,
         "total_steps": steps,
-        "parse_error_share": sum(d.parse_error is not None for d in decisions) / steps if steps else None,
+        # Of the steps that asked the model, the share whose reply could not be used (0 when none asked).
+        "parse_error_share": sum(d.parse_error is not None for d in called) / len(called) if called else zero,
         "prompt_tokens_per_step": sum(prompt) / len(prompt) if prompt else None,
         "completion_tokens_per_step": sum(completion) / len(completion) if completion else None,
         "tokens_per_step": sum(both) / len(both) if both else None,
