@@ -107,9 +107,11 @@ def test_tiny_vlm_on_ray_equals_the_sequential_run(
     local_ray: None, tmp_path_factory: pytest.TempPathFactory, tmp_path: Path
 ) -> None:
     importlib.import_module("transformers")
+    from plugnav.eval.checkpoint_note import write_note
     from plugnav.vlm.tiny import make_tiny_checkpoint
 
     checkpoint = make_tiny_checkpoint(tmp_path_factory.mktemp("tiny"), seed=0)
+    write_note(checkpoint, {"strategy": "waypoints", "prompt_template_hash": "0" * 16})  # trained otherwise
     settings = {
         "run.episodes": EPISODES,
         "agent.kind": "vlm",
@@ -128,6 +130,11 @@ def test_tiny_vlm_on_ray_equals_the_sequential_run(
     evaluate_ray(_config(settings, on_ray=True), remote, command=["test"], progress=False)
     _assert_same_records(local, remote)
     assert all(d.raw_text for r in read_records(remote) for d in r.decisions)  # the model really answered
+    warnings = json.loads((remote / SUMMARY_FILE).read_text())["warnings"]  # on Ray as well as locally
+    assert [w.split(": ", 1)[1].split(",")[0] for w in warnings] == [
+        "the checkpoint was trained for strategy 'waypoints'",
+        "the checkpoint was trained on prompt templates '0000000000000000'",
+    ]
     for record in read_records(remote):
         frames = sorted((remote / "frames" / record.episode_id).glob("*.jpg"))
         assert len(frames) == len(record.positions)

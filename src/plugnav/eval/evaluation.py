@@ -192,7 +192,8 @@ def open_run(
 ) -> OpenedRun:
     """Load the episodes, check the backend can run them, then lock, check and repair the folder.
 
-    Every executor starts here. Nothing is written before the episodes loaded and the backend is ready, so
+    Every executor starts here: a checkpoint trained otherwise is warned about (``warnings.json``) whichever
+    runs the episodes. Nothing is written before the episodes loaded and the backend is ready, so
     a failed start does not pin its configuration on the folder; and nothing in the folder is touched
     before its lock is taken, so a second process on a folder being written is refused without harming it.
     The returned run holds the lock: release it (``opened.lock.release()``) when the run ends.
@@ -209,6 +210,7 @@ def open_run(
     lock = RunLock(run_dir)
     try:
         prepare_run_folder(run_dir, config, command, label=label)
+        record_warnings(run_dir, checkpoint_warnings(config))
         if config.run.retry_errors:
             drop_error_records(run_dir, lock=lock)
         chosen = chosen_ids(config.run.episode_ids, episode_list)
@@ -254,7 +256,6 @@ def evaluate(
     """
     opened = open_run(config, out_dir, command=command, label=label, episodes=episodes)
     config = opened.config
-    record_warnings(opened.run_dir, checkpoint_warnings(config))
     run_dir, episode_list, todo = opened.run_dir, opened.episodes, opened.todo
     ran = 0
     try:
