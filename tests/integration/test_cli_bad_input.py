@@ -53,6 +53,9 @@ CASES = [
     ("episodes build --out FILE", "exists; pass --force"),
     ("episodes info MISSING/e.json", "MISSING/e.json"),
     ("merge MISSING --out DIR/merged", "MISSING"),
+    ("train sft --data DIR --model m --out DIR/c --val-fraction 0.9", "train sft --val-fraction (SFTSettings"),
+    ("data export --episodes embedded:val_unseen:1 --dagger-rate 1 --out DIR/d", "dagger_rate must be within [0, 1)"),
+    ("data export --episodes embedded:val_unseen:1 --strategy two-call --out DIR/d", "argument --strategy: invalid"),
     ("report MISSING", "MISSING"),
     ("compare MISSING", "MISSING"),
 ]

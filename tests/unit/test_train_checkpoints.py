@@ -28,9 +28,12 @@ def test_whole_episodes_are_held_out_the_same_way_for_a_seed() -> None:
     assert split_episodes(ids, 0.0, seed=0)[1] == set()
 
 
-@pytest.mark.parametrize(("field", "value"), [("lora_rank", -1), ("val_fraction", 0.6), ("batch_size", 0)])
-def test_bad_training_settings_name_the_key(field: str, value: float) -> None:
-    with pytest.raises(ConfigError, match=f"train.{field}"):
+@pytest.mark.parametrize(
+    ("field", "value", "flag"),
+    [("lora_rank", -1, "--lora-rank"), ("val_fraction", 0.6, "--val-fraction"), ("learning_rate", 0.0, "--lr")],
+)
+def test_bad_training_settings_name_the_flag_and_the_field(field: str, value: float, flag: str) -> None:
+    with pytest.raises(ConfigError, match=rf"^train sft {flag} \(SFTSettings\.{field}\) must be .*; got {value}$"):
         SFTSettings(data="d", model="m", out="o", **{field: value})
 
 

@@ -73,7 +73,10 @@ class SFTSettings:
         )
         for name, ok, expected in checks:
             if not ok:
-                raise ConfigError(f"train.{name} must be {expected}; got {getattr(self, name)!r}")
+                flag = "--lr" if name == "learning_rate" else f"--{name.replace('_', '-')}"
+                raise ConfigError(
+                    f"train sft {flag} (SFTSettings.{name}) must be {expected}; got {getattr(self, name)!r}"
+                )
 
 
 def split_episodes(episode_ids: Sequence[str], val_fraction: float, seed: int) -> tuple[set[str], set[str]]:
