@@ -63,3 +63,24 @@ def test_training_houses_never_appear_in_the_unseen_split_and_no_val_seen_episod
     unseen_scenes = {e.scene_id for e in make_episodes("val_unseen", 22)}
     assert not train & val_seen
     assert not {scene for scene, _, _ in train} & unseen_scenes
+
+
+def test_a_strategy_says_what_it_does_in_its_own_words_except_when_it_stops() -> None:
+    episode, _, _ = _multi_room_episode()
+    doing = "I take waypoint 2, 1.5 m away, 30 deg to my left"
+    text = narrate(episode, episode.start_position, 9.0, Action.TURN_LEFT, max_chars=300, doing=doing)
+    assert text.endswith(f"9.0 m to go, {doing}.") and "I turn left" not in text
+    stop = narrate(episode, episode.goal_position, 0.2, Action.STOP, max_chars=300, doing=doing)
+    assert "so I stop" in stop and "waypoint" not in stop
+
+
+def test_the_waypoint_experts_words_name_the_number_the_distance_and_the_side() -> None:
+    import math
+
+    from plugnav.agent.proposals import TURN, WALK, Proposal
+    from plugnav.train.experts import first_person
+
+    assert first_person(Proposal(2, math.radians(30), 1.5, WALK)) == "I take waypoint 2, 1.5 m away, 30 deg to my left"
+    assert first_person(Proposal(1, 0.0, 0.75, WALK)) == "I take waypoint 1, 0.8 m away, ahead"
+    assert first_person(Proposal(5, -math.pi / 2, 0.0, TURN)) == "I choose 5 and turn 90 deg right to look that way"
+    assert first_person(Proposal(0, math.pi, 0.0, TURN)) == "I choose 0 and turn around to look behind me"
