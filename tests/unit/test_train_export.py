@@ -234,9 +234,9 @@ def test_a_stop_check_is_answered_with_the_verdict_the_label_implies(tmp_path: P
     assert "Has the end of the instruction been reached" in checks[0]["prompt"]
     manifest = read_manifest(tmp_path / "data")
     assert manifest["calls_by_tag"] == {"decide": len(rows) - 1, "verify_stop": 1}
-    assert manifest["expert_success"] == 1
+    assert manifest["rollouts_succeeded"] == 1 and manifest["outcomes"]["0"]["success"] is True
     ended = manifest["outcomes"]["1"]
-    assert (ended["steps"], ended["stopped"]) == (40, False) and ended["distance_m"] > 3.0
+    assert (ended["steps"], ended["stopped"], ended["success"]) == (40, False, False) and ended["distance_m"] > 3.0
 
 
 def test_waypoint_dagger_decisions_take_another_offered_number_and_the_history_shows_it(tmp_path: Path) -> None:
@@ -251,11 +251,14 @@ def test_waypoint_dagger_decisions_take_another_offered_number_and_the_history_s
         nxt = rows[i + 1] if i + 1 < len(rows) and rows[i + 1]["episode_id"] == row["episode_id"] else None
         if nxt is not None:
             history = nxt["prompt"].split("# Part 4 - History", 1)[1]
-            assert f"chose {row['executed_label']}: " in history.split("\n- step ")[-1]  # the latest entry
+            latest = history.split("\n- step ")[-1]
+            assert f"chose {row['executed_label']}: " in latest
+            executed = row["executed_label"]
+            assert f"waypoint {executed}," in latest or f"I choose {executed} " in latest  # its reflection, too
     assert read_manifest(tmp_path / "data")["dagger_steps"] == len(off)
 
 
-def test_a_dagger_model_that_stops_too_early_is_vetoed_by_the_experts_stop_check(tmp_path: Path) -> None:
+def test_a_dagger_model_answers_its_whole_decision_and_the_rows_keep_the_experts_answers(tmp_path: Path) -> None:
     model = ScriptedModel([json.dumps({"choice": "stop", "reflection": "model"})])
     _waypoints_export(tmp_path / "data", dagger=0.5, model=model)
     rows = _rows(tmp_path / "data")
@@ -263,10 +266,31 @@ def test_a_dagger_model_that_stops_too_early_is_vetoed_by_the_experts_stop_check
     assert early
     for i in early:
         check = rows[i + 1]
-        assert (check["tag"], check["step"]) == ("verify_stop", rows[i]["step"])
+        assert (check["tag"], check["step"], check["episode_id"]) == (
+            "verify_stop",
+            rows[i]["step"],
+            rows[i]["episode_id"],
+        )
         reply = _reply(check)
         assert reply["reached"] is False and reply["alternative"] == _choice(rows[i]["label"])
-        assert check["executed_action"] == rows[i]["action"] != "stop"  # the veto carried out the expert's choice
+        assert check["executed_label"] == "reached"  # the model's own check (unreadable: the stop stands)
+        assert check["executed_action"] == "stop"
+        assert i + 2 == len(rows) or rows[i + 2]["episode_id"] != check["episode_id"]  # the episode ended there
+    assert len(model.conversations) == 2 * len(early)  # each DAgger decision: the choice, then the stop check
+    assert "Has the end of the instruction been reached" in render_messages(model.conversations[1])
+
+
+def test_a_dagger_models_unusable_reply_is_retried_as_at_test_time(tmp_path: Path) -> None:
+    model = ScriptedModel(["I would rather not say."])
+    _waypoints_export(tmp_path / "data", dagger=0.5, model=model)
+    rows = _rows(tmp_path / "data")
+    retries = [r for r in rows if r["tag"] == "retry"]
+    assert retries, "an unusable reply was not asked again"
+    for row in retries:
+        assert row["executed_label"] == "unreadable" and row["label"] != "unreadable"
+        assert "I would rather not say." in row["prompt"]  # the agent's retry shows the model's own reply
+        assert str(_reply(row)["choice"]) == row["label"]  # the target is still the expert's
+    assert read_manifest(tmp_path / "data")["calls_by_tag"]["retry"] == len(retries)
 
 
 def test_each_strategy_exports_under_its_own_prompt_template_hash(tmp_path: Path) -> None:

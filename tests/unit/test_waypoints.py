@@ -295,3 +295,22 @@ def test_the_oracle_turns_around_for_a_goal_behind_it() -> None:
     record = run_episode(simulator, agent, behind, RunConfig(max_steps=100))
     assert record.decisions[0].extras["choice"] == 0
     assert record.metrics["distance_to_goal"] <= WaypointsConfig().goal_stop_m
+
+
+def test_only_a_turn_carried_out_counts_as_a_side_seen() -> None:
+    from plugnav.agent.proposals import SIDE_TURN_RAD, TURN_AROUND_RAD, propose
+    from plugnav.agent.waypoints import observation_views
+
+    simulator = PlaneSimulator(SPEC, depth=True)
+    oracle = WaypointsOracleAgent(simulator, WaypointsConfig())
+    behind = Episode("w4", "plane", "Turn around.", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), (0.0, 0.0, 5.0))
+    observation = simulator.reset(behind)
+    oracle.reset(behind, SPEC, 100)
+    proposals = propose(observation_views(observation), SPEC, WaypointsConfig())
+    asked = [oracle.choose(observation, proposals).proposal for _ in range(4)]  # asked, never carried out
+    assert [p.angle_rad for p in asked if p is not None] == [TURN_AROUND_RAD] * 4
+    for wanted in (TURN_AROUND_RAD, SIDE_TURN_RAD, TURN_AROUND_RAD):
+        chosen = oracle.choose(observation, proposals)
+        assert chosen.proposal is not None and chosen.proposal.angle_rad == pytest.approx(wanted)
+        oracle.carried_out(observation, chosen.proposal)
+    assert oracle.choose(observation, proposals).proposal is None  # all four sides seen: it gives up

@@ -329,6 +329,10 @@ class OracleChoice:
     def choice(self) -> Choice:
         return STOP if self.proposal is None else self.proposal.number
 
+    def reached(self, goal_stop_m: float) -> bool:
+        """A stop at the goal, not one for want of a way on."""
+        return self.proposal is None and self.distance_m <= goal_stop_m
+
 
 class WaypointsOracleAgent:
     """The waypoints proposals with a privileged chooser (upper bound): the waypoint nearest the goal (geodesic).
@@ -382,7 +386,7 @@ class WaypointsOracleAgent:
         return Decision(action, chosen.reason, extras=extras, pictures=pictures)
 
     def choose(self, observation: Observation, proposals: Sequence[Proposal]) -> OracleChoice:
-        """The oracle's answer among ``proposals`` at ``observation``; asked once per decision (it counts turns)."""
+        """The oracle's answer among ``proposals`` at ``observation``; tell it what was taken (``carried_out``)."""
         position = observation.position
         distance = self.simulator.geodesic_distance(position, self._goal)
         if not math.isfinite(distance) or distance <= self.waypoints.goal_stop_m:
@@ -408,13 +412,18 @@ class WaypointsOracleAgent:
         turns = [p for p in proposals if p.kind == TURN and wanted is not None and abs(p.angle_rad - wanted) < 1e-6]
         if not turns:
             return OracleChoice(None, "no proposal gets closer", distance)
-        self._turns_here += 1
         return OracleChoice(turns[0], f"no waypoint gets closer than {distance:.2f} m; {describe(turns[0])}", distance)
 
     def carried_out(self, observation: Observation, proposal: Proposal) -> None:
-        """``proposal`` was taken at ``observation``: a walk is not chosen again from the same spot."""
+        """``proposal`` was taken at ``observation``: a walk is not chosen again from this spot; a turn counts.
+
+        Only what was carried out counts, so under DAgger a turn the oracle chose but the rollout did not take is
+        not counted as a side seen.
+        """
         if proposal.kind == WALK:
             self._tried.append((observation.position, observation.heading_rad + proposal.angle_rad))
+        elif self._turn_spot is not None and _flat(self._turn_spot, observation.position) < self._spec.forward_step_m:
+            self._turns_here += 1
 
     def _was_tried(self, position: Point, yaw: float) -> bool:
         near = self._spec.forward_step_m

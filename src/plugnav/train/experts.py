@@ -4,7 +4,8 @@ An expert answers in the strategy's own reply format. ``ActionExpert`` (seed str
 follower, one primitive action per step. ``WaypointsExpert`` (waypoints strategy) is the waypoints oracle
 chooser: among the proposals the agent offers at a decision, the waypoint nearest the goal (geodesic), or a
 turn where none gets closer, or stop. Both answer a ``verify_stop`` call with the verdict their label implies:
-reached when the label is stop, else not reached with the label as what to do instead.
+reached when the label is stop, else not reached with the label as what to do instead. A stop the expert makes
+for want of a way on (not at the goal) is carried out, but its stop check is not a row: no verdict is right.
 
 :data:`plugnav.tables.EXPERTS` names an expert per strategy; ``plugnav data export --strategy`` picks one.
 """
@@ -24,7 +25,8 @@ from plugnav.agent.prompt import PROMPT_ACTION_ORDER
 from plugnav.agent.proposals import TURN_AROUND_RAD, WALK, Proposal, propose
 from plugnav.agent.waypoints import WaypointsOracleAgent, observation_views
 from plugnav.config import Config
-from plugnav.core import MOVING_ACTIONS, Action, AgentSpec, Decision, Episode, Observation, Simulator
+from plugnav.core import MOVING_ACTIONS, Action, AgentSpec, Decision, Episode, Observation, Point, Simulator
+from plugnav.errors import PlugnavError
 from plugnav.train.narration import narrate
 
 REACHED = "reached"
@@ -39,6 +41,7 @@ class Label:
     action: Action  # the primitive action that answer begins with at this step
     reflection: str  # written from the expert's state (plugnav.train.narration)
     alternatives: tuple[str, ...]  # the answers a random DAgger step draws from (every offer but stop)
+    reached: bool = False  # a stop at the goal (False for a stop for want of a way on, and for every other answer)
 
 
 class Expert(Protocol):
@@ -51,11 +54,11 @@ class Expert(Protocol):
         ...
 
     def reply(self, value: str, label: Label) -> str:
-        """The reply text that answers ``value``, with ``label``'s reflection."""
+        """The reply text that answers ``value`` at ``label``'s decision, with a reflection written for ``value``."""
         ...
 
     def read(self, text: str, label: Label) -> str | None:
-        """The answer a model's reply names among ``label``'s offers, or ``None`` when it names none."""
+        """The answer a model's reply names among ``label``'s offers, or ``None`` when it names none usable."""
         ...
 
     def verdict(self, label: Label) -> str:
@@ -82,9 +85,11 @@ class ActionExpert:
     def __init__(self, simulator: Simulator, *, stop_m: float, max_chars: int, fallback: Action) -> None:
         self.simulator = simulator
         self.oracle = OracleAgent(simulator, stop_m=stop_m)
+        self.stop_m = stop_m
         self.max_chars = max_chars
         self.fallback = fallback
         self._episode: Episode | None = None
+        self._where: tuple[Point, float] = ((0.0, 0.0, 0.0), 0.0)  # position and distance to go at the decision
 
     @classmethod
     def from_config(cls, config: Config, simulator: Simulator) -> ActionExpert:
@@ -101,17 +106,20 @@ class ActionExpert:
         self.oracle.reset(episode, spec, max_steps)
 
     def label(self, observation: Observation) -> Label:
-        assert self._episode is not None, "reset() comes first"
         action = self.oracle.act(observation).action
-        remaining = self.simulator.geodesic_distance(observation.position, self._episode.goal_position)
-        reflection = narrate(self._episode, observation.position, remaining, action, max_chars=self.max_chars)
-        return Label(action.value, action, reflection, tuple(a.value for a in MOVING_ACTIONS))
+        remaining = self.simulator.geodesic_distance(observation.position, self._started().goal_position)
+        self._where = (observation.position, remaining)
+        reached = action is Action.STOP and remaining <= self.stop_m
+        moving = tuple(a.value for a in MOVING_ACTIONS)
+        return Label(action.value, action, self._narrate(action), moving, reached)
 
     def reply(self, value: str, label: Label) -> str:
-        return json.dumps({"action": value, "reflection": label.reflection}, ensure_ascii=False)
+        reflection = label.reflection if value == label.value else self._narrate(Action(value))
+        return json.dumps({"action": value, "reflection": reflection}, ensure_ascii=False)
 
     def read(self, text: str, label: Label) -> str | None:
-        return parse_reply(text, fallback=self.fallback).action.value
+        parsed = parse_reply(text, fallback=self.fallback)
+        return parsed.action.value if parsed.parse_error is None else None
 
     def verdict(self, label: Label) -> str:
         reached = label.action is Action.STOP
@@ -120,6 +128,16 @@ class ActionExpert:
 
     def carried_out(self, observation: Observation, decision: Decision) -> None:
         self.oracle.overridden(decision.action)
+
+    def _narrate(self, action: Action) -> str:
+        position, remaining = self._where
+        remaining = remaining if math.isfinite(remaining) else 0.0
+        return narrate(self._started(), position, remaining, action, max_chars=self.max_chars)
+
+    def _started(self) -> Episode:
+        if self._episode is None:
+            raise PlugnavError("an expert labels only after reset()")
+        return self._episode
 
 
 class WaypointsExpert:
@@ -136,6 +154,7 @@ class WaypointsExpert:
         self._episode: Episode | None = None
         self._spec = AgentSpec()
         self._offered: dict[str, Proposal] = {}
+        self._where: tuple[Point, float] = ((0.0, 0.0, 0.0), 0.0)  # position and distance to go at the decision
 
     @classmethod
     def from_config(cls, config: Config, simulator: Simulator) -> WaypointsExpert:
@@ -148,25 +167,18 @@ class WaypointsExpert:
         self._offered = {}
 
     def label(self, observation: Observation) -> Label:
-        assert self._episode is not None, "reset() comes first"
         proposals = propose(observation_views(observation), self._spec, self.waypoints)
         self._offered = {str(p.number): p for p in proposals}
         chosen = self.oracle.choose(observation, proposals)
-        action = Action.STOP if chosen.proposal is None else primitives(chosen.proposal, self._spec)[0]
         remaining = chosen.distance_m if math.isfinite(chosen.distance_m) else 0.0
-        if chosen.proposal is None and remaining > self.waypoints.goal_stop_m:
-            reflection = f"No offered waypoint gets closer and turning did not help; I stop {remaining:.1f} m short."
-        else:
-            doing = None if chosen.proposal is None else first_person(chosen.proposal)
-            reflection = narrate(
-                self._episode, observation.position, remaining, action, max_chars=self.max_chars, doing=doing
-            )
-        reflection = reflection[: self.max_chars]
+        self._where = (observation.position, remaining)
+        reached = chosen.reached(self.waypoints.goal_stop_m)
         value = str(chosen.choice)
-        return Label(value, action, reflection, tuple(self._offered))
+        return Label(value, self._action(value), self._reflection(value, reached), tuple(self._offered), reached)
 
     def reply(self, value: str, label: Label) -> str:
-        return json.dumps({"choice": _choice(value), "reflection": label.reflection}, ensure_ascii=False)
+        reflection = label.reflection if value == label.value else self._reflection(value, reached=False)
+        return json.dumps({"choice": _choice(value), "reflection": reflection}, ensure_ascii=False)
 
     def read(self, text: str, label: Label) -> str | None:
         choice = parse_choice(text, [int(k) for k in self._offered]).choice
@@ -181,6 +193,20 @@ class WaypointsExpert:
         proposal = self._offered.get(str(decision.extras.get("choice")))
         if proposal is not None:
             self.oracle.carried_out(observation, proposal)
+
+    def _action(self, value: str) -> Action:
+        return Action.STOP if value == STOP else primitives(self._offered[value], self._spec)[0]
+
+    def _reflection(self, value: str, reached: bool) -> str:
+        position, remaining = self._where
+        if value == STOP and not reached:
+            text = f"No offered waypoint gets me closer and turning did not help; I stop {remaining:.1f} m short."
+            return text[: self.max_chars]
+        doing = None if value == STOP else first_person(self._offered[value])
+        if self._episode is None:
+            raise PlugnavError("an expert labels only after reset()")
+        action = self._action(value)
+        return narrate(self._episode, position, remaining, action, max_chars=self.max_chars, doing=doing)
 
 
 def first_person(proposal: Proposal) -> str:

@@ -22,6 +22,7 @@ arguments resumes: finished episodes are skipped, and the same seed always gives
 from __future__ import annotations
 
 import json
+import math
 import random
 from collections import Counter
 from collections.abc import Callable
@@ -29,7 +30,7 @@ from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from plugnav.agent.options import VERIFY_TAG
+from plugnav.agent.options import VERIFY_TAG, parse_verdict
 from plugnav.config import Config, to_dict
 from plugnav.core import (
     Action,
@@ -47,7 +48,6 @@ from plugnav.core import (
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.checkpoint_note import prompt_template_hash
 from plugnav.eval.evaluation import DEFAULT_COMPONENTS, with_agent_requirements
-from plugnav.eval.metrics import DEFAULT_SUCCESS_DISTANCE
 from plugnav.eval.sources import load_episode_source
 from plugnav.tables import EXPERTS, resolve
 from plugnav.train.experts import Expert, Label, verdict_value
@@ -108,7 +108,8 @@ class Outcome:
 
     steps: int
     stopped: bool  # ended by stop, not by the step limit
-    distance_m: float  # geodesic distance to the goal at the end
+    distance_m: float | None  # geodesic distance to the goal at the end; None where it is unreachable
+    success: bool  # stopped within the episode's success distance, as the evaluation scores it
 
 
 def export_dataset(
@@ -155,14 +156,15 @@ def export_dataset(
             if shard.exists():
                 continue
             rows, outcome = _rollout(simulator, agent, expert, dagger_model, episode, config, settings)
-            _write_shard(rows, shard)
-            outcomes[episode.episode_id] = asdict(outcome)
+            outcomes[episode.episode_id] = asdict(outcome)  # before the shard: a shard never lacks its outcome
             _write_json(out / MANIFEST, manifest)
+            _write_shard(rows, shard)
             exported += 1
             ended = "stopped" if outcome.stopped else "step limit"
+            where = "unreachable" if outcome.distance_m is None else f"{outcome.distance_m:.2f} m from the goal"
             log(
-                f"episode {episode.episode_id}: {len(rows)} examples, {outcome.steps} steps, {ended} "
-                f"{outcome.distance_m:.2f} m from the goal ({index + 1}/{len(episodes)})"
+                f"episode {episode.episode_id}: {len(rows)} examples, {outcome.steps} steps, {ended} {where}"
+                f"{', success' if outcome.success else ''} ({index + 1}/{len(episodes)})"
             )
     finally:
         simulator.close()
@@ -190,6 +192,8 @@ def _rollout(
         answers = _StepAnswers(expert, observation, rng, settings.dagger_rate, dagger_model)
         decision, answered = _play(agent.plan_step(observation), answers)
         for call, answer in answered:
+            if not answer.keep:
+                continue
             row = conversation_row(call.messages, answer.target)
             row.update(
                 episode_id=episode.episode_id,
@@ -209,7 +213,12 @@ def _rollout(
             break
         observation = simulator.step(decision.action)
     distance = simulator.geodesic_distance(observation.position, episode.goal_position)
-    return rows, Outcome(step, stopped, round(distance, 4))
+    finite = math.isfinite(distance)
+    success = stopped and finite and distance < episode.success_distance
+    return rows, Outcome(step, stopped, round(distance, 4) if finite else None, success)
+
+
+UNREADABLE = "unreadable"  # the executed_label of a call whose DAgger-model reply names no usable answer
 
 
 @dataclass(frozen=True)
@@ -219,10 +228,15 @@ class _Answer:
     given: str  # what the agent was answered (differs on a DAgger decision)
     value: str  # ``target``'s answer in the reply's terms
     executed: str  # ``given``'s
+    keep: bool = True  # written as a row (not a stop check of a stop that is not at the goal)
 
 
 class _StepAnswers:
-    """Answers one step's calls; the expert labels the step at its first call (a step without calls is not asked)."""
+    """Answers one step's calls; the expert labels the step at its first call (a step without calls is not asked).
+
+    On a DAgger decision with a model, the model answers every call of the decision (its retries and stop checks
+    too), as at test time; the rows still hold the expert's answers.
+    """
 
     def __init__(
         self,
@@ -243,16 +257,27 @@ class _StepAnswers:
 
     def answer(self, call: ModelCall) -> _Answer:
         label = self._label()
+        asked = self._dagger and self.model is not None
+        given = self._ask(call) if asked else ""
         if call.tag == VERIFY_TAG:
             verdict = self.expert.verdict(label)
             value = verdict_value(label.action is Action.STOP)
-            return _Answer(label, verdict, verdict, value, value)
-        if self._dagger and self.model is not None:
-            self._dagger = False  # the model is asked once, at the decision's first call
-            (completion,) = self.model.generate([call.messages], call.settings)
-            self.executed = self.expert.read(completion.text, label) or label.value
+            keep = label.reached or label.action is not Action.STOP
+            if not asked:
+                return _Answer(label, verdict, verdict, value, value, keep)
+            reached = parse_verdict(given, lambda alternative: alternative).reached
+            return _Answer(label, verdict, given, value, verdict_value(reached), keep)
         target = self.expert.reply(label.value, label)
+        if asked:
+            read = self.expert.read(given, label)
+            self.executed = read if read is not None else UNREADABLE
+            return _Answer(label, target, given, label.value, self.executed)
         return _Answer(label, target, self.expert.reply(self.executed, label), label.value, self.executed)
+
+    def _ask(self, call: ModelCall) -> str:
+        assert self.model is not None
+        (completion,) = self.model.generate([call.messages], call.settings)
+        return completion.text
 
     def _label(self) -> Label:
         if self.label is None:
@@ -334,10 +359,13 @@ def _finish(out: Path, manifest: dict[str, Any], episodes: list[Episode], export
     for shard in shards:
         table = Dataset.from_parquet(str(shard), columns=columns, keep_in_memory=True)
         examples += len(table)
-        actions.update(table["action"])
+        actions.update(a for a, tag in zip(table["action"], table["tag"], strict=True) if tag != VERIFY_TAG)
         tags.update(table["tag"])
         dagger_steps += sum(a != e for a, e in zip(table["label"], table["executed_label"], strict=True))
-    ended = [manifest["outcomes"][e.episode_id] for e in episodes if e.episode_id in manifest.get("outcomes", {})]
+    outcomes = manifest.get("outcomes", {})
+    numbers = (int(shard.stem.split("-")[1]) for shard in shards)
+    present = {episodes[n].episode_id for n in numbers if n < len(episodes)}
+    ended = [outcomes[i] for i in sorted(present) if i in outcomes]
     manifest.update(
         complete=len(shards) == len(episodes),
         episodes=len(shards),
@@ -345,7 +373,7 @@ def _finish(out: Path, manifest: dict[str, Any], episodes: list[Episode], export
         dagger_steps=dagger_steps,
         label_actions=dict(sorted(actions.items())),
         calls_by_tag=dict(sorted(tags.items())),
-        expert_success=sum(o["stopped"] and o["distance_m"] < DEFAULT_SUCCESS_DISTANCE for o in ended),
+        rollouts_succeeded=sum(bool(o.get("success")) for o in ended),
         scenes=sorted({e.scene_id for e in episodes}),
     )
     _write_json(out / MANIFEST, manifest)
@@ -381,9 +409,9 @@ def dataset_card(manifest: dict[str, Any]) -> str:
         f"| episodes | {manifest.get('episodes')} of {manifest['planned_episodes']} |",
         f"| examples | {manifest.get('examples')} ({manifest.get('dagger_steps')} on DAgger steps) |",
         f"| calls by purpose | {manifest.get('calls_by_tag')} |",
-        f"| label actions (each label's first primitive) | {manifest.get('label_actions')} |",
-        f"| expert rollouts that succeeded (stop within {DEFAULT_SUCCESS_DISTANCE:g} m) | "
-        f"{manifest.get('expert_success')} of {manifest.get('episodes')} |",
+        f"| label actions (each decision's first primitive) | {manifest.get('label_actions')} |",
+        f"| rollouts that succeeded (expert and DAgger answers alike) | "
+        f"{manifest.get('rollouts_succeeded')} of {manifest.get('episodes')} |",
         f"| scenes | {len(manifest.get('scenes', []))} |",
         f"| format version | {manifest['format_version']} |",
         "",
