@@ -100,6 +100,25 @@ def test_the_preflight_lists_missing_navmeshes(fake_habitat_sim, episodes, tmp_p
     assert str(navmesh_path(bare)) in str(info.value)
 
 
+def test_the_preflight_refuses_starts_and_goals_off_the_navmesh(fake_habitat_sim, episodes, tmp_path):
+    import dataclasses
+
+    [scene] = write_scenes(tmp_path, [episodes[0].scene_id])
+    far = (500.0, 0.0, 500.0)  # outside every room of the house
+    off = [dataclasses.replace(episodes[0], start_position=far), dataclasses.replace(episodes[0], goal_position=far)]
+    config = SimConfig(backend="habitat", scenes_dir=str(tmp_path))
+    assert check_backend_ready(config, episodes[:1], AgentSpec()) == []
+    message = f"episode {episodes[0].episode_id}: its start (500.00, 0.00, 500.00) is off the navmesh of"
+    with pytest.raises(ConfigError, match=r"--allow-off-map runs such episodes anyway$") as info:
+        check_backend_ready(config, off, AgentSpec())
+    assert message in str(info.value) and "its goal (500.00, 0.00, 500.00)" in str(info.value)
+    warnings = check_backend_ready(config, off, AgentSpec(), allow_off_map=True)
+    assert len(warnings) == 2 and warnings[0].startswith(message)
+    navmesh_path(scene).write_text("{}")
+    with pytest.raises(ConfigError, match="habitat-sim cannot load this navmesh"):
+        check_backend_ready(config, episodes[:1], AgentSpec())
+
+
 def test_scenes_are_closed_before_the_next_and_semantic_meshes_stay_unloaded(fake_habitat_sim, episodes, tmp_path):
     scenes = write_scenes(tmp_path, [e.scene_id for e in episodes], semantic=True)
     sim = _sim(tmp_path)

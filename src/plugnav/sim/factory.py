@@ -40,10 +40,11 @@ def check_backend_ready(
 ) -> list[str]:
     """Fail before a run starts, not at its first episode, when the backend cannot run ``episodes``.
 
-    Habitat: habitat-sim must be importable (else ``MissingDependency`` with the install command) and
+    Habitat: habitat-sim must be importable (else ``MissingDependency`` with the install command),
     every scene file, and the ``.navmesh`` beside it, must exist under ``sim.scenes_dir`` (one
-    ``ConfigError`` listing all missing ones). Embedded houses: every scene must be a ``house/<seed>``
-    id, and every start and goal must lie on the free floor at the agent's radius.
+    ``ConfigError`` listing all missing ones), and every start and goal must be navigable on it. Embedded
+    houses: every scene must be a ``house/<seed>`` id, and every start and goal must lie on the free floor at
+    the agent's radius.
 
     Returns:
         warnings for starts or goals off the free floor when ``allow_off_map`` (else they are errors).
@@ -63,4 +64,6 @@ def check_backend_ready(
 
     require("habitat_sim", feature=f"--sim {sim_cfg.backend} (the habitat-sim backend)", hint=HABITAT_SIM_HINT)
     check_scenes(episodes, sim_cfg.scenes_dir)
-    return []
+    from plugnav.sim.habitat import check_habitat_episodes
+
+    return check_habitat_episodes(episodes, sim_cfg.scenes_dir, allow_off_map=allow_off_map)

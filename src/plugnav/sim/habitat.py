@@ -29,7 +29,7 @@ among N EGL devices" when libglvnd does not find NVIDIA's EGL vendor file; point
 from __future__ import annotations
 
 import weakref
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -55,6 +55,7 @@ from plugnav.sim.habitat_config import (
     wxyz_to_xyzw,
     xyzw_to_wxyz,
 )
+from plugnav.sim.off_map import off_map_line, report_off_map
 
 HABITAT_SIM_HINT = (
     "conda install habitat-sim headless -c conda-forge -c aihabitat  (habitat-sim 0.3.x; the stable aihabitat "
@@ -205,6 +206,36 @@ def _configuration(hs: Any, settings: HabitatSettings) -> Any:
         a.name: hs.ActionSpec(a.name, hs.ActuationSpec(amount=a.amount)) for a in settings.agent.actions
     }
     return hs.Configuration(backend, [agent])
+
+
+def check_habitat_episodes(episodes: Sequence[Episode], scenes_dir: str, *, allow_off_map: bool = False) -> list[str]:
+    """Starts and goals on their scene's navmesh (``PathFinder.is_navigable``), read without building a simulator.
+
+    habitat-sim places an agent off the navmesh without complaint, and its geodesics then start from the
+    nearest navigable point, so such an episode is scored against a path it did not start on. Run after
+    :func:`~plugnav.sim.habitat_config.check_scenes` (every navmesh file exists).
+
+    Returns:
+        warnings for starts or goals off the navmesh when ``allow_off_map``.
+
+    Raises:
+        ConfigError: a navmesh habitat-sim cannot load, or (without ``allow_off_map``) starts or goals off it.
+    """
+    hs = require("habitat_sim", feature="--sim habitat (the habitat-sim backend)", hint=HABITAT_SIM_HINT)
+    finders: dict[str, Any] = {}
+    off: list[str] = []
+    for episode in episodes:
+        finder = finders.get(episode.scene_id)
+        if finder is None:
+            navmesh = navmesh_path(resolve_scene(episode.scene_id, scenes_dir))
+            finder = finders[episode.scene_id] = hs.PathFinder()
+            if not finder.load_nav_mesh(str(navmesh)):
+                raise ConfigError(f"{navmesh}: habitat-sim cannot load this navmesh (PathFinder.load_nav_mesh)")
+        for name, point in (("start", episode.start_position), ("goal", episode.goal_position)):
+            if not finder.is_navigable(np.asarray(point, dtype=np.float32)):
+                off.append(off_map_line(episode.episode_id, name, point, f"the navmesh of {episode.scene_id}"))
+    rule = "Starts and goals must be navigable on their scene's navmesh (within 0.5 m above it)"
+    return report_off_map(off, rule, allow_off_map=allow_off_map)
 
 
 def _find_path(hs: Any, pathfinder: Any, a: Point, b: Point) -> tuple[bool, Any]:

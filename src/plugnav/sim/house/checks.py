@@ -8,8 +8,7 @@ from plugnav.core import AgentSpec, Episode, Point
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.sim.house.navgrid import NavGrid
 from plugnav.sim.house.plan import plan_from_scene_id
-
-MAX_LISTED = 5  # off-map episodes named in one message
+from plugnav.sim.off_map import off_map_line, report_off_map
 
 
 def check_house_episodes(episodes: Sequence[Episode], spec: AgentSpec, *, allow_off_map: bool = False) -> list[str]:
@@ -27,21 +26,10 @@ def check_house_episodes(episodes: Sequence[Episode], spec: AgentSpec, *, allow_
             grid = grids[episode.scene_id] = NavGrid(plan, radius_m=spec.radius_m)
         for name, point in (("start", episode.start_position), ("goal", episode.goal_position)):
             if not _on_floor(grid, point):
-                off.append(f"episode {episode.episode_id}: its {name} {_format(point)} is off the free floor")
-    if not off:
-        return []
-    listed = "; ".join(off[:MAX_LISTED]) + (f"; and {len(off) - MAX_LISTED} more" if len(off) > MAX_LISTED else "")
-    if not allow_off_map:
-        raise ConfigError(
-            f"{listed}. Starts and goals must lie on the free floor at the agent's radius ({spec.radius_m:g} m); "
-            "--allow-off-map runs such episodes anyway"
-        )
-    return off
+                off.append(off_map_line(episode.episode_id, name, point, "the free floor"))
+    rule = f"Starts and goals must lie on the free floor at the agent's radius ({spec.radius_m:g} m)"
+    return report_off_map(off, rule, allow_off_map=allow_off_map)
 
 
 def _on_floor(grid: NavGrid, point: Point) -> bool:
     return grid.is_free(float(point[0]), float(point[2]))
-
-
-def _format(point: Point) -> str:
-    return "(" + ", ".join(f"{v:.2f}" for v in point) + ")"
