@@ -44,6 +44,7 @@ SIMULATORS: Mapping[str, Entry] = {
 VLM_BACKENDS: Mapping[str, Entry] = {
     "hf": Entry("plugnav.vlm.hf:HFVisionLanguageModel", "in-process transformers"),
     "openai": Entry("plugnav.vlm.openai_compat:OpenAIVisionLanguageModel", "an OpenAI-compatible server"),
+    "random": Entry("plugnav.vlm.blind:RandomChooser", "a blind baseline: a random answer the reply schema allows"),
 }
 
 AGENTS: Mapping[str, Entry] = {
