@@ -96,7 +96,8 @@ learn-check-steps:
 	cat $(LEARN_OUT)/paper.md $(LEARN_OUT)/paper-paired.md $(LEARN_OUT)/long.md
 
 # The same check for the waypoints strategy: the waypoints oracle labels the choices, 500 steps (a choice
-# walks up to 1.5 m), against the blind baselines, the untrained model and the oracle chooser itself.
+# walks up to 1.5 m), against the blind baselines (a random chooser among the same waypoints too), the
+# untrained model and the oracle chooser itself.
 LEARN_WP_OUT ?= runs/learn-check-waypoints
 LEARN_WP_TRAIN_EPISODES ?= 200
 LEARN_WP_EPISODES ?= 20
@@ -118,16 +119,18 @@ learn-check-waypoints-steps:
 	  $(PLUGNAV) eval $(LEARN_WP_PROTOCOL) --limit $(LEARN_WP_EPISODES) --episodes embedded:val_unseen \
 	    --agent $$agent --out $(LEARN_WP_OUT)/eval/$$agent; \
 	done
+	$(PLUGNAV) eval $(LEARN_WP_PROTOCOL) --limit $(LEARN_WP_EPISODES) --episodes embedded:val_unseen \
+	  --agent vlm --strategy waypoints --vlm random --out $(LEARN_WP_OUT)/eval/blind
 	HF_HUB_OFFLINE=1 $(PLUGNAV) eval $(LEARN_WP_PROTOCOL) $(LEARN_WP_SET) --limit $(LEARN_WP_EPISODES) --batch 4 \
 	  --episodes embedded:val_unseen --agent vlm --strategy waypoints --vlm hf --model $(LEARN_WP_OUT)/ckpt \
 	  --out $(LEARN_WP_OUT)/eval/ckpt
 	HF_HUB_OFFLINE=1 $(PLUGNAV) eval $(LEARN_WP_PROTOCOL) $(LEARN_WP_SET) --limit $(LEARN_WP_BASE_EPISODES) --batch 5 \
 	  --episodes embedded:val_unseen --agent vlm --strategy waypoints --vlm hf --model $(LEARN_WP_OUT)/base \
 	  --out $(LEARN_WP_OUT)/eval/base
-	$(PLUGNAV) compare $(foreach r,zero random forward waypoints-oracle base ckpt,$(LEARN_WP_OUT)/eval/$(r)) \
+	$(PLUGNAV) compare $(foreach r,zero random forward waypoints-oracle blind base ckpt,$(LEARN_WP_OUT)/eval/$(r)) \
 	  > $(LEARN_WP_OUT)/table.md
 	$(LEARN_PYTHON) -m plugnav.train.learn_check $(LEARN_WP_OUT)/eval/ckpt \
-	  $(foreach r,base zero random forward waypoints-oracle,$(LEARN_WP_OUT)/eval/$(r)) > $(LEARN_WP_OUT)/paired.md
+	  $(foreach r,blind base zero random forward waypoints-oracle,$(LEARN_WP_OUT)/eval/$(r)) > $(LEARN_WP_OUT)/paired.md
 	cat $(LEARN_WP_OUT)/table.md $(LEARN_WP_OUT)/paired.md
 
 clean:
