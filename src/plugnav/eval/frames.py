@@ -6,13 +6,13 @@ writes them on a background thread, so disk and JPEG time never sit between two 
 
 from __future__ import annotations
 
-import queue
 import threading
 from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
+from plugnav.eval.background import BackgroundWriter
 from plugnav.eval.run_folder import frames_dir
 
 JPEG_QUALITY = 85  # report frames: small files, artefacts invisible at 256x256
@@ -44,58 +44,37 @@ class FrameWriter:
     def __init__(self, run_dir: str | Path, *, quality: int = JPEG_QUALITY, max_queued: int = QUEUE_FRAMES) -> None:
         self.run_dir = Path(run_dir)
         self.quality = quality
-        self._queue: queue.Queue[tuple[str, int | str, np.ndarray] | threading.Event | None] = queue.Queue(
-            maxsize=max_queued
-        )
-        self._error: BaseException | None = None
         self._made: set[str] = set()
-        self._thread = threading.Thread(target=self._work, name="plugnav-frames", daemon=True)
-        self._thread.start()
+        self._writer: BackgroundWriter[tuple[str, int | str, np.ndarray]] = BackgroundWriter(
+            "plugnav-frames",
+            self._save,
+            (OSError, ValueError),  # a full disk must not stop the run; close() reports it
+            f"saving frames under {self.run_dir / 'frames'} failed",
+            max_queued=max_queued,
+        )
 
     def put(self, episode_id: str, step: int | str, rgb: np.ndarray) -> None:
-        if self._error is not None:
+        if self._writer.failed:
             return  # reported by close(); the run itself goes on
         # A copy: simulators may reuse their render buffer for the next observation.
-        self._queue.put((episode_id, step, np.array(rgb, dtype=np.uint8, copy=True)))
+        self._writer.put((episode_id, step, np.array(rgb, dtype=np.uint8, copy=True)))
 
     def barrier(self) -> threading.Event:
         """An event set once every frame put before this call is written (or failed)."""
-        event = threading.Event()
-        if self._thread.is_alive():
-            self._queue.put(event)
-        else:
-            event.set()
-        return event
-
-    def _work(self) -> None:
-        from PIL import Image
-
-        while True:
-            item = self._queue.get()
-            if item is None:
-                return
-            if isinstance(item, threading.Event):
-                item.set()
-                continue
-            episode_id, step, rgb = item
-            if self._error is not None:
-                continue
-            try:
-                folder = frames_dir(self.run_dir, episode_id)
-                if episode_id not in self._made:
-                    folder.mkdir(parents=True, exist_ok=True)
-                    self._made.add(episode_id)
-                Image.fromarray(rgb).save(folder / f"{step}.jpg", quality=self.quality)
-            except (OSError, ValueError) as exc:  # a full disk must not stop the run; close() reports it
-                self._error = exc
+        return self._writer.barrier()
 
     def close(self) -> None:
-        if self._thread.is_alive():
-            self._queue.put(None)
-            self._thread.join()
-        if self._error is not None:
-            error, self._error = self._error, None
-            raise OSError(f"saving frames under {self.run_dir / 'frames'} failed: {error}") from error
+        self._writer.close()
+
+    def _save(self, item: tuple[str, int | str, np.ndarray]) -> None:
+        from PIL import Image
+
+        episode_id, step, rgb = item
+        folder = frames_dir(self.run_dir, episode_id)
+        if episode_id not in self._made:
+            folder.mkdir(parents=True, exist_ok=True)
+            self._made.add(episode_id)
+        Image.fromarray(rgb).save(folder / f"{step}.jpg", quality=self.quality)
 
     def __enter__(self) -> FrameWriter:
         return self

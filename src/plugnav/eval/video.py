@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import importlib.util
 import logging
-import queue
 import textwrap
 import threading
 from pathlib import Path
@@ -20,6 +19,7 @@ from PIL import Image, ImageDraw, ImageFont
 
 from plugnav.core import TopDownMap
 from plugnav.errors import ConfigError
+from plugnav.eval.background import BackgroundWriter
 from plugnav.eval.records import EpisodeRecord
 from plugnav.eval.run_folder import frames_dir, load_episode_map, safe_name
 
@@ -175,33 +175,20 @@ class VideoWriter:
 
     def __init__(self, run_dir: str | Path) -> None:
         self.run_dir = Path(run_dir)
-        self._queue: queue.Queue[tuple[EpisodeRecord, threading.Event] | None] = queue.Queue()
-        self._error: BaseException | None = None
-        self._thread = threading.Thread(target=self._work, name="plugnav-videos", daemon=True)
-        self._thread.start()
+        self._writer: BackgroundWriter[tuple[EpisodeRecord, threading.Event]] = BackgroundWriter(
+            "plugnav-videos",
+            self._encode,
+            (OSError, ValueError, RuntimeError),  # a video must not stop the run; close() reports it
+            f"writing videos under {self.run_dir / VIDEOS_DIR} failed",
+        )
 
     def put(self, record: EpisodeRecord, frames_written: threading.Event) -> None:
-        if self._error is None:
-            self._queue.put((record, frames_written))
-
-    def _work(self) -> None:
-        while True:
-            item = self._queue.get()
-            if item is None:
-                return
-            record, frames_written = item
-            frames_written.wait()
-            if self._error is not None:
-                continue
-            try:
-                write_episode_video(self.run_dir, record)
-            except (OSError, ValueError, RuntimeError) as exc:  # a video must not stop the run; close() reports it
-                self._error = exc
+        self._writer.put((record, frames_written))
 
     def close(self) -> None:
-        if self._thread.is_alive():
-            self._queue.put(None)
-            self._thread.join()
-        if self._error is not None:
-            error, self._error = self._error, None
-            raise OSError(f"writing videos under {self.run_dir / VIDEOS_DIR} failed: {error}") from error
+        self._writer.close()
+
+    def _encode(self, item: tuple[EpisodeRecord, threading.Event]) -> None:
+        record, frames_written = item
+        frames_written.wait()
+        write_episode_video(self.run_dir, record)
