@@ -13,7 +13,7 @@ def test_the_section_is_selectable() -> None:
 
 def test_every_strategy_has_sr_decisions_and_calls_per_metre_at_both_limits() -> None:
     keys = [key for key, _, _ in strategy_rows()]
-    for name in ("oracle", "waypoints_oracle", "seed_tiny", "waypoints_tiny"):
+    for name in ("oracle", "waypoints_oracle", "seed_blind", "waypoints_blind", "seed_tiny", "waypoints_tiny"):
         for limit in STEP_LIMITS:
             for measure in ("sr", "decisions", "calls_per_m"):
                 assert f"strategy_{name}_{measure}_{limit}" in keys

@@ -1,7 +1,8 @@
 """The ``strategies`` section of ``plugnav bench``: call efficiency and success per strategy at 50 and 500 steps.
 
 Runs the oracle choosers (``oracle``: one primitive per decision; ``waypoints-oracle``: the waypoint proposals,
-the one nearest the goal chosen) and the VLM strategies with the tiny checkpoint on the first episodes of
+the one nearest the goal chosen), the blind chooser in each strategy's action space (``--vlm random``: a
+random answer the reply schema allows) and the VLM strategies with the tiny checkpoint on the first episodes of
 ``embedded:val_unseen``, at the seed paper's 50 steps and VLN-CE's 500, and keeps from each run's summary the
 success rate, decisions per episode and model calls per metre travelled. The tiny model's success says
 nothing about navigation (its weights are random); its decisions and calls per metre show what each strategy
@@ -21,7 +22,10 @@ STEP_LIMITS = (50, 500)
 ORACLES: tuple[tuple[str, dict[str, Any]], ...] = (
     ("oracle", {"agent.kind": "oracle"}),
     ("waypoints_oracle", {"agent.kind": "waypoints-oracle"}),
+    ("seed_blind", {"agent.kind": "vlm", "agent.strategy": "seed", "vlm.backend": "random"}),
+    ("waypoints_blind", {"agent.kind": "vlm", "agent.strategy": "waypoints", "vlm.backend": "random"}),
 )
+"""The runs without a model to load: as many episodes as the oracles get."""
 MODEL_STRATEGIES: tuple[tuple[str, dict[str, Any]], ...] = (
     ("seed_tiny", {"agent.kind": "vlm", "agent.strategy": "seed"}),
     ("waypoints_tiny", {"agent.kind": "vlm", "agent.strategy": "waypoints"}),
@@ -50,13 +54,13 @@ def measure_strategies(
             say(f"strategies: {name}, {count} episodes, {limit} steps")
             config = build_config(
                 overrides={
-                    **overrides,
                     "run.episodes": f"embedded:val_unseen:{count}",
                     "run.max_steps": limit,
                     "run.save_frames": "off",
                     "vlm.backend": "hf",
                     "vlm.model": str(checkpoint),
                     "agent.max_new_tokens": max_new_tokens,
+                    **overrides,
                 }
             )
             with tempfile.TemporaryDirectory(prefix="plugnav-bench-strategy-") as folder:
@@ -69,7 +73,8 @@ def measure_strategies(
 def strategy_rows() -> list[tuple[str, str, str]]:
     """The bench table's rows of this section: (result key, label, format)."""
     rows = []
-    labels = {"oracle": "oracle", "waypoints_oracle": "waypoints-oracle", "seed_tiny": "seed, tiny model",
+    labels = {"oracle": "oracle", "waypoints_oracle": "waypoints-oracle", "seed_blind": "seed, blind chooser",
+              "waypoints_blind": "waypoints, blind chooser", "seed_tiny": "seed, tiny model",
               "waypoints_tiny": "waypoints, tiny model"}  # fmt: skip
     for name, label in labels.items():
         for limit in STEP_LIMITS:
