@@ -57,3 +57,54 @@ def test_a_frame_that_cannot_be_saved_is_reported_when_the_writer_closes(tmp_pat
     writer.put("ep", 1, np.zeros((4, 4, 3), dtype=np.uint8))
     with pytest.raises(OSError, match=r"saving frames under .*frames failed"):
         writer.close()
+
+
+def test_a_bug_in_a_write_does_not_hang_the_writer_and_close_raises_it_as_it_is() -> None:
+    def write(item: int) -> None:
+        raise KeyError(item)
+
+    writer: BackgroundWriter[int] = BackgroundWriter("test", write, (OSError,), "writing failed", max_queued=1)
+    for item in range(4):  # a bounded queue: the thread must keep taking items after the bug
+        writer.put(item)
+    assert writer.barrier().wait(10)
+    with pytest.raises(KeyError):
+        writer.close()
+    with pytest.raises(RuntimeError, match=r"put\(\) after close\(\)"):
+        writer.put(5)
+
+
+def test_a_video_that_cannot_be_written_is_reported_when_the_writer_closes(tmp_path: Path) -> None:
+    from PIL import Image
+
+    from plugnav.eval.run_folder import frames_dir
+    from plugnav.eval.video import VideoWriter
+
+    frames_dir(tmp_path, "ep").mkdir(parents=True)
+    Image.new("RGB", (8, 8)).save(frames_dir(tmp_path, "ep") / "0.jpg")
+    (tmp_path / "videos").write_text("a file where the videos folder goes")
+    done = threading.Event()
+    done.set()
+    writer = VideoWriter(tmp_path)
+    writer.put(_record(), done)
+    with pytest.raises(OSError, match=r"writing videos under .*videos failed"):
+        writer.close()
+
+
+def _record():
+    from plugnav.eval.records import EpisodeRecord, StepDecision
+
+    return EpisodeRecord(
+        index=0,
+        episode_id="ep",
+        scene_id="house/1",
+        instruction="Walk.",
+        goal_position=(0.0, 0.0, -1.0),
+        end_reason="stopped",
+        stop_called=True,
+        steps=1,
+        positions=((0.0, 0.0, 0.0),),
+        headings=(0.0,),
+        distances=(1.0,),
+        decisions=(StepDecision("stop"),),
+        reference_path=((0.0, 0.0, 0.0), (0.0, 0.0, -1.0)),
+    )

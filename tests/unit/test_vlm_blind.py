@@ -57,3 +57,25 @@ def test_it_is_a_configured_backend_and_refuses_to_run_without_the_schema() -> N
         make_vlm(build_config(overrides={"vlm.backend": "random", "agent.structured_output": False}))
     unconstrained = model.generate([(Message("user", ("hi",)),)], GenerationSettings(8, 0.0))
     assert [c.text for c in unconstrained] == [""]  # nothing to draw from: an empty reply
+
+
+def test_the_same_text_with_other_frames_gets_another_draw() -> None:
+    import numpy as np
+
+    from plugnav.core import ImagePart
+
+    schema = choice_schema(list(range(1, 8)), 300)
+    settings = GenerationSettings(max_new_tokens=32, temperature=0.0, json_schema=schema)
+    frames = [np.full((4, 4, 3), k, dtype=np.uint8) for k in range(40)]
+    batch = [(Message("user", ("the same words", ImagePart(frame))),) for frame in frames]
+    replies = {c.text for c in RandomChooser().generate(batch, settings)}
+    assert len(replies) > 3  # the pixels, not only the text, seed the draw
+
+
+def test_a_schema_it_cannot_answer_is_one_clear_error() -> None:
+    settings = GenerationSettings(8, 0.0, json_schema={"properties": {"steps": {"type": "integer"}}})
+    with pytest.raises(ConfigError, match=r"cannot answer the reply schema's 'steps' \('integer'\)"):
+        RandomChooser().generate([(Message("user", ("hi",)),)], settings)
+    empty = GenerationSettings(8, 0.0, json_schema={"properties": {"choice": {"enum": []}}})
+    with pytest.raises(ConfigError, match="'choice' allows no value"):
+        RandomChooser().generate([(Message("user", ("hi",)),)], empty)

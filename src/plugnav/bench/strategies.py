@@ -19,7 +19,7 @@ from typing import Any
 from plugnav.config import build_config
 
 STEP_LIMITS = (50, 500)
-ORACLES: tuple[tuple[str, dict[str, Any]], ...] = (
+MODEL_FREE: tuple[tuple[str, dict[str, Any]], ...] = (
     ("oracle", {"agent.kind": "oracle"}),
     ("waypoints_oracle", {"agent.kind": "waypoints-oracle"}),
     ("seed_blind", {"agent.kind": "vlm", "agent.strategy": "seed", "vlm.backend": "random"}),
@@ -47,7 +47,7 @@ def measure_strategies(
     from plugnav.eval.evaluation import evaluate
 
     runs = [(name, o, model_episodes, model_limits) for name, o in MODEL_STRATEGIES]
-    runs += [(name, o, episodes, STEP_LIMITS) for name, o in ORACLES]
+    runs += [(name, o, episodes, STEP_LIMITS) for name, o in MODEL_FREE]
     out: dict[str, Any] = {"strategy_episodes": episodes, "strategy_model_episodes": model_episodes}
     for name, overrides, count, limits in runs:
         for limit in limits:

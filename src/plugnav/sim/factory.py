@@ -66,4 +66,4 @@ def check_backend_ready(
     check_scenes(episodes, sim_cfg.scenes_dir)
     from plugnav.sim.habitat import check_habitat_episodes
 
-    return check_habitat_episodes(episodes, sim_cfg.scenes_dir, allow_off_map=allow_off_map)
+    return check_habitat_episodes(episodes, sim_cfg.scenes_dir, backend=sim_cfg.backend, allow_off_map=allow_off_map)

@@ -208,12 +208,15 @@ def _configuration(hs: Any, settings: HabitatSettings) -> Any:
     return hs.Configuration(backend, [agent])
 
 
-def check_habitat_episodes(episodes: Sequence[Episode], scenes_dir: str, *, allow_off_map: bool = False) -> list[str]:
+def check_habitat_episodes(
+    episodes: Sequence[Episode], scenes_dir: str, *, backend: str = "habitat", allow_off_map: bool = False
+) -> list[str]:
     """Starts and goals on their scene's navmesh (``PathFinder.is_navigable``), read without building a simulator.
 
     habitat-sim places an agent off the navmesh without complaint, and its geodesics then start from the
     nearest navigable point, so such an episode is scored against a path it did not start on. Run after
-    :func:`~plugnav.sim.habitat_config.check_scenes` (every navmesh file exists).
+    :func:`~plugnav.sim.habitat_config.check_scenes` (every navmesh file exists). The habitat-lab backend
+    keeps the scene's own navmesh too (``default_agent_navmesh=False``), so the same file decides for both.
 
     Returns:
         warnings for starts or goals off the navmesh when ``allow_off_map``.
@@ -221,20 +224,24 @@ def check_habitat_episodes(episodes: Sequence[Episode], scenes_dir: str, *, allo
     Raises:
         ConfigError: a navmesh habitat-sim cannot load, or (without ``allow_off_map``) starts or goals off it.
     """
-    hs = require("habitat_sim", feature="--sim habitat (the habitat-sim backend)", hint=HABITAT_SIM_HINT)
-    finders: dict[str, Any] = {}
-    off: list[str] = []
+    hs = require("habitat_sim", feature=f"--sim {backend} (the habitat-sim backend)", hint=HABITAT_SIM_HINT)
+    by_scene: dict[str, list[Episode]] = {}
     for episode in episodes:
-        finder = finders.get(episode.scene_id)
-        if finder is None:
-            navmesh = navmesh_path(resolve_scene(episode.scene_id, scenes_dir))
-            finder = finders[episode.scene_id] = hs.PathFinder()
-            if not finder.load_nav_mesh(str(navmesh)):
-                raise ConfigError(f"{navmesh}: habitat-sim cannot load this navmesh (PathFinder.load_nav_mesh)")
-        for name, point in (("start", episode.start_position), ("goal", episode.goal_position)):
-            if not finder.is_navigable(np.asarray(point, dtype=np.float32)):
-                off.append(off_map_line(episode.episode_id, name, point, f"the navmesh of {episode.scene_id}"))
-    rule = "Starts and goals must be navigable on their scene's navmesh (within 0.5 m above it)"
+        by_scene.setdefault(episode.scene_id, []).append(episode)
+    off: list[str] = []
+    for scene_id, scene_episodes in by_scene.items():  # one PathFinder at a time
+        navmesh = navmesh_path(resolve_scene(scene_id, scenes_dir))
+        finder = hs.PathFinder()
+        if not finder.load_nav_mesh(str(navmesh)):
+            raise ConfigError(f"{navmesh}: habitat-sim cannot load this navmesh (PathFinder.load_nav_mesh)")
+        for episode in scene_episodes:
+            for name, point in (("start", episode.start_position), ("goal", episode.goal_position)):
+                if not finder.is_navigable(np.asarray(point, dtype=np.float32)):
+                    off.append(off_map_line(episode.episode_id, name, point, f"the navmesh of {scene_id}"))
+    rule = (
+        "Starts and goals must be navigable on their scene's navmesh (PathFinder.is_navigable: on the mesh, "
+        "within 0.5 m of it in height)"
+    )
     return report_off_map(off, rule, allow_off_map=allow_off_map)
 
 
