@@ -37,15 +37,6 @@ def _config(agent: str, *, episodes: str = "embedded:val_unseen:3", **extra: obj
     return build_config(preset="paper", overrides=overrides)
 
 
-@pytest.fixture(scope="module")
-def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    importlib.import_module("transformers")
-    out = tmp_path_factory.mktemp("tiny-qwen")
-    # Built in a subprocess, like the VLM run itself (see test_tiny_vlm_runs_three_episodes).
-    subprocess.run([*PLUGNAV, "vlm", "make-tiny", "--out", str(out)], check=True, capture_output=True, timeout=300)
-    return out
-
-
 def _check_run(run_dir: Path, *, episodes: int, max_steps: int) -> list:
     records = read_records(run_dir)
     assert sorted(r.episode_id for r in records) == sorted({r.episode_id for r in records})

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import importlib
 import os
 import signal
 import subprocess
@@ -20,14 +19,6 @@ PLUGNAV = [sys.executable, "-m", "plugnav.cli"]
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1"}
 CELLS = ("history_window-0__frames-1", "history_window-0__frames-2", "history_window-2__frames-1")
 LAST = "history_window-2__frames-2"
-
-
-@pytest.fixture(scope="module")
-def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    importlib.import_module("transformers")
-    out = tmp_path_factory.mktemp("tiny-qwen")
-    subprocess.run([*PLUGNAV, "vlm", "make-tiny", "--out", str(out)], check=True, capture_output=True, timeout=300)
-    return out
 
 
 def _sweep(checkpoint: Path, out: Path) -> list[str]:
