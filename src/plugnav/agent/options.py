@@ -265,6 +265,16 @@ def _environment() -> jinja2.Environment:
     )
 
 
+def option_templates(look_around_mode: str, stop_votes: int) -> list[tuple[str, Path]]:
+    """The ``(name, path)`` of each option template a strategy renders with these settings, for its prompt hash."""
+    files = []
+    if look_around_mode != LOOK_NEVER:
+        files.append(("options/views.j2", OPTIONS_DIR / "views.j2"))
+    if stop_votes > 1:
+        files.append(("options/verify_stop.j2", OPTIONS_DIR / "verify_stop.j2"))
+    return files
+
+
 def render_option(name: str, **context: Any) -> str:
     """Render ``prompts/options/<name>`` (``views.j2``, ``verify_stop.j2``)."""
     try:

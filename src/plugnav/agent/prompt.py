@@ -50,6 +50,7 @@ import jinja2.meta
 import numpy as np
 
 from plugnav.agent.history import HistoryEntry
+from plugnav.agent.options import LOOK_NEVER, option_templates, resolve_look_around
 from plugnav.config import AgentConfig
 from plugnav.core import Action, AgentSpec, ImagePart, Message, VideoPart
 from plugnav.errors import ConfigError
@@ -321,9 +322,5 @@ def template_hash(config: AgentConfig) -> str:
         (name, folder / name if (folder / name).is_file() else PROMPTS_DIR / "default" / name)
         for name in (*REQUIRED_TEMPLATES, RETRY_TEMPLATE)
     ]
-    look_around = config.look_around not in ("auto", "never")
-    if look_around:
-        files.append(("options/views.j2", PROMPTS_DIR / "options" / "views.j2"))
-    if config.stop_votes > 1:
-        files.append(("options/verify_stop.j2", PROMPTS_DIR / "options" / "verify_stop.j2"))
+    files += option_templates(resolve_look_around(config.look_around, LOOK_NEVER), config.stop_votes)
     return hash_templates(files)

@@ -26,12 +26,11 @@ import numpy as np
 from plugnav.agent.choice import STOP, Choice, choice_schema, parse_choice, read_choice
 from plugnav.agent.controller import Plan, primitives
 from plugnav.agent.options import (
-    LOOK_NEVER,
-    OPTIONS_DIR,
     VERIFY_TAG,
     AroundView,
     LookAround,
     confirm_stop,
+    option_templates,
     render_option,
     resolve_look_around,
     strip_parts,
@@ -158,11 +157,8 @@ class WaypointsAgent:
     def template_hash(cls, config: Config) -> str:
         """``core.HashesPrompts``: this strategy's templates, and the option templates ``config`` turns on."""
         files = [(f"waypoints/{name}.j2", PROMPT_FOLDER / f"{name}.j2") for name in ("system", "user", "retry")]
-        if resolve_look_around(config.agent.look_around, DEFAULT_LOOK_AROUND) != LOOK_NEVER:
-            files.append(("options/views.j2", OPTIONS_DIR / "views.j2"))
-        if config.agent.stop_votes > 1:
-            files.append(("options/verify_stop.j2", OPTIONS_DIR / "verify_stop.j2"))
-        return hash_templates(files)
+        look_around = resolve_look_around(config.agent.look_around, DEFAULT_LOOK_AROUND)
+        return hash_templates(files + option_templates(look_around, config.agent.stop_votes))
 
     def __init__(self, config: AgentConfig, waypoints: WaypointsConfig) -> None:
         self.config = config
