@@ -52,6 +52,9 @@ from plugnav.core import (
 )
 from plugnav.errors import ConfigError
 
+VERIFY_ALTERNATIVES = tuple(a.value for a in PROMPT_ACTION_ORDER if a in MOVING_ACTIONS)
+"""What a seed stop check may name instead of stopping, in the prompt's order."""
+
 
 class VLMAgent:
     """``core.Agent`` backed by a frozen VLM (the seed strategy: one primitive action per decision).
@@ -172,7 +175,7 @@ class VLMAgent:
         return Decision(action, reflection, calls=tuple(traces), extras=extras)
 
     def _verify_call(self, observation: Observation) -> ModelCall:
-        moving = [a.value for a in PROMPT_ACTION_ORDER if a in MOVING_ACTIONS]
+        moving = list(VERIFY_ALTERNATIVES)
         text = render_option(
             "verify_stop.j2",
             instruction=self._instruction,

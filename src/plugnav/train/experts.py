@@ -21,8 +21,8 @@ from plugnav.agent.baselines import OracleAgent
 from plugnav.agent.choice import STOP, parse_choice
 from plugnav.agent.controller import primitives
 from plugnav.agent.parsing import parse_reply
-from plugnav.agent.prompt import PROMPT_ACTION_ORDER
 from plugnav.agent.proposals import TURN_AROUND_RAD, WALK, Proposal, propose
+from plugnav.agent.vlm_agent import VERIFY_ALTERNATIVES
 from plugnav.agent.waypoints import WaypointsOracleAgent, observation_views
 from plugnav.config import Config
 from plugnav.core import MOVING_ACTIONS, Action, AgentSpec, Decision, Episode, Observation, Point, Simulator
@@ -123,8 +123,7 @@ class ActionExpert:
 
     def verdict(self, label: Label) -> str:
         reached = label.action is Action.STOP
-        moving = [a.value for a in PROMPT_ACTION_ORDER if a in MOVING_ACTIONS]
-        return verdict_reply(reached, moving[0] if reached else label.value, label.reflection)
+        return verdict_reply(reached, VERIFY_ALTERNATIVES[0] if reached else label.value, label.reflection)
 
     def carried_out(self, observation: Observation, decision: Decision) -> None:
         self.oracle.overridden(decision.action)
