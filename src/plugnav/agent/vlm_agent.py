@@ -33,13 +33,13 @@ from plugnav.agent.prompt import (
     load_templates,
 )
 from plugnav.agent.prompt import template_hash as seed_template_hash
+from plugnav.agent.retry import ask_until_usable
 from plugnav.config import AgentConfig, Config
 from plugnav.core import (
     MOVING_ACTIONS,
     Action,
     AgentContext,
     AgentSpec,
-    CallTrace,
     Decision,
     Episode,
     GenerationSettings,
@@ -48,7 +48,6 @@ from plugnav.core import (
     ModelCall,
     Observation,
     StepProgram,
-    trace_call,
 )
 from plugnav.errors import ConfigError
 
@@ -146,16 +145,17 @@ class VLMAgent:
         if views:
             system, user = messages
             messages = [system, Message("user", (*strip_parts(views, self._builder.spec), *user.content))]
-        call = ModelCall(tuple(messages), self.settings, "decide")
-        traces: list[CallTrace] = []
-        while True:
-            (completion,) = yield [call]
-            parsed = parse_reply(completion.text, fallback=self.config.fallback_action)
-            traces.append(trace_call(call, completion, parse_error=parsed.parse_error))
-            if parsed.parse_error is None or len(traces) > self.config.parse_retries:
-                break
-            messages = self._builder.retry(state, call.messages, completion.text, parsed.parse_error)
-            call = ModelCall(tuple(messages), self.settings, "retry")
+        builder = self._builder
+
+        def retry(call: ModelCall, reply: str, error: str) -> ModelCall:
+            return ModelCall(tuple(builder.retry(state, call.messages, reply, error)), self.settings, "retry")
+
+        parsed, traces = yield from ask_until_usable(
+            ModelCall(tuple(messages), self.settings, "decide"),
+            lambda text: parse_reply(text, fallback=self.config.fallback_action),
+            retry,
+            self.config.parse_retries,
+        )
         # The prompt promises the cap; a constrained decoder can overshoot it by a few replacement characters.
         reflection = parsed.reflection[: self.config.reflection_max_chars]
         action = parsed.action

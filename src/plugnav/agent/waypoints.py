@@ -39,12 +39,12 @@ from plugnav.agent.options import (
 from plugnav.agent.overlay import draw_proposals
 from plugnav.agent.prompt import FRAMES_MARKER, PROMPTS_DIR, hash_templates
 from plugnav.agent.proposals import SIDE_TURN_RAD, TURN, TURN_AROUND_RAD, WALK, Proposal, View, propose
+from plugnav.agent.retry import ask_until_usable
 from plugnav.config import AgentConfig, Config, WaypointsConfig
 from plugnav.core import (
     Action,
     AgentContext,
     AgentSpec,
-    CallTrace,
     ContentPart,
     Decision,
     Episode,
@@ -56,7 +56,6 @@ from plugnav.core import (
     Point,
     Simulator,
     StepProgram,
-    trace_call,
     wrap_angle,
 )
 from plugnav.errors import ConfigError
@@ -196,18 +195,19 @@ class WaypointsAgent:
         annotated = draw_proposals(observation.rgb, proposals, self._spec)
         settings = self._settings(numbers)
         messages = self._messages(observation, frame, proposals, annotated, views)
-        call = ModelCall(messages, settings, "decide")
-        traces: list[CallTrace] = []
-        while True:
-            (completion,) = yield [call]
-            parsed = parse_choice(completion.text, numbers)
-            traces.append(trace_call(call, completion, parse_error=parsed.parse_error))
-            if parsed.parse_error is None or len(traces) > self.config.parse_retries:
-                break
-            retry = self._render("retry", error=parsed.parse_error, choices=numbers)
-            call = ModelCall(
-                (*call.messages, Message("assistant", (completion.text,)), Message("user", (retry,))), settings, "retry"
+
+        def retry(call: ModelCall, reply: str, error: str) -> ModelCall:
+            again = self._render("retry", error=error, choices=numbers)
+            return ModelCall(
+                (*call.messages, Message("assistant", (reply,)), Message("user", (again,))), settings, "retry"
             )
+
+        parsed, traces = yield from ask_until_usable(
+            ModelCall(messages, settings, "decide"),
+            lambda text: parse_choice(text, numbers),
+            retry,
+            self.config.parse_retries,
+        )
         reflection = parsed.reflection[: self.config.reflection_max_chars]
         choice: Choice | None = parsed.choice
         extras: dict[str, Any] = {}
