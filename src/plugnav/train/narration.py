@@ -14,7 +14,7 @@ from functools import lru_cache
 
 from plugnav.core import Action, Episode, Point
 from plugnav.errors import PlugnavError
-from plugnav.sim.house.instructions import door_crossings
+from plugnav.sim.house.instructions import door_crossings, room_of
 from plugnav.sim.house.plan import SCENE_PREFIX, HousePlan, plan_from_scene_id
 
 _MOVES = {
@@ -39,20 +39,13 @@ def _route(scene_id: str, reference_path: tuple[Point, ...], goal: Point) -> Rou
         return None
     try:
         plan = plan_from_scene_id(scene_id)
-        rooms = (_room(plan, reference_path[0]), *(c.dst for c in door_crossings(plan, reference_path)))
+        rooms = (room_of(plan, reference_path[0]), *(c.dst for c in door_crossings(plan, reference_path)))
     except (PlugnavError, ValueError):
         return None
     goal_room = rooms[-1]
     marks = [m for m in plan.landmarks if m.room == goal_room] or list(plan.landmarks)
     nearest = min(marks, key=lambda m: math.hypot(m.x - goal[0], m.z - goal[2]))
     return Route(plan, rooms, nearest.description)
-
-
-def _room(plan: HousePlan, point: Point) -> int:
-    room = plan.room_at(point[0], point[2])
-    if room is None:
-        raise ValueError(f"{point} is outside every room")
-    return room
 
 
 def narrate(

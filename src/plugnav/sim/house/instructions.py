@@ -122,7 +122,7 @@ def _yaw_of(v: tuple[float, float]) -> float:
 
 def door_crossings(plan: HousePlan, path: Sequence[Point]) -> list[Crossing]:
     """The doorways a path goes through, in order."""
-    start_room = _room_of(plan, path[0])
+    start_room = room_of(plan, path[0])
     crossings = []
     room = start_room
     for (px, _, pz), (qx, _, qz) in pairwise(path):
@@ -145,7 +145,7 @@ def door_crossings(plan: HousePlan, path: Sequence[Point]) -> list[Crossing]:
     return crossings
 
 
-def _room_of(plan: HousePlan, p: Point) -> int:
+def room_of(plan: HousePlan, p: Point) -> int:
     """The room whose interior holds ``p`` (a point on a shared wall goes to the first room)."""
     room = plan.room_at(p[0], p[2])
     if room is None:
@@ -167,7 +167,7 @@ def make_instruction(
         raise ValueError("a route needs at least a start and a goal point")
     rng = np.random.default_rng(seed)
     crossings = door_crossings(plan, path)
-    rooms = (_room_of(plan, path[0]), *(c.dst for c in crossings))
+    rooms = (room_of(plan, path[0]), *(c.dst for c in crossings))
     start_xz = (path[0][0], path[0][2])
     goal_xz = (path[-1][0], path[-1][2])
     targets = [c.point for c in crossings] + [goal_xz]
