@@ -11,7 +11,6 @@ holds about the agent must match.
 from __future__ import annotations
 
 import hashlib
-import importlib
 import json
 import os
 import subprocess
@@ -32,14 +31,6 @@ RUNS = {
     "seed_records_golden.json": (EPISODES, 20, []),
     "seed_records_golden_unstructured.json": (EPISODES, 8, ["--limit", "2", "--set", "agent.structured_output=false"]),
 }
-
-
-@pytest.fixture(scope="module")
-def tiny_seed2(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    importlib.import_module("transformers")
-    out = tmp_path_factory.mktemp("tiny-seed2")
-    subprocess.run([*PLUGNAV, "vlm", "make-tiny", "--out", str(out), "--seed", "2"], check=True, timeout=300)
-    return out
 
 
 def _view(record: Any) -> dict[str, Any]:

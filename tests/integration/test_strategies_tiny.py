@@ -7,7 +7,6 @@ the HTML report.
 
 from __future__ import annotations
 
-import importlib
 import os
 import subprocess
 import sys
@@ -33,20 +32,12 @@ RUNS = {  # each lockstep run has 2 episodes, the single run 1
 }  # fmt: skip
 
 
-@pytest.fixture(scope="module")
-def tiny(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    importlib.import_module("transformers")
-    out = tmp_path_factory.mktemp("tiny")
-    subprocess.run([*PLUGNAV, "vlm", "make-tiny", "--out", str(out), "--seed", "2"], check=True, timeout=300)
-    return out
-
-
 @pytest.mark.parametrize("name", list(RUNS))
-def test_strategy_runs_end_to_end(name: str, tiny: Path, tmp_path: Path) -> None:
+def test_strategy_runs_end_to_end(name: str, tiny_seed2: Path, tmp_path: Path) -> None:
     episodes = 1 if name.endswith("single") else 2
     command = [
         *PLUGNAV, "eval", "--episodes", f"embedded:val_unseen:{episodes}", "--agent", "vlm", "--vlm", "hf",
-        "--model", str(tiny), "--max-steps", "30", "--save-frames", "on",
+        "--model", str(tiny_seed2), "--max-steps", "30", "--save-frames", "on",
         "--set", "agent.max_new_tokens=48", "--set", "agent.reflection_max_chars=60", *RUNS[name],
         "--out", str(tmp_path),
     ]  # fmt: skip
