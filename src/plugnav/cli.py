@@ -110,22 +110,15 @@ def bounded(low: float | None, high: float | None, *, kind: type = int) -> Calla
             raise argparse.ArgumentTypeError(f"expected {expected}; got {text!r}") from None
         if kind is float and not math.isfinite(value):
             raise argparse.ArgumentTypeError(f"expected a finite number; got {text!r}")
-        if (low is not None and value < low) or (high is not None and value > high):
-            if high is None:
-                expected = f"at least {_plain(low)}"
-            elif low is None:
-                expected = f"at most {_plain(high)}"
-            else:
-                expected = f"between {_plain(low)} and {_plain(high)}"
-            raise argparse.ArgumentTypeError(f"must be {expected}; got {text}")
+        from plugnav.config import range_missed
+
+        missed = range_missed(value, low, high)
+        if missed is not None:
+            raise argparse.ArgumentTypeError(f"must be {missed}; got {text}")
         return value
 
     parse.__name__ = kind.__name__  # argparse's messages name the type
     return parse
-
-
-def _plain(value: float | None) -> str:
-    return str(int(value)) if value is not None and float(value).is_integer() else f"{value:g}"
 
 
 def key_range(key: str, *, kind: type = int, high: float | None = None) -> Callable[[str], Any]:

@@ -480,6 +480,21 @@ def _value_at(cfg: Config, key: str) -> Any:
     return value
 
 
+def range_missed(value: float, low: float | None, high: float | None) -> str | None:
+    """What ``value`` should have been (``"at least 1"``, ``"between 0 and 1000000"``); ``None`` when in range."""
+    if not ((low is not None and value < low) or (high is not None and value > high)):
+        return None
+    if high is None:
+        return f"at least {_plain(low)}"
+    if low is None:
+        return f"at most {_plain(high)}"
+    return f"between {_plain(low)} and {_plain(high)}"
+
+
+def _plain(value: float | None) -> str:
+    return str(int(value)) if value is not None and float(value).is_integer() else f"{value:g}"
+
+
 def _check_value(key: str, value: Any, *, source: str = "") -> None:
     """Raise ``ConfigError`` naming ``key`` when ``value`` is outside its range or not a known name."""
     prefix = f"{source}: " if source else ""
@@ -488,14 +503,8 @@ def _check_value(key: str, value: Any, *, source: str = "") -> None:
         raise ConfigError(f"{prefix}'{key}' must be one of {known}, or a module:Class of your own; got {value!r}")
     if key not in RANGES:
         return
-    low, high = RANGES[key]
-    if (low is not None and value < low) or (high is not None and value > high):
-        if high is None:
-            expected = f"at least {low:g}"
-        elif low is None:
-            expected = f"at most {high:g}"
-        else:
-            expected = f"between {low:g} and {high:g}"
+    expected = range_missed(value, *RANGES[key])
+    if expected is not None:
         raise ConfigError(f"{prefix}'{key}' must be {expected}; got {value!r}")
 
 
