@@ -29,6 +29,7 @@ from plugnav.core import MOVING_ACTIONS, Action, AgentSpec, Decision, Episode, O
 from plugnav.errors import PlugnavError
 from plugnav.train.narration import narrate
 
+MOVING_VALUES = tuple(a.value for a in MOVING_ACTIONS)  # what a random DAgger step of the seed strategy draws from
 REACHED = "reached"
 NOT_REACHED = "not reached"
 
@@ -107,11 +108,10 @@ class ActionExpert:
 
     def label(self, observation: Observation) -> Label:
         action = self.oracle.act(observation).action
-        remaining = self.simulator.geodesic_distance(observation.position, self._started().goal_position)
+        remaining = self.simulator.geodesic_distance(observation.position, _started(self._episode).goal_position)
         self._where = (observation.position, remaining)
         reached = action is Action.STOP and remaining <= self.stop_m
-        moving = tuple(a.value for a in MOVING_ACTIONS)
-        return Label(action.value, action, self._narrate(action), moving, reached)
+        return Label(action.value, action, self._narrate(action), MOVING_VALUES, reached)
 
     def reply(self, value: str, label: Label) -> str:
         reflection = label.reflection if value == label.value else self._narrate(Action(value))
@@ -131,12 +131,7 @@ class ActionExpert:
     def _narrate(self, action: Action) -> str:
         position, remaining = self._where
         remaining = remaining if math.isfinite(remaining) else 0.0
-        return narrate(self._started(), position, remaining, action, max_chars=self.max_chars)
-
-    def _started(self) -> Episode:
-        if self._episode is None:
-            raise PlugnavError("an expert labels only after reset()")
-        return self._episode
+        return narrate(_started(self._episode), position, remaining, action, max_chars=self.max_chars)
 
 
 class WaypointsExpert:
@@ -202,10 +197,14 @@ class WaypointsExpert:
             text = f"No offered waypoint gets me closer and turning did not help; I stop {remaining:.1f} m short."
             return text[: self.max_chars]
         doing = None if value == STOP else first_person(self._offered[value])
-        if self._episode is None:
-            raise PlugnavError("an expert labels only after reset()")
         action = self._action(value)
-        return narrate(self._episode, position, remaining, action, max_chars=self.max_chars, doing=doing)
+        return narrate(_started(self._episode), position, remaining, action, max_chars=self.max_chars, doing=doing)
+
+
+def _started(episode: Episode | None) -> Episode:
+    if episode is None:
+        raise PlugnavError("an expert labels only after reset()")
+    return episode
 
 
 def first_person(proposal: Proposal) -> str:
