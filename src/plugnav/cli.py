@@ -19,7 +19,7 @@ from typing import Any, NoReturn
 
 from plugnav import __version__
 from plugnav.errors import PlugnavError, Terminated
-from plugnav.tables import AGENTS, EXPERTS, SIMULATORS, STRATEGIES, VLM_BACKENDS, describe, names
+from plugnav.tables import AGENTS, EXECUTORS, EXPERTS, SIMULATORS, STRATEGIES, VLM_BACKENDS, describe, names
 
 # Process settings the library never changes itself, read by libraries when they load: no Ray usage reports from
 # evaluation jobs; nothing from the Hugging Face hub for a local checkpoint folder (the bench and the demo build
@@ -442,7 +442,11 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
         help="RxR-CE: only instructions in this language (default: all)",
     )
     ev.add_argument("--shard", metavar="I/N", help="run only shard I of N (contiguous blocks); join with `merge`")
-    ev.add_argument("--executor", choices=("local", "ray"), help=f"where episodes run (default: {run.executor})")
+    ev.add_argument(
+        "--executor",
+        choices=names(EXECUTORS),
+        help=f"where episodes run: {describe(EXECUTORS)} (default: {run.executor})",
+    )
     ev.add_argument("--ray-address", help="Ray: auto = the `ray start` cluster, or HOST:PORT (default: a private Ray)")
     ev.add_argument(
         "--workers",
@@ -484,8 +488,7 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
 
 def _cmd_eval(args: argparse.Namespace) -> int:
     from plugnav.config import command_overrides
-    from plugnav.eval.evaluation import resolve_run_config, resume_hint
-    from plugnav.eval.executors import evaluate_with_executor
+    from plugnav.eval.evaluation import evaluate, resolve_run_config, resume_hint
     from plugnav.report.html import write_report
     from plugnav.report.table import compare
 
@@ -521,7 +524,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     )
     refuse_ignored_flags(cfg, {"--vlm": args.vlm, "--model": args.model, "--base-url": args.base_url})
     try:
-        result = evaluate_with_executor(cfg, args.out, command=sys.argv, label=args.label)
+        result = evaluate(cfg, args.out, command=sys.argv, label=args.label)
     except Terminated:
         print(f"\nplugnav: terminated. {resume_hint(args.out)}", file=sys.stderr)
         return EXIT_TERMINATED
@@ -644,7 +647,7 @@ def _add_sweep(sub: argparse._SubParsersAction) -> None:
     sweep.add_argument("--save-frames", choices=("auto", "on", "off"), help="JPEG per step (default: auto)")
     sweep.add_argument("--video", choices=("auto", "on", "off"), help="MP4 per episode (default: auto)")
     sweep.add_argument("--language", help="RxR-CE language filter (comma-separated: swept)")
-    sweep.add_argument("--executor", choices=("local", "ray"), help="where each cell's episodes run")
+    sweep.add_argument("--executor", choices=names(EXECUTORS), help="where each cell's episodes run (default: local)")
     sweep.add_argument("--ray-address", help="Ray: auto, or HOST:PORT (default: a private Ray)")
     sweep.add_argument("--workers", type=bounded(0, None), help="worker processes per cell, as for eval")
     sweep.add_argument("--out", required=True, help="the sweep folder, e.g. runs/sweep-NAME")

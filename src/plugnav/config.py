@@ -22,7 +22,7 @@ from typing import Any, Literal
 
 from plugnav.core import Action, AgentSpec
 from plugnav.errors import ConfigError
-from plugnav.tables import AGENTS, SIMULATORS, STRATEGIES, VLM_BACKENDS, Entry, is_target
+from plugnav.tables import AGENTS, EXECUTORS, SIMULATORS, STRATEGIES, VLM_BACKENDS, Entry, is_target
 
 
 class _Validated:
@@ -182,7 +182,7 @@ class RunConfig(_Validated):
     episode_ids: str = ""
     # This folder holds shard I of N ("I/N", 1-based; contiguous blocks of the episode list); "" = all episodes.
     shard: str = ""
-    executor: Literal["local", "ray"] = "local"  # where episodes run: this process, or Ray actors (section ray)
+    executor: str = "local"  # where episodes run: a name in tables.EXECUTORS (local, ray: section ray) or module:Class
     # Episode order: "file" as the source lists them; "habitat" grouped by scene, scenes in order of first
     # appearance (habitat-lab's EpisodeIterator default, which VLN-CE's evaluation keeps). Before run.limit.
     order: Literal["file", "habitat"] = "file"
@@ -291,6 +291,7 @@ CHOICES: dict[str, Mapping[str, Entry]] = {
     "vlm.backend": VLM_BACKENDS,
     "agent.kind": AGENTS,
     "agent.strategy": STRATEGIES,
+    "run.executor": EXECUTORS,
 }
 """Keys whose value must be a name in one of the lazy tables."""
 

@@ -270,6 +270,20 @@ class ModelCall:
     tag: str  # the call's purpose: "decide", "retry", "verify_stop", "describe", ...
 
 
+@runtime_checkable
+class AnswersCalls(Protocol):
+    """A model that answers whole calls, not bare conversations, because it needs each call's ``tag``.
+
+    The export's expert is one: it answers a stop check (``verify_stop``) otherwise than a decision. The
+    evaluation driver hands such a model each round's calls in the order the agents yielded them, slot by slot,
+    whatever their settings; every other model gets ``VisionLanguageModel.generate`` batches.
+    """
+
+    def answer(self, calls: Sequence[ModelCall]) -> list[Completion]:
+        """One completion per call, in order."""
+        ...
+
+
 @dataclass(frozen=True)
 class CallTrace:
     """What one model call sent and got back, as a run record keeps it (no pixels: frames by index)."""

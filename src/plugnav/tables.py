@@ -14,7 +14,9 @@ Every class named in a table builds itself with a ``from_config`` classmethod:
   observations can carry (``"rgb"``, ``"depth"``, ``"panorama"``);
 * VLM backends: ``from_config(config)`` with the whole :class:`~plugnav.config.Config`;
 * agents and VLM strategies: ``from_config(config, context)`` with a :class:`~plugnav.core.AgentContext`; the
-  class attribute ``requires`` lists what the agent needs in each observation.
+  class attribute ``requires`` lists what the agent needs in each observation;
+* executors: ``from_config(config)``; the instance's ``run(request)`` is the
+  :class:`~plugnav.eval.executors.Executor` protocol.
 """
 
 from __future__ import annotations
@@ -74,12 +76,19 @@ EXPERTS: Mapping[str, Entry] = {
 }
 """The expert that labels ``plugnav data export`` for each strategy; built by ``from_config(config, simulator)``."""
 
+EXECUTORS: Mapping[str, Entry] = {
+    "local": Entry("plugnav.eval.evaluation:LocalExecutor", "this process: lockstep slots, optional simulator workers"),
+    "ray": Entry("plugnav.eval.executors.ray:RayExecutor", "Ray actors, on this machine or a cluster (section ray)"),
+}
+"""Where a run's episodes run (``run.executor``); built by ``from_config(config)``, then ``run(request)``."""
+
 TABLES: Mapping[str, Mapping[str, Entry]] = {
     "simulator": SIMULATORS,
     "VLM backend": VLM_BACKENDS,
     "agent": AGENTS,
     "strategy": STRATEGIES,
     "expert": EXPERTS,
+    "executor": EXECUTORS,
 }
 
 

@@ -10,7 +10,7 @@ import os
 
 from plugnav.config import Config
 from plugnav.core import Agent, AgentSpec, Episode, Observation, Simulator, StepProgram, VisionLanguageModel
-from plugnav.eval.evaluation import DEFAULT_COMPONENTS
+from plugnav.eval.components import DEFAULT_COMPONENTS
 
 CRASH_STATUS = 3  # exit status of a process killed on purpose
 

@@ -22,12 +22,13 @@ import pytest
 from tests.integration import ray_executor_doubles as doubles
 
 from plugnav.config import Config, build_config
-from plugnav.eval.evaluation import DEFAULT_COMPONENTS, Components, RunResult, evaluate
+from plugnav.eval.components import DEFAULT_COMPONENTS, Components
+from plugnav.eval.evaluation import evaluate
+from plugnav.eval.executors import RunResult
 from plugnav.eval.merge import without_timing
 from plugnav.eval.run_folder import SUMMARY_FILE, read_records
 
 ray = importlib.import_module("ray")
-evaluate_ray = importlib.import_module("plugnav.eval.executors.ray").evaluate_ray
 
 pytestmark = [pytest.mark.slow, pytest.mark.miniworld]
 
@@ -82,7 +83,7 @@ def _assert_same_records(local: Path, remote: Path) -> None:
 
 
 def _oracle_on_ray(out: Path, components: Components = DEFAULT_COMPONENTS) -> RunResult:
-    return evaluate_ray(_config(ORACLE, on_ray=True), out, command=["test"], progress=False, components=components)
+    return evaluate(_config(ORACLE, on_ray=True), out, command=["test"], progress=False, components=components)
 
 
 @pytest.fixture(scope="module")
@@ -127,7 +128,7 @@ def test_tiny_vlm_on_ray_equals_the_sequential_run(
     local = tmp_path / "local"
     evaluate(_config(settings, on_ray=False), local, command=["test"], progress=False)
     remote = tmp_path / "ray"
-    evaluate_ray(_config(settings, on_ray=True), remote, command=["test"], progress=False)
+    evaluate(_config(settings, on_ray=True), remote, command=["test"], progress=False)
     _assert_same_records(local, remote)
     assert all(d.raw_text for r in read_records(remote) for d in r.decisions)  # the model really answered
     warnings = json.loads((remote / SUMMARY_FILE).read_text())["warnings"]  # on Ray as well as locally
@@ -242,7 +243,7 @@ def test_a_strategy_with_two_calls_or_none_per_step_runs_alike_everywhere(local_
         config = build_config(overrides={**TWO_CALLS, **settings})
         run_dir = tmp_path / name
         if name == "ray":
-            evaluate_ray(config, run_dir, command=["test"], progress=False)
+            evaluate(config, run_dir, command=["test"], progress=False)
         else:
             evaluate(config, run_dir, command=["test"], progress=False)
         views[name] = _agent_view(run_dir)

@@ -89,7 +89,6 @@ def test_the_video_plays_in_headless_chromium(run_dir: Path, tmp_path: Path) -> 
 @pytest.mark.slow
 def test_a_run_on_ray_writes_its_videos_too(tmp_path: Path) -> None:
     pytest.importorskip("ray", reason="the ray extra is not installed")
-    from plugnav.eval.executors import evaluate_with_executor
 
     overrides = {
         "run.episodes": "embedded:val_unseen:2",
@@ -99,7 +98,7 @@ def test_a_run_on_ray_writes_its_videos_too(tmp_path: Path) -> None:
         "run.executor": "ray",
         "ray.workers": 1,
     }
-    evaluate_with_executor(build_config(overrides=overrides), tmp_path, progress=False)
+    evaluate(build_config(overrides=overrides), tmp_path, progress=False)
     for record in read_records(tmp_path):
         reader = imageio.get_reader(video_path(tmp_path, record.episode_id))
         try:

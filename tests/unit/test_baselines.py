@@ -23,7 +23,7 @@ from plugnav.core import (
     yaw_to_quaternion,
 )
 from plugnav.errors import ConfigError
-from plugnav.eval.evaluation import agent_class
+from plugnav.eval.components import agent_class
 
 SPEC = AgentSpec()
 

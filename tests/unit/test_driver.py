@@ -153,3 +153,35 @@ def test_completions_reach_the_program_in_the_order_it_yielded_its_calls() -> No
 
     drive(ScriptedModel(lambda c: str(c[0].content[0])), [recorder()])
     assert [c.text for c in received[0]] == ["x", "y", "z"]
+
+
+class _TagAnswerer:
+    """Answers whole calls (``AnswersCalls``) with each call's tag and text; ``generate`` must never be used."""
+
+    def __init__(self) -> None:
+        self.rounds: list[list[str]] = []
+
+    def answer(self, calls) -> list[Completion]:
+        self.rounds.append([f"{c.tag}:{c.messages[0].content[0]}" for c in calls])
+        return [Completion(f"{c.tag}={c.messages[0].content[0]}", 0.0) for c in calls]
+
+    def generate(self, batch, settings) -> list[Completion]:
+        raise AssertionError("a model that answers calls is never handed bare conversations")
+
+
+def test_a_model_that_answers_calls_gets_each_round_whole_in_yield_order_with_its_tags() -> None:
+    answerer = _TagAnswerer()
+    programs = [
+        _two_rounds([_call("a", SLOW, "describe"), _call("b", FAST, "verify_stop")], [_call("c")]),
+        _two_rounds([_call("d", FAST, "decide")], [_call("e", SLOW, "retry"), _call("f")]),
+    ]
+    outcomes = drive(answerer, programs)
+    # one list per round across the slots, whatever the settings: nothing is regrouped or reordered
+    assert answerer.rounds == [
+        ["describe:a", "verify_stop:b", "decide:d"],
+        ["decide:c", "retry:e", "decide:f"],
+    ]
+    assert [o.reflection for o in outcomes] == [  # type: ignore[union-attr]
+        "describe=a|verify_stop=b|decide=c",
+        "decide=d|retry=e|decide=f",
+    ]

@@ -1,13 +1,77 @@
-"""Choosing an executor and checking the Ray executor's settings (no Ray is started here)."""
+"""Choosing an executor from the table (or a module:Class) and checking the Ray executor's settings (no Ray starts)."""
 
 from __future__ import annotations
 
-import pytest
+from dataclasses import replace
+from pathlib import Path
+from typing import ClassVar
 
-from plugnav.config import build_config
+import pytest
+from runner_doubles import GoalSeekingAgent, PlaneSimulator, make_episode
+
+from plugnav.config import Config, RunConfig, SimConfig, apply_overrides, build_config
 from plugnav.errors import ConfigError
-from plugnav.eval.executors import evaluate_with_executor
+from plugnav.eval.components import Components
+from plugnav.eval.evaluation import LocalExecutor, evaluate
+from plugnav.eval.executors import RunRequest, RunResult, executor_for
 from plugnav.eval.executors import ray as ray_executor
+from plugnav.eval.run_folder import read_records
+from plugnav.tables import EXECUTORS
+from plugnav.testing import PLANE_BACKEND
+
+PLANE_RUN = Config(sim=SimConfig(backend=PLANE_BACKEND), run=RunConfig(max_steps=40, save_frames="off"))
+PLANE_PIECES = Components(
+    simulator=lambda config: PlaneSimulator(), model=lambda config: None, agent=lambda c, s, m: GoalSeekingAgent()
+)
+
+
+class CountingExecutor:
+    """An executor of one's own, plugged in by name: it notes each request and runs it with the local executor."""
+
+    requests: ClassVar[list[RunRequest]] = []
+
+    @classmethod
+    def from_config(cls, config: Config) -> CountingExecutor:
+        return cls()
+
+    def run(self, request: RunRequest) -> RunResult:
+        CountingExecutor.requests.append(request)
+        return LocalExecutor().run(request)
+
+
+def test_an_executor_named_module_class_runs_the_evaluation(tmp_path: Path) -> None:
+    CountingExecutor.requests.clear()
+    target = f"{__name__}:CountingExecutor"
+    config = apply_overrides(PLANE_RUN, {"run.executor": target})
+    episodes = [make_episode(i) for i in range(2)]
+    result = evaluate(config, tmp_path / "run", episodes=episodes, components=PLANE_PIECES, label="own", command=["t"])
+    (request,) = CountingExecutor.requests
+    assert (request.config, request.out_dir, request.label, request.components) == (
+        config,
+        tmp_path / "run",
+        "own",
+        PLANE_PIECES,
+    )
+    assert (result.ran, result.skipped) == (2, 0)
+    assert [r.episode_id for r in read_records(tmp_path / "run")] == ["ep0", "ep1"]
+    assert result.summary["success"] == 1.0
+
+
+def test_the_local_executor_is_the_default_and_the_table_names_both() -> None:
+    assert list(EXECUTORS) == ["local", "ray"]
+    assert isinstance(executor_for(Config()), LocalExecutor)
+    assert isinstance(executor_for(replace(Config(), run=RunConfig(executor="ray"))), ray_executor.RayExecutor)
+
+
+def test_an_unknown_executor_is_one_line_listing_the_table(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError) as caught:
+        build_config(overrides={"run.executor": "slurm"})
+    message = str(caught.value)
+    assert "\n" not in message
+    assert message == "--set: 'run.executor' must be one of local, ray, or a module:Class of your own; got 'slurm'"
+    with pytest.raises(ConfigError, match=r"run\.executor: cannot import 'no_such_module'"):
+        evaluate(apply_overrides(PLANE_RUN, {"run.executor": "no_such_module:Executor"}), tmp_path / "run")
+    assert not (tmp_path / "run").exists()
 
 
 @pytest.mark.parametrize(
@@ -23,7 +87,7 @@ from plugnav.eval.executors import ray as ray_executor
 )
 def test_bad_ray_settings_are_refused_before_anything_runs(overrides: dict[str, str], message: str, tmp_path) -> None:
     with pytest.raises(ConfigError, match=message):  # negative counts already when the configuration is built
-        evaluate_with_executor(build_config(overrides={"run.executor": "ray", **overrides}), tmp_path / "run")
+        evaluate(build_config(overrides={"run.executor": "ray", **overrides}), tmp_path / "run")
     assert not (tmp_path / "run").exists()
 
 

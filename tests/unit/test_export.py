@@ -13,7 +13,8 @@ from runner_doubles import PlaneSimulator, ScriptedAgent, make_episode
 from plugnav.config import Config, RunConfig, SimConfig
 from plugnav.core import Action
 from plugnav.errors import PlugnavError
-from plugnav.eval.evaluation import Components, evaluate
+from plugnav.eval.components import Components
+from plugnav.eval.evaluation import evaluate
 from plugnav.eval.export import export_predictions, r2r_predictions, rxr_predictions
 from plugnav.eval.records import END_MAX_STEPS, END_STOPPED, EpisodeRecord, StepDecision
 from plugnav.testing import PLANE_BACKEND

@@ -9,7 +9,8 @@ from runner_doubles import GoalSeekingAgent, PlaneSimulator, ScriptedAgent, make
 
 from plugnav.config import Config, RunConfig, SimConfig
 from plugnav.core import Action
-from plugnav.eval.evaluation import Components, evaluate
+from plugnav.eval.components import Components
+from plugnav.eval.evaluation import evaluate
 from plugnav.report.paired import compare_pairs, format_paired, paired_comparison
 from plugnav.report.stats import mcnemar_exact, paired_bootstrap
 from plugnav.testing import PLANE_BACKEND

@@ -10,7 +10,7 @@ import pytest
 from plugnav.config import AgentConfig, Config, SimConfig, apply_overrides
 from plugnav.core import AgentSpec, panorama_yaw_offsets
 from plugnav.errors import ConfigError
-from plugnav.eval.evaluation import with_agent_requirements
+from plugnav.eval.components import with_agent_requirements
 from plugnav.sim.habitat_config import DEPTH_UUID, RGB_UUID, habitat_settings, panorama_from, panorama_uuid
 
 

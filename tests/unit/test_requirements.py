@@ -8,7 +8,8 @@ import pytest
 
 from plugnav.config import Config, apply_overrides
 from plugnav.errors import ConfigError
-from plugnav.eval.evaluation import open_run, with_agent_requirements
+from plugnav.eval.components import with_agent_requirements
+from plugnav.eval.evaluation import open_run
 
 
 class NeedsDepth:

@@ -11,7 +11,8 @@ from runner_doubles import GoalSeekingAgent, PlaneSimulator, RaisingAgent, Scrip
 from plugnav.config import Config, RunConfig, SimConfig
 from plugnav.core import Action
 from plugnav.errors import ConfigError
-from plugnav.eval.evaluation import Components, evaluate
+from plugnav.eval.components import Components
+from plugnav.eval.evaluation import evaluate
 from plugnav.eval.run_folder import read_records
 from plugnav.eval.runner import Slot, run_episode, run_lockstep
 from plugnav.eval.summary import read_summary

@@ -10,7 +10,7 @@ from runner_doubles import GoalSeekingAgent, PlaneSimulator, ScriptedAgent, make
 
 from plugnav.core import Action
 from plugnav.errors import ConfigError
-from plugnav.eval.evaluation import Components
+from plugnav.eval.components import Components
 from plugnav.eval.run_folder import read_records
 from plugnav.eval.sweep import cells, parse_axis, plan_sweep, run_sweep
 from plugnav.report.sweep import write_sweep_report

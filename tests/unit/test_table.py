@@ -8,7 +8,8 @@ import pytest
 from runner_doubles import GoalSeekingAgent, PlaneSimulator, make_episode
 
 from plugnav.config import AgentConfig, Config, RunConfig, SimConfig
-from plugnav.eval.evaluation import Components, evaluate
+from plugnav.eval.components import Components
+from plugnav.eval.evaluation import evaluate
 from plugnav.eval.progress import Progress
 from plugnav.report.table import COLUMNS, compare, published_rows, run_protocol
 from plugnav.testing import PLANE_BACKEND

@@ -10,7 +10,7 @@ import pytest
 from plugnav.cli import build_parser
 from plugnav.config import CHOICES, ConfigError, apply_overrides
 from plugnav.config import Config as PlugnavConfig
-from plugnav.tables import AGENTS, SIMULATORS, STRATEGIES, TABLES, VLM_BACKENDS, resolve
+from plugnav.tables import AGENTS, EXECUTORS, SIMULATORS, STRATEGIES, TABLES, VLM_BACKENDS, resolve
 
 # Which package each kind lives in: the import-linter contracts keep heavy imports inside these.
 PACKAGES = {
@@ -19,6 +19,7 @@ PACKAGES = {
     "agent": "plugnav.agent.",
     "strategy": "plugnav.agent.",
     "expert": "plugnav.train.",
+    "executor": "plugnav.eval.",
 }
 
 
@@ -32,6 +33,8 @@ def test_every_entry_lives_in_its_package_and_builds_itself(kind: str) -> None:
             assert "rgb" in cls.provides
         if kind in ("agent", "strategy"):
             assert isinstance(cls.requires, frozenset)
+        if kind == "executor":
+            assert callable(getattr(cls, "run", None)), f"{entry.target} has no run(request)"
 
 
 def test_every_strategy_of_plugnav_has_an_expert_to_label_its_export() -> None:
@@ -54,11 +57,13 @@ def test_config_choices_and_cli_choices_come_from_the_tables() -> None:
         "vlm.backend": VLM_BACKENDS,
         "agent.kind": AGENTS,
         "agent.strategy": STRATEGIES,
+        "run.executor": EXECUTORS,
     }
     eval_parser = build_parser()._subparsers._group_actions[0].choices["eval"]  # type: ignore[union-attr]
     choices = {a.dest: a.choices for a in eval_parser._actions if a.choices}
     assert list(choices["sim"]) == list(SIMULATORS) and list(choices["agent"]) == list(AGENTS)
     assert list(choices["strategy"]) == list(STRATEGIES) and list(choices["vlm"]) == list(VLM_BACKENDS)
+    assert list(choices["executor"]) == list(EXECUTORS)
 
 
 def test_an_unknown_name_is_an_error_naming_the_key_and_the_known_names() -> None:
@@ -71,7 +76,7 @@ def test_an_unknown_name_is_an_error_naming_the_key_and_the_known_names() -> Non
 
 
 def test_a_table_line_is_all_a_new_strategy_needs(monkeypatch: pytest.MonkeyPatch) -> None:
-    from plugnav.eval.evaluation import agent_class
+    from plugnav.eval.components import agent_class
     from plugnav.tables import Entry
 
     monkeypatch.setitem(STRATEGIES, "two-calls", Entry("tests.integration.two_call_strategy:TwoCallStrategy", "test"))  # type: ignore[index]

@@ -11,7 +11,8 @@ import pytest
 from plugnav.agent.prompt import template_hash
 from plugnav.config import build_config
 from plugnav.errors import ConfigError
-from plugnav.eval.checkpoint_note import checkpoint_warnings, prompt_template_hash, record_warnings, write_note
+from plugnav.eval.checkpoint_note import prompt_template_hash, record_warnings, write_note
+from plugnav.eval.components import checkpoint_warnings
 from plugnav.eval.run_folder import prepare_run_folder
 from plugnav.eval.summary import write_summary
 from plugnav.train.sft import SFTSettings, split_episodes

@@ -315,3 +315,69 @@ def test_an_older_export_trains_but_does_not_resume(tmp_path: Path) -> None:
 
 def _choice(value: str) -> int | str:
     return value if value == "stop" else int(value)
+
+
+class _CountingExpert:
+    """An expert whose answers name the call they answer; counts how often it is asked to label."""
+
+    def __init__(self) -> None:
+        self.labels = 0
+        self.carried: list[Action] = []
+
+    def reset(self, episode, spec, max_steps) -> None:
+        self.labels = 0
+
+    def label(self, observation):
+        from plugnav.train.experts import Label
+
+        self.labels += 1
+        return Label("turn_left", Action.TURN_LEFT, "a reflection", ("move_forward",))
+
+    def reply(self, value: str, label) -> str:
+        return f"reply {value}"
+
+    def read(self, text: str, label) -> str | None:
+        return None
+
+    def verdict(self, label) -> str:
+        return "verdict not reached"
+
+    def carried_out(self, observation, decision) -> None:
+        self.carried.append(decision.action)
+
+
+def test_the_expert_answers_through_the_evaluation_driver_seeing_each_calls_tag() -> None:
+    from plugnav.agent.options import VERIFY_TAG
+    from plugnav.core import Decision, GenerationSettings, Message, ModelCall
+    from plugnav.eval.driver import drive_one
+    from plugnav.train.expert_answers import ExpertAnswers
+
+    def step():  # one round of two calls with other settings: a decision and its stop check
+        decide = ModelCall((Message("user", ("decide",)),), GenerationSettings(8, 0.0), "decide")
+        check = ModelCall((Message("user", ("check",)),), GenerationSettings(64, 0.0), VERIFY_TAG)
+        replies = yield [decide, check]
+        return Decision(Action.TURN_LEFT, "|".join(r.text for r in replies))
+
+    expert = _CountingExpert()
+    answers = ExpertAnswers(expert, 0.0, None)
+    simulator, episode = PlaneSimulator(), _plane_episode()
+    answers.reset(episode, simulator.spec, 10, seed=0)
+    observation = simulator.reset(episode)
+    answers.start_step(observation)
+    decision = drive_one(answers, step())
+    assert decision.reflection == "reply turn_left|verdict not reached"
+    assert [(call.tag, answer.target) for call, answer in answers.answered] == [
+        ("decide", "reply turn_left"),
+        (VERIFY_TAG, "verdict not reached"),
+    ]
+    assert expert.labels == 1  # labelled once per decision, at its first call
+    answers.carried_out(observation, decision)
+    assert expert.carried == [Action.TURN_LEFT]
+    with pytest.raises(PlugnavError, match="answers whole calls"):
+        answers.generate([], GenerationSettings(8, 0.0))
+
+
+def _plane_episode():
+    from plugnav.core import Episode, yaw_to_quaternion
+
+    return Episode("e0", "plane/0", "walk", (0.0, 0.0, 0.0), yaw_to_quaternion(0.0), (2.0, 0.0, 0.0))

@@ -6,7 +6,8 @@ from pathlib import Path
 
 from plugnav.agent.baselines import ForwardAgent, ZeroAgent
 from plugnav.config import build_config
-from plugnav.eval.evaluation import Components, evaluate
+from plugnav.eval.components import Components
+from plugnav.eval.evaluation import evaluate
 from plugnav.eval.run_folder import read_records
 from plugnav.testing import PlaneSimulator
 from plugnav.train.learn_check import binomial_two_sided, paired, report

@@ -25,8 +25,8 @@ from plugnav.core import (
     VideoPart,
 )
 from plugnav.errors import ConfigError
+from plugnav.eval.components import agent_class
 from plugnav.eval.driver import drive, drive_one
-from plugnav.eval.evaluation import agent_class
 from plugnav.eval.records import StepDecision
 
 EPISODE = Episode("ep1", "house/1", "Walk to the kitchen.", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), (3.0, 0.0, 0.0))

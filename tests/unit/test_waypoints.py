@@ -16,7 +16,7 @@ from plugnav.agent.waypoints import OVERLAY, WaypointsAgent, WaypointsOracleAgen
 from plugnav.config import AgentConfig, Config, RunConfig, WaypointsConfig
 from plugnav.core import Action, AgentContext, AgentSpec, Completion, Episode, Observation, render_messages
 from plugnav.eval.calls import call_efficiency, is_decision
-from plugnav.eval.evaluation import agent_class
+from plugnav.eval.components import agent_class
 from plugnav.eval.runner import run_episode
 from plugnav.testing import PlaneSimulator, ScriptedModel
 

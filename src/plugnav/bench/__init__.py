@@ -240,7 +240,7 @@ def _sim(settings: BenchSettings) -> dict[str, Any]:
 
 
 def _overhead(settings: BenchSettings, spec: AgentSpec, agent_cfg: AgentConfig) -> dict[str, Any]:
-    from plugnav.vlm import make_vlm
+    from plugnav.eval.components import make_model
 
     def overhead(model: InstantModel, visual_input: str) -> dict[str, float]:
         return measure_overhead(
@@ -253,7 +253,7 @@ def _overhead(settings: BenchSettings, spec: AgentSpec, agent_cfg: AgentConfig) 
         )
 
     # The OpenAI-compatible backend's own payload encoding (JPEG + base64 per frame); no server is contacted.
-    client = make_vlm(Config(vlm=VLMConfig(backend="openai")))
+    client = make_model(Config(vlm=VLMConfig(backend="openai")))
     try:
         encoded = overhead(InstantModel(on_batch=client.encode_batch, prefers_visual_input="images"), "images")
     finally:
@@ -276,10 +276,10 @@ def _tiny_checkpoint(scratch: str, say: Callable[[str], None], *, seed: int = 0)
 
 
 def _hf_model(folder: Path) -> Any:
-    from plugnav.vlm import make_vlm
+    from plugnav.eval.components import make_model
 
     # HFConfig's min/max pixels are Qwen2.5-VL-7B's: the visual token counts are the 7B's.
-    return make_vlm(Config(vlm=VLMConfig(backend="hf", model=str(folder))))
+    return make_model(Config(vlm=VLMConfig(backend="hf", model=str(folder))))
 
 
 def _tokens(model: Any, agent_cfg: AgentConfig, spec: AgentSpec, instruction: str) -> dict[str, Any]:
@@ -343,9 +343,9 @@ def _running_server(
 def _server_lockstep(
     url: str, model: str, settings: BenchSettings, spec: AgentSpec, agent_cfg: AgentConfig
 ) -> dict[str, Any]:
-    from plugnav.vlm import make_vlm
+    from plugnav.eval.components import make_model
 
-    client = make_vlm(
+    client = make_model(
         Config(
             vlm=VLMConfig(backend="openai", model=model),
             openai=OpenAIConfig(

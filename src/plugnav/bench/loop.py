@@ -13,7 +13,7 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
-from plugnav.config import AgentConfig, RunConfig
+from plugnav.config import AgentConfig, Config, RunConfig
 from plugnav.core import (
     Action,
     AgentSpec,
@@ -84,9 +84,9 @@ def bench_episodes(count: int) -> list[Episode]:
 def warm_up_houses(episodes: Sequence[Episode], spec: AgentSpec) -> None:
     """Load every house of ``episodes`` once in this process, so that one-off costs (mesh files read, textures
     decoded and uploaded) are paid before timing starts rather than by whichever batch size is timed first."""
-    from plugnav.sim.house.simulator import HouseSimulator
+    from plugnav.eval.components import make_simulator
 
-    simulator = HouseSimulator(spec)
+    simulator = make_simulator(Config(spec=spec))
     try:
         for episode in {e.scene_id: e for e in episodes}.values():
             simulator.reset(episode)
@@ -138,13 +138,16 @@ class KeepGoing:
 def make_slots(
     model: VisionLanguageModel, k: int, spec: AgentSpec, agent_cfg: AgentConfig, visual_input: str
 ) -> list[Slot]:
-    """``k`` slots, each a timed house simulator and a ``VLMAgent`` on the shared ``model``."""
-    from plugnav.agent.vlm_agent import VLMAgent
-    from plugnav.sim.house.simulator import HouseSimulator
+    """``k`` slots, each a timed house simulator and a seed-strategy agent on the shared ``model``, built as a run
+    builds them (:mod:`plugnav.eval.components`)."""
+    from plugnav.eval.components import make_agent, make_simulator
 
-    return [
-        Slot(TimedSimulator(HouseSimulator(spec)), VLMAgent(agent_cfg, visual_input=visual_input)) for _ in range(k)
-    ]
+    config = Config(spec=spec, agent=replace(agent_cfg, kind="vlm", strategy="seed", visual_input=visual_input))
+    slots = []
+    for _ in range(k):
+        simulator = TimedSimulator(make_simulator(config))
+        slots.append(Slot(simulator, make_agent(config, simulator, model)))
+    return slots
 
 
 @dataclass

@@ -3,7 +3,8 @@
 ``plugnav train sft`` writes ``plugnav_checkpoint.json`` beside the weights (strategy, prompt template hash,
 visual input, base model, export folder). An evaluation whose ``vlm.model`` is such a folder compares it with
 its own configuration: a different strategy or prompt template means the model is asked in words it was not
-trained on. Each mismatch is logged and kept in the run folder's ``warnings.json``, which ``summary.json`` shows.
+trained on (:func:`plugnav.eval.components.checkpoint_warnings`). Each mismatch is logged and kept in the run
+folder's ``warnings.json``, which ``summary.json`` shows.
 """
 
 from __future__ import annotations
@@ -38,33 +39,6 @@ def read_note(model: str) -> dict[str, Any] | None:
     except (OSError, ValueError):
         return {"unreadable": str(path)}
     return note if isinstance(note, dict) else {"unreadable": str(path)}
-
-
-def checkpoint_warnings(config: Config) -> list[str]:
-    """Why ``config.vlm.model`` may be evaluated unlike it was trained; empty when it matches or has no note."""
-    if config.agent.kind != "vlm":
-        return []
-    note = read_note(config.vlm.model)
-    if note is None:
-        return []
-    if "unreadable" in note:
-        return [f"{note['unreadable']}: unreadable checkpoint note; cannot check the strategy and prompt"]
-    problems = []
-    if note.get("strategy") != config.agent.strategy:
-        problems.append(
-            f"the checkpoint was trained for strategy {note.get('strategy')!r}, "
-            f"evaluated with {config.agent.strategy!r}"
-        )
-    try:
-        current = prompt_template_hash(config)
-    except Exception as exc:  # a broken prompt fails the run elsewhere, with its own message
-        current = f"unavailable ({exc})"
-    if note.get("prompt_template_hash") != current:
-        problems.append(
-            f"the checkpoint was trained on prompt templates {note.get('prompt_template_hash')!r}, "
-            f"evaluated with {current!r}"
-        )
-    return [f"{config.vlm.model}: {p}" for p in problems]
 
 
 def prompt_template_hash(config: Config) -> str:

@@ -7,6 +7,10 @@ its completions, and repeats until every program has returned its :class:`~plugn
 A program that yields nothing costs no call. One episode, a lockstep batch of K, worker processes
 and Ray actors all decide through this function, so they make the same calls in the same order.
 
+A model that answers whole calls (:class:`~plugnav.core.AnswersCalls`: the export's expert, which needs
+each call's tag) gets the round's calls as one list, in the order the programs yielded them, instead of
+``generate`` batches; everything else about the round is the same.
+
 A batch that fails is asked again row by row, so a failure costs only the slots whose own call
 fails; a failed call, or a transient failure inside an agent (:data:`TRANSIENT_ERRORS`), ends its slot's
 step with the exception, which the runner records as the episode's error. Any other exception is a bug
@@ -17,7 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from plugnav.core import Completion, Decision, ModelCall, StepProgram, VisionLanguageModel
+from plugnav.core import AnswersCalls, Completion, Decision, ModelCall, StepProgram, VisionLanguageModel
 from plugnav.errors import PlugnavError
 
 Outcome = Decision | Exception
@@ -33,15 +37,20 @@ MODEL_ERRORS: tuple[type[BaseException], ...] = (*TRANSIENT_ERRORS, RuntimeError
 take (transformers raises ``ValueError`` or ``RuntimeError`` for a prompt longer than the model's context)."""
 
 
+Answerer = VisionLanguageModel | AnswersCalls
+"""What answers a run's model calls: a vision-language model, or a model that answers whole calls."""
+
+
 class NoModelError(PlugnavError):
     """An agent asked for a model call in a run that has no model."""
 
 
-def drive(model: VisionLanguageModel | None, programs: Sequence[StepProgram]) -> list[Outcome]:
+def drive(model: Answerer | None, programs: Sequence[StepProgram]) -> list[Outcome]:
     """Run each step program to its decision; one outcome per program, in order.
 
     Args:
-        model: the VLM that answers the calls; ``None`` when no agent of the run calls one.
+        model: what answers the calls (a VLM, or an :class:`~plugnav.core.AnswersCalls`); ``None`` when no
+            agent of the run calls one.
         programs: fresh step programs (``agent.plan_step(observation)``), one per running slot.
 
     Raises:
@@ -69,7 +78,7 @@ def drive(model: VisionLanguageModel | None, programs: Sequence[StepProgram]) ->
     return [outcome for outcome in outcomes if outcome is not None]
 
 
-def drive_one(model: VisionLanguageModel | None, program: StepProgram) -> Decision:
+def drive_one(model: Answerer | None, program: StepProgram) -> Decision:
     """One step program to its decision; a failed model call raises."""
     (outcome,) = drive(model, [program])
     if isinstance(outcome, Exception):
@@ -102,31 +111,34 @@ def _advance(
     pending[i] = calls
 
 
-def _answer(
-    model: VisionLanguageModel | None, pending: dict[int, list[ModelCall]]
-) -> dict[int, list[Completion | Exception]]:
+def _answer(model: Answerer | None, pending: dict[int, list[ModelCall]]) -> dict[int, list[Completion | Exception]]:
     """Every pending call answered, batched by settings; per slot, in the order the slot yielded them."""
     if model is None:
         raise NoModelError("an agent asked for a model call, but this run has no vision-language model")
+    answers_calls = isinstance(model, AnswersCalls)
     groups: dict[tuple, list[tuple[int, int, ModelCall]]] = {}
     for i, calls in pending.items():
         for j, call in enumerate(calls):
-            groups.setdefault(call.settings.batch_key(), []).append((i, j, call))
+            groups.setdefault(() if answers_calls else call.settings.batch_key(), []).append((i, j, call))
     answers: dict[int, list[Completion | Exception]] = {i: [None] * len(calls) for i, calls in pending.items()}  # type: ignore[misc]
     for rows in groups.values():
-        for (i, j, _), completion in zip(rows, _generate(model, [call for _, _, call in rows]), strict=True):
+        for (i, j, _), completion in zip(rows, complete(model, [call for _, _, call in rows]), strict=True):
             answers[i][j] = completion
     return answers
 
 
-def _generate(model: VisionLanguageModel, calls: Sequence[ModelCall]) -> list[Completion | Exception]:
-    """Completions for calls that share their settings: one batch, or one call per row if the batch fails."""
+def complete(model: Answerer, calls: Sequence[ModelCall]) -> list[Completion | Exception]:
+    """Completions for calls that share their settings (any calls, for an :class:`~plugnav.core.AnswersCalls`):
+    one batch, or one call per row if the batch fails; a row that fails is its exception."""
     try:
-        completions = model.generate([call.messages for call in calls], calls[0].settings)
+        if isinstance(model, AnswersCalls):
+            completions = model.answer(calls)
+        else:
+            completions = model.generate([call.messages for call in calls], calls[0].settings)
         if len(completions) != len(calls):
             raise PlugnavError(f"the model returned {len(completions)} completions for {len(calls)} prompts")
     except MODEL_ERRORS as exc:
         if len(calls) == 1:
             return [exc]
-        return [answer for call in calls for answer in _generate(model, [call])]
+        return [answer for call in calls for answer in complete(model, [call])]
     return list(completions)

@@ -1,8 +1,10 @@
 """A whole evaluation into one run folder: episodes, simulators, agents, records, summary, resume.
 
-:func:`evaluate` is what ``plugnav eval`` calls. It builds the pieces through :class:`Components`
-(the real factories by default; tests pass doubles), skips episodes the folder already holds, runs
-the rest in lockstep slots, appends one record per finished episode and writes ``summary.json``.
+:func:`evaluate` is what ``plugnav eval`` calls, whatever the executor. :func:`open_run` is where every
+executor starts (episodes loaded and checked, the folder locked and repaired). :class:`LocalExecutor` builds
+the pieces through :class:`~plugnav.eval.components.Components` (the real factories by default; tests pass
+doubles), skips episodes the folder already holds, runs the rest in lockstep slots, appends one record per
+finished episode and writes ``summary.json``.
 """
 
 from __future__ import annotations
@@ -11,15 +13,17 @@ import contextlib
 import functools
 import logging
 from collections import Counter
-from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, replace
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from plugnav.config import Config, apply_overrides, build_config
-from plugnav.core import Agent, AgentContext, Closeable, Episode, PrefersVisualInput, Simulator, VisionLanguageModel
+from plugnav.core import Closeable, Episode, VisionLanguageModel
 from plugnav.errors import ConfigError, PlugnavError, RunAborted
-from plugnav.eval.checkpoint_note import checkpoint_warnings, record_warnings
+from plugnav.eval.checkpoint_note import record_warnings
+from plugnav.eval.components import DEFAULT_COMPONENTS, Components, checkpoint_warnings, with_agent_requirements
+from plugnav.eval.executors import RunRequest, RunResult, executor_for
 from plugnav.eval.frames import FrameWriter, frames_enabled
 from plugnav.eval.order import order_episodes
 from plugnav.eval.progress import Progress, note_nothing_to_do
@@ -42,77 +46,8 @@ from plugnav.eval.shards import select_shard
 from plugnav.eval.sources import load_episode_source
 from plugnav.eval.summary import write_summary
 from plugnav.eval.video import VideoWriter, videos_enabled
-from plugnav.tables import AGENTS, STRATEGIES, resolve
 
 log = logging.getLogger(__name__)
-
-
-@dataclass(frozen=True)
-class Components:
-    """Factories for the pieces of a run; one simulator and one agent per lockstep slot, one model."""
-
-    simulator: Callable[[Config], Simulator]
-    model: Callable[[Config], VisionLanguageModel | None]
-    agent: Callable[[Config, Simulator, VisionLanguageModel | None], Agent]
-
-
-def _make_simulator(config: Config) -> Simulator:
-    from plugnav.sim.factory import make_simulator
-
-    return make_simulator(config.sim, config.spec)
-
-
-def _make_model(config: Config) -> VisionLanguageModel | None:
-    if config.agent.kind != "vlm":
-        return None
-    from plugnav.vlm import make_vlm
-
-    return make_vlm(config)
-
-
-def agent_class(config: Config) -> Any:
-    """The class that acts: a strategy's for ``agent.kind = vlm``, else the baseline's (imported, not built)."""
-    if config.agent.kind == "vlm":
-        return resolve(STRATEGIES, config.agent.strategy, key="agent.strategy")
-    return resolve(AGENTS, config.agent.kind, key="agent.kind")
-
-
-def _make_agent(config: Config, simulator: Simulator, model: VisionLanguageModel | None) -> Agent:
-    from plugnav.agent.prompt import resolve_visual_input
-
-    # "auto" follows the backend: video for transformers (two frames cost one image), images for servers.
-    fallback = "video" if config.vlm.backend == "hf" else "images"
-    preferred = model.prefers_visual_input if isinstance(model, PrefersVisualInput) else fallback
-    visual_input = resolve_visual_input(config.agent.visual_input, preferred)
-    return agent_class(config).from_config(config, AgentContext(model, simulator, visual_input))
-
-
-def with_agent_requirements(config: Config) -> Config:
-    """``config`` with the simulator settings the agent's ``requires`` implies (depth rendering).
-
-    Raises:
-        ConfigError: the simulator backend cannot provide what the agent requires.
-    """
-    from plugnav.sim.factory import check_provides
-
-    requires = frozenset(agent_class(config).requires)
-    check_provides(config.sim, requires)
-    if "panorama" in requires and config.spec.panorama_views == 0:
-        raise ConfigError("the agent needs panoramic views: set spec.panorama_views (12 = every 30 degrees)")
-    if "depth" in requires and not config.sim.depth:
-        return replace(config, sim=replace(config.sim, depth=True))
-    return config
-
-
-DEFAULT_COMPONENTS = Components(simulator=_make_simulator, model=_make_model, agent=_make_agent)
-
-
-@dataclass(frozen=True)
-class RunResult:
-    run_dir: Path
-    summary: dict[str, Any]
-    ran: int  # episodes run by this call
-    skipped: int  # episodes the folder already held (resumed)
 
 
 def check_episodes(config: Config, episodes: Sequence[Episode]) -> list[str]:
@@ -239,10 +174,10 @@ def evaluate(
     episodes: Sequence[Episode] | None = None,
     label: str = "",
 ) -> RunResult:
-    """Evaluate ``config`` into the run folder ``out_dir``, resuming what is already there.
+    """Evaluate ``config`` into the run folder ``out_dir`` on the executor ``run.executor`` names, resuming.
 
     Args:
-        config: the resolved configuration (``config.run`` says which episodes, steps, batch).
+        config: the resolved configuration (``config.run`` says which episodes, steps, batch, executor).
         out_dir: the run folder; created if absent.
         command: the command line to store in ``config.json`` (default: ``sys.argv``).
         progress: draw the progress bar on stderr; ``None`` = only when stderr is a terminal.
@@ -251,27 +186,42 @@ def evaluate(
         label: the run's name in tables and reports (stored in ``config.json``) and the progress line.
 
     Raises:
-        ConfigError: the folder holds a run with another configuration.
+        ConfigError: an unknown executor; the folder holds a run with another configuration.
         KeyboardInterrupt: after the line being written is on disk and the summary is updated.
     """
-    opened = open_run(config, out_dir, command=command, label=label, episodes=episodes)
-    config = opened.config
-    run_dir, episode_list, todo = opened.run_dir, opened.episodes, opened.todo
-    ran = 0
-    try:
-        if not todo and progress is not False:
-            note_nothing_to_do(len(episode_list), run_dir)
-        if todo:
-            try:
-                ran = _run(opened, components, progress, label)
-            except BaseException:
-                with contextlib.suppress(Exception):  # keep summary.json in step with what is on disk
-                    write_summary(run_dir)
-                raise
-        summary = write_summary(run_dir)
-    finally:
-        opened.lock.release()
-    return RunResult(run_dir=run_dir, summary=summary, ran=ran, skipped=len(episode_list) - len(todo))
+    request = RunRequest(config, Path(out_dir), command, progress, components, episodes, label)
+    return executor_for(config).run(request)
+
+
+class LocalExecutor:
+    """``run.executor = local``: the episodes run in this process, in ``run.batch`` lockstep slots whose
+    simulators may live in worker processes (``sim.workers``)."""
+
+    @classmethod
+    def from_config(cls, config: Config) -> LocalExecutor:
+        return cls()
+
+    def run(self, request: RunRequest) -> RunResult:
+        """:class:`~plugnav.eval.executors.Executor`: run what the folder lacks, then write ``summary.json``."""
+        opened = open_run(
+            request.config, request.out_dir, command=request.command, label=request.label, episodes=request.episodes
+        )
+        run_dir, episode_list, todo = opened.run_dir, opened.episodes, opened.todo
+        ran = 0
+        try:
+            if not todo and request.progress is not False:
+                note_nothing_to_do(len(episode_list), run_dir)
+            if todo:
+                try:
+                    ran = _run(opened, request.components, request.progress, request.label)
+                except BaseException:
+                    with contextlib.suppress(Exception):  # keep summary.json in step with what is on disk
+                        write_summary(run_dir)
+                    raise
+            summary = write_summary(run_dir)
+        finally:
+            opened.lock.release()
+        return RunResult(run_dir=run_dir, summary=summary, ran=ran, skipped=len(episode_list) - len(todo))
 
 
 def _run(opened: OpenedRun, components: Components, show_progress: bool | None, label: str) -> int:

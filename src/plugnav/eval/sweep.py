@@ -1,7 +1,7 @@
 """Ablation sweeps: the Cartesian product of configuration grids, one ordinary run folder per cell.
 
 ``DIR/sweep.json`` records the grid and the cells; every cell is ``DIR/<cell name>``, a run folder like any
-``plugnav eval --out`` makes, run through :func:`~plugnav.eval.executors.evaluate_with_executor` (so
+``plugnav eval --out`` makes, run through :func:`~plugnav.eval.evaluation.evaluate` on its configured executor (so
 ``run.executor = ray`` spreads each cell's episodes over Ray actors). Rerunning the same sweep resumes: a
 finished cell is skipped after reading its records, an unfinished one continues where it stopped.
 """
@@ -19,8 +19,9 @@ from typing import Any
 from plugnav.config import Config, apply_overrides, build_config, valid_keys
 from plugnav.core import Episode
 from plugnav.errors import ConfigError
-from plugnav.eval.evaluation import DEFAULT_COMPONENTS, Components, RunResult
-from plugnav.eval.executors import evaluate_with_executor
+from plugnav.eval.components import DEFAULT_COMPONENTS, Components
+from plugnav.eval.evaluation import evaluate
+from plugnav.eval.executors import HoldsSession, RunResult, executor_for
 from plugnav.eval.run_folder import safe_name, write_atomic
 
 SWEEP_FILE = "sweep.json"
@@ -190,12 +191,14 @@ def run_sweep(
     on_cell: Callable[[CellResult], None] | None = None,
 ) -> list[CellResult]:
     """Run every cell in order (each on its configured executor), resuming what the folders hold."""
-    on_ray = [c for c in plan.configs.values() if c.run.executor == "ray"]
+    first_of: dict[str, Config] = {}  # each executor's first cell: its session (a Ray instance) serves them all
+    for config in plan.configs.values():
+        first_of.setdefault(config.run.executor, config)
     with contextlib.ExitStack() as stack:
-        if on_ray:  # one Ray for every cell, not one start (seconds) per cell
-            from plugnav.eval.executors.ray import ray_session
-
-            stack.enter_context(ray_session(on_ray[0].ray.address))
+        for config in first_of.values():
+            executor = executor_for(config)
+            if isinstance(executor, HoldsSession):  # one Ray for every cell, not one start (seconds) per cell
+                stack.enter_context(executor.session(config))
         return _run_cells(plan, command, progress, components, episodes, on_cell)
 
 
@@ -210,7 +213,7 @@ def _run_cells(
     results = []
     for cell in plan.cells:
         run_dir = plan.out_dir / cell.name
-        result: RunResult = evaluate_with_executor(
+        result: RunResult = evaluate(
             plan.configs[cell.name],
             run_dir,
             command=command,

@@ -22,35 +22,25 @@ arguments resumes: finished episodes are skipped, and the same seed always gives
 from __future__ import annotations
 
 import json
-import math
-import random
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from plugnav.agent.options import VERIFY_TAG, parse_verdict
+from plugnav.agent.options import VERIFY_TAG
 from plugnav.config import Config, to_dict
-from plugnav.core import (
-    Action,
-    Agent,
-    Completion,
-    Decision,
-    Episode,
-    GenerationSettings,
-    ModelCall,
-    Observation,
-    Simulator,
-    StepProgram,
-    VisionLanguageModel,
-)
+from plugnav.core import Episode, Simulator, VisionLanguageModel
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.checkpoint_note import prompt_template_hash
-from plugnav.eval.evaluation import DEFAULT_COMPONENTS, with_agent_requirements
+from plugnav.eval.components import DEFAULT_COMPONENTS, checkpoint_warnings, make_model, with_agent_requirements
+from plugnav.eval.driver import drive_one
+from plugnav.eval.records import END_ERROR, END_STOPPED
+from plugnav.eval.runner import EpisodeRun, Slot
 from plugnav.eval.sources import load_episode_source
 from plugnav.tables import EXPERTS, resolve
-from plugnav.train.experts import Expert, Label, verdict_value
+from plugnav.train.expert_answers import ExpertAnswers
+from plugnav.train.experts import Expert
 from plugnav.train.rows import conversation_row, features
 
 FORMAT_VERSION = 2
@@ -95,13 +85,6 @@ class ExportResult:
     exported: int  # episodes written by this call (the rest were already there)
 
 
-class AnsweredCalls:
-    """Stands in for the model when the agent is built: the export answers every call itself."""
-
-    def generate(self, batch: Any, settings: GenerationSettings) -> list[Completion]:
-        raise PlugnavError("an export answers the agent's calls with its expert; nothing may ask this stand-in")
-
-
 @dataclass(frozen=True)
 class Outcome:
     """Where one rollout ended (kept in the manifest per episode)."""
@@ -141,21 +124,23 @@ def export_dataset(
         raise ConfigError(f"{settings.episodes}: no episodes to export")
     manifest = _start_manifest(out, settings, config, episodes)
     if dagger_model is None and settings.dagger_model:
-        from plugnav.vlm import make_vlm
-
-        dagger_model = make_vlm(replace(config, vlm=replace(config.vlm, model=settings.dagger_model)))
+        asked = replace(config, vlm=replace(config.vlm, model=settings.dagger_model))
+        for warning in checkpoint_warnings(asked):  # a DAgger model trained for another strategy or prompt
+            log(f"warning: {warning}")
+        dagger_model = make_model(asked)
     simulator = (make_simulator or DEFAULT_COMPONENTS.simulator)(config)
     try:
-        agent = DEFAULT_COMPONENTS.agent(config, simulator, AnsweredCalls())
-        manifest["visual_input"] = getattr(agent, "visual_input", None)
         expert: Expert = resolve(EXPERTS, settings.strategy, key="export.strategy").from_config(config, simulator)
+        answers = ExpertAnswers(expert, settings.dagger_rate, dagger_model)
+        agent = DEFAULT_COMPONENTS.agent(config, simulator, answers)
+        manifest["visual_input"] = getattr(agent, "visual_input", None)
         outcomes = manifest.setdefault("outcomes", {})
         exported = 0
         for index, episode in enumerate(episodes):
             shard = out / DATA_DIR / f"episode-{index:06d}.parquet"
             if shard.exists():
                 continue
-            rows, outcome = _rollout(simulator, agent, expert, dagger_model, episode, config, settings)
+            rows, outcome = _rollout(Slot(simulator, agent), answers, episode, config, settings.seed)
             outcomes[episode.episode_id] = asdict(outcome)  # before the shard: a shard never lacks its outcome
             _write_json(out / MANIFEST, manifest)
             _write_shard(rows, shard)
@@ -172,33 +157,30 @@ def export_dataset(
 
 
 def _rollout(
-    simulator: Simulator,
-    agent: Agent,
-    expert: Expert,
-    dagger_model: VisionLanguageModel | None,
-    episode: Episode,
-    config: Config,
-    settings: ExportSettings,
+    slot: Slot, answers: ExpertAnswers, episode: Episode, config: Config, seed: int
 ) -> tuple[list[dict[str, Any]], Outcome]:
-    """One episode's rows (a row per model call, answered by the expert) and where the rollout ended."""
-    rng = random.Random(f"{settings.seed}:{episode.episode_id}")  # str seeds hash stably across processes
-    max_steps = config.run.max_steps
-    observation = simulator.reset(episode)
-    agent.reset(episode, simulator.spec, max_steps)
-    expert.reset(episode, simulator.spec, max_steps)
+    """One episode's rows (a row per model call, answered by the expert) and where the rollout ended.
+
+    The episode runs as an evaluation's does (:class:`~plugnav.eval.runner.EpisodeRun`, its steps decided by
+    :func:`~plugnav.eval.driver.drive_one`), the expert answering as the model; ``run.stop_on_success`` does
+    not apply, since the expert's own stop is what the data must show.
+    """
+    run = EpisodeRun(slot, episode, replace(config.run, stop_on_success=False))
+    answers.reset(episode, slot.simulator.spec, config.run.max_steps, seed)
     rows: list[dict[str, Any]] = []
-    step, stopped = 0, False
-    for step in range(1, max_steps + 1):
-        answers = _StepAnswers(expert, observation, rng, settings.dagger_rate, dagger_model)
-        decision, answered = _play(agent.plan_step(observation), answers)
-        for call, answer in answered:
+    while not run.done:
+        observation = run.observation
+        assert observation is not None  # a running episode has one
+        answers.start_step(observation)
+        decision = drive_one(answers, slot.agent.plan_step(observation))
+        for call, answer in answers.answered:
             if not answer.keep:
                 continue
             row = conversation_row(call.messages, answer.target)
             row.update(
                 episode_id=episode.episode_id,
                 scene_id=episode.scene_id,
-                step=step,
+                step=run.steps + 1,
                 tag=call.tag,
                 action=answer.label.action.value,
                 executed_action=decision.action.value,
@@ -206,100 +188,14 @@ def _rollout(
                 executed_label=answer.executed,
             )
             rows.append(row)
-        if answers.label is not None:
-            expert.carried_out(observation, decision)
-        if decision.action is Action.STOP:
-            stopped = True
-            break
-        observation = simulator.step(decision.action)
-    distance = simulator.geodesic_distance(observation.position, episode.goal_position)
-    finite = math.isfinite(distance)
-    success = stopped and finite and distance < episode.success_distance
-    return rows, Outcome(step, stopped, round(distance, 4) if finite else None, success)
-
-
-UNREADABLE = "unreadable"  # the executed_label of a call whose DAgger-model reply names no usable answer
-
-
-@dataclass(frozen=True)
-class _Answer:
-    label: Label  # the expert's answer at this decision
-    target: str  # the row's reply: what the model should have answered this call
-    given: str  # what the agent was answered (differs on a DAgger decision)
-    value: str  # ``target``'s answer in the reply's terms
-    executed: str  # ``given``'s
-    keep: bool = True  # written as a row (not a stop check of a stop that is not at the goal)
-
-
-class _StepAnswers:
-    """Answers one step's calls; the expert labels the step at its first call (a step without calls is not asked).
-
-    On a DAgger decision with a model, the model answers every call of the decision (its retries and stop checks
-    too), as at test time; the rows still hold the expert's answers.
-    """
-
-    def __init__(
-        self,
-        expert: Expert,
-        observation: Observation,
-        rng: random.Random,
-        dagger_rate: float,
-        model: VisionLanguageModel | None,
-    ) -> None:
-        self.expert = expert
-        self.observation = observation
-        self.rng = rng
-        self.dagger_rate = dagger_rate
-        self.model = model
-        self.label: Label | None = None
-        self.executed = ""
-        self._dagger = False
-
-    def answer(self, call: ModelCall) -> _Answer:
-        label = self._label()
-        asked = self._dagger and self.model is not None
-        given = self._ask(call) if asked else ""
-        if call.tag == VERIFY_TAG:
-            verdict = self.expert.verdict(label)
-            value = verdict_value(label.action is Action.STOP)
-            keep = label.reached or label.action is not Action.STOP
-            if not asked:
-                return _Answer(label, verdict, verdict, value, value, keep)
-            reached = parse_verdict(given, lambda alternative: alternative).reached
-            return _Answer(label, verdict, given, value, verdict_value(reached), keep)
-        target = self.expert.reply(label.value, label)
-        if asked:
-            read = self.expert.read(given, label)
-            self.executed = read if read is not None else UNREADABLE
-            return _Answer(label, target, given, label.value, self.executed)
-        return _Answer(label, target, self.expert.reply(self.executed, label), label.value, self.executed)
-
-    def _ask(self, call: ModelCall) -> str:
-        assert self.model is not None
-        (completion,) = self.model.generate([call.messages], call.settings)
-        return completion.text
-
-    def _label(self) -> Label:
-        if self.label is None:
-            self.label = self.expert.label(self.observation)
-            self.executed = self.label.value
-            self._dagger = self.label.action is not Action.STOP and self.rng.random() < self.dagger_rate
-            if self._dagger and self.model is None:
-                self.executed = self.rng.choice(self.label.alternatives)
-        return self.label
-
-
-def _play(program: StepProgram, answers: _StepAnswers) -> tuple[Decision, list[tuple[ModelCall, _Answer]]]:
-    """Run one step program to its decision, every round answered by ``answers``."""
-    answered: list[tuple[ModelCall, _Answer]] = []
-    try:
-        calls = next(program)
-        while True:
-            round_ = [(call, answers.answer(call)) for call in calls]
-            answered.extend(round_)
-            calls = program.send([Completion(answer.given, 0.0) for _, answer in round_])
-    except StopIteration as stop:
-        return stop.value, answered
+        answers.carried_out(observation, decision)
+        run.apply(decision)
+    if run.end_reason == END_ERROR:
+        raise PlugnavError(f"episode {episode.episode_id}: {run.error}")
+    distance = run.distances[-1] if run.distances else None
+    stopped = run.end_reason == END_STOPPED
+    success = stopped and distance is not None and distance < episode.success_distance
+    return rows, Outcome(run.steps, stopped, None if distance is None else round(distance, 4), success)
 
 
 def _write_shard(rows: list[dict[str, Any]], shard: Path) -> None:

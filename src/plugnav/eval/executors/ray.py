@@ -42,7 +42,9 @@ from plugnav._optional import require
 from plugnav.config import Config
 from plugnav.core import Episode, quaternion_to_yaw
 from plugnav.errors import ConfigError, PlugnavError
-from plugnav.eval.evaluation import DEFAULT_COMPONENTS, Components, ErrorBreaker, RunResult, open_run
+from plugnav.eval.components import Components
+from plugnav.eval.evaluation import ErrorBreaker, open_run
+from plugnav.eval.executors import RunRequest, RunResult
 from plugnav.eval.frames import FrameWriter, frames_enabled
 from plugnav.eval.progress import Progress
 from plugnav.eval.records import END_ERROR, EpisodeRecord, compute_metrics
@@ -132,52 +134,56 @@ class _Worker:
     task: _Task | None = None
 
 
-def evaluate_ray(
-    config: Config,
-    out_dir: str | Path,
-    *,
-    command: Sequence[str] | None = None,
-    progress: bool | None = None,
-    components: Components = DEFAULT_COMPONENTS,
-    episodes: Sequence[Episode] | None = None,
-    label: str = "",
-) -> RunResult:
-    """:func:`~plugnav.eval.evaluation.evaluate` with the episodes run on Ray actors (same arguments and result).
+class RayExecutor:
+    """``run.executor = ray``: the episodes run on Ray actors, one episode at a time per actor.
 
-    Connects to ``ray.address`` (or the Ray this process already initialised); ``""`` starts a
-    private Ray on this machine and shuts it down at the end. ``components`` are sent to the actors,
-    so they must be picklable (module-level functions).
-
-    Raises:
-        MissingDependency: Ray is not installed.
-        ConfigError: ``run.batch`` > 1, or another configuration in the folder.
-        PlugnavError: an actor failed to set up, or no actor is left to run the remaining episodes.
-        KeyboardInterrupt: after the actors are killed and the summary is updated.
+    Connects to ``ray.address`` (or the Ray this process already initialised); ``""`` starts a private Ray on
+    this machine and shuts it down at the end. A request's ``components`` are sent to the actors, so they must be
+    picklable (module-level functions).
     """
-    _check_settings(config)
-    ray = require("ray", feature=FEATURE)
-    opened = open_run(config, out_dir, command=command, label=label, episodes=episodes)
-    config = opened.config
-    run_dir, episode_list, finished = opened.run_dir, opened.episodes, opened.finished
-    todo = [_Task(i, e) for i, e in opened.todo]
-    ran = 0
-    try:
-        if todo:
-            started_here = _init_ray(ray, config.ray.address)
-            try:
-                driver = _Driver(ray, config, run_dir, components, len(episode_list), finished, progress, label)
-                ran = driver.run(todo, opened.lock)
-            except BaseException:
-                with contextlib.suppress(Exception):  # keep summary.json in step with what is on disk
-                    write_summary(run_dir)
-                raise
-            finally:
-                if started_here:
-                    ray.shutdown()
-        summary = write_summary(run_dir)
-    finally:
-        opened.lock.release()
-    return RunResult(run_dir=run_dir, summary=summary, ran=ran, skipped=len(episode_list) - len(todo))
+
+    @classmethod
+    def from_config(cls, config: Config) -> RayExecutor:
+        return cls()
+
+    def run(self, request: RunRequest) -> RunResult:
+        """:class:`~plugnav.eval.executors.Executor`: the run's remaining episodes on actors, then the summary.
+
+        Raises:
+            MissingDependency: Ray is not installed.
+            ConfigError: ``run.batch`` > 1, or another configuration in the folder.
+            PlugnavError: an actor failed to set up, or no actor is left to run the remaining episodes.
+            KeyboardInterrupt: after the actors are killed and the summary is updated.
+        """
+        _check_settings(request.config)
+        ray = require("ray", feature=FEATURE)
+        opened = open_run(
+            request.config, request.out_dir, command=request.command, label=request.label, episodes=request.episodes
+        )
+        config, run_dir, episode_list = opened.config, opened.run_dir, opened.episodes
+        todo = [_Task(i, e) for i, e in opened.todo]
+        ran = 0
+        try:
+            if todo:
+                started_here = _init_ray(ray, config.ray.address)
+                try:
+                    driver = _Driver(ray, config, run_dir, request, len(episode_list), opened.finished)
+                    ran = driver.run(todo, opened.lock)
+                except BaseException:
+                    with contextlib.suppress(Exception):  # keep summary.json in step with what is on disk
+                        write_summary(run_dir)
+                    raise
+                finally:
+                    if started_here:
+                        ray.shutdown()
+            summary = write_summary(run_dir)
+        finally:
+            opened.lock.release()
+        return RunResult(run_dir=run_dir, summary=summary, ran=ran, skipped=len(episode_list) - len(todo))
+
+    def session(self, config: Config) -> contextlib.AbstractContextManager[None]:
+        """:class:`~plugnav.eval.executors.HoldsSession`: one Ray for several runs in a row (a sweep's cells)."""
+        return ray_session(config.ray.address)
 
 
 def _check_settings(config: Config) -> None:
@@ -234,23 +240,21 @@ class _Driver:
         ray: Any,
         config: Config,
         run_dir: Path,
-        components: Components,
+        request: RunRequest,
         total: int,
         finished: Sequence[EpisodeRecord],
-        show_progress: bool | None,
-        label: str,
     ) -> None:
         self.ray = ray
         self.config = config
         self.run_dir = run_dir
-        self.components = components
+        self.components = request.components
         self.save_frames = frames_enabled(config.run.save_frames, total)
         # As in a local run: videos from the frames the actors write, made here once a record arrives.
         self.videos = videos_enabled(config.run.video, total) and (self.save_frames or config.run.video == "on")
         self.save_frames = self.save_frames or self.videos
         self.finished = finished
-        self.show_progress = show_progress
-        self.label = label
+        self.show_progress = request.progress
+        self.label = request.label
         self.run_id = uuid.uuid4().hex[:8]
         self.spawned = 0
         self.workers: list[_Worker] = []

@@ -1,0 +1,120 @@
+"""The one builder of a run's pieces: simulator, model, agent class and agent, requirements, checkpoint warnings.
+
+Every caller that runs an agent (an evaluation on any executor, a sweep's cells, ``plugnav data export``, the
+benchmark) builds its pieces here, so a strategy, a backend or an agent's ``requires`` behaves the same
+wherever it runs. :class:`Components` bundles the three factories; tests pass doubles in their place.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, replace
+from typing import Any
+
+from plugnav.config import Config
+from plugnav.core import Agent, AgentContext, PrefersVisualInput, Simulator, VisionLanguageModel
+from plugnav.errors import ConfigError
+from plugnav.eval.checkpoint_note import prompt_template_hash, read_note
+from plugnav.tables import AGENTS, STRATEGIES, resolve
+
+
+@dataclass(frozen=True)
+class Components:
+    """Factories for the pieces of a run; one simulator and one agent per lockstep slot, one model."""
+
+    simulator: Callable[[Config], Simulator]
+    model: Callable[[Config], VisionLanguageModel | None]
+    agent: Callable[[Config, Simulator, VisionLanguageModel | None], Agent]
+
+
+def make_simulator(config: Config) -> Simulator:
+    """The simulator ``sim.backend`` names, in this process, for the agent spec ``config.spec``."""
+    from plugnav.sim.factory import make_simulator as make_backend
+
+    return make_backend(config.sim, config.spec)
+
+
+def make_model(config: Config) -> VisionLanguageModel:
+    """The vision-language model ``vlm.backend`` names, loaded from ``vlm.model``.
+
+    Raises:
+        ConfigError: unknown backend, or a model that cannot be loaded.
+        MissingDependency: the backend's extra is not installed.
+    """
+    from plugnav.vlm import make_vlm
+
+    return make_vlm(config)
+
+
+def run_model(config: Config) -> VisionLanguageModel | None:
+    """The run's model: :func:`make_model` when the agent is a VLM strategy, ``None`` for a baseline."""
+    return make_model(config) if config.agent.kind == "vlm" else None
+
+
+def agent_class(config: Config) -> Any:
+    """The class that acts: a strategy's for ``agent.kind = vlm``, else the baseline's (imported, not built)."""
+    if config.agent.kind == "vlm":
+        return resolve(STRATEGIES, config.agent.strategy, key="agent.strategy")
+    return resolve(AGENTS, config.agent.kind, key="agent.kind")
+
+
+def make_agent(config: Config, simulator: Simulator | None, model: VisionLanguageModel | None) -> Agent:
+    """The agent of one slot, on ``simulator``, asking ``model``, with ``agent.visual_input`` resolved.
+
+    ``simulator`` may be ``None`` for an agent that never reads one (a VLM strategy checked on frames alone).
+    """
+    from plugnav.agent.prompt import resolve_visual_input
+
+    # "auto" follows the backend: video for transformers (two frames cost one image), images for servers.
+    fallback = "video" if config.vlm.backend == "hf" else "images"
+    preferred = model.prefers_visual_input if isinstance(model, PrefersVisualInput) else fallback
+    visual_input = resolve_visual_input(config.agent.visual_input, preferred)
+    return agent_class(config).from_config(config, AgentContext(model, simulator, visual_input))
+
+
+def with_agent_requirements(config: Config) -> Config:
+    """``config`` with the simulator settings the agent's ``requires`` implies (depth rendering).
+
+    Raises:
+        ConfigError: the simulator backend cannot provide what the agent requires.
+    """
+    from plugnav.sim.factory import check_provides
+
+    requires = frozenset(agent_class(config).requires)
+    check_provides(config.sim, requires)
+    if "panorama" in requires and config.spec.panorama_views == 0:
+        raise ConfigError("the agent needs panoramic views: set spec.panorama_views (12 = every 30 degrees)")
+    if "depth" in requires and not config.sim.depth:
+        return replace(config, sim=replace(config.sim, depth=True))
+    return config
+
+
+def checkpoint_warnings(config: Config) -> list[str]:
+    """Why ``config.vlm.model`` may be asked unlike it was trained; empty when it matches or has no note."""
+    if config.agent.kind != "vlm":
+        return []
+    note = read_note(config.vlm.model)
+    if note is None:
+        return []
+    if "unreadable" in note:
+        return [f"{note['unreadable']}: unreadable checkpoint note; cannot check the strategy and prompt"]
+    problems = []
+    if note.get("strategy") != config.agent.strategy:
+        problems.append(
+            f"the checkpoint was trained for strategy {note.get('strategy')!r}, "
+            f"evaluated with {config.agent.strategy!r}"
+        )
+    try:
+        current = prompt_template_hash(config)
+    except Exception as exc:  # a broken prompt fails the run elsewhere, with its own message
+        current = f"unavailable ({exc})"
+    if note.get("prompt_template_hash") != current:
+        problems.append(
+            f"the checkpoint was trained on prompt templates {note.get('prompt_template_hash')!r}, "
+            f"evaluated with {current!r}"
+        )
+    return [f"{config.vlm.model}: {p}" for p in problems]
+
+
+DEFAULT_COMPONENTS = Components(simulator=make_simulator, model=run_model, agent=make_agent)
+"""The real factories: what every run uses unless a test hands it doubles."""
