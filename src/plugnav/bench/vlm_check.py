@@ -17,8 +17,6 @@ from typing import Literal
 import numpy as np
 from PIL import Image
 
-from plugnav.agent.prompt import resolve_visual_input
-from plugnav.agent.vlm_agent import VLMAgent
 from plugnav.config import Config
 from plugnav.core import (
     Action,
@@ -28,13 +26,12 @@ from plugnav.core import (
     GenerationSettings,
     Message,
     Observation,
-    PrefersVisualInput,
     ReportsStructuredOutput,
     yaw_to_quaternion,
 )
 from plugnav.errors import ConfigError
+from plugnav.eval.components import make_agent, make_model
 from plugnav.eval.driver import drive_one
-from plugnav.vlm import make_vlm
 
 CHECK_INSTRUCTION = "Walk through the doorway ahead and stop next to the table."
 CHECK_MAX_STEPS = 50  # the step budget the prompt states (the paper's protocol)
@@ -94,11 +91,12 @@ def check_vlm(
         parse_retries=0,
     )
     shown = frames if frames is not None else synthetic_frames(config.spec.width)
-    model = make_vlm(config)
+    # The seed strategy's agent, built as a run builds it (the configured visual input replaced by the flag's).
+    checked = replace(config, agent=replace(agent_cfg, kind="vlm", strategy="seed", visual_input=visual_input))
+    model = make_model(checked)
     try:
-        preferred = model.prefers_visual_input if isinstance(model, PrefersVisualInput) else "images"
-        mode = resolve_visual_input(visual_input, preferred)
-        agent = VLMAgent(agent_cfg, visual_input=mode)
+        agent = make_agent(checked, None, model)
+        mode = agent.visual_input
         agent.reset(_check_episode(), config.spec, CHECK_MAX_STEPS)
         drive_one(_FirstReply(), agent.plan_step(_observation(shown[0])))
         decision = drive_one(model, agent.plan_step(_observation(shown[1])))
