@@ -6,7 +6,7 @@ EXTRAS ?= hf,serve,ray,video,train,dev
 APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 chromium
 DEMO_OUT ?= runs/demo
 
-.PHONY: setup system-packages demo test lint bench mutation learn-check learn-check-steps learn-check-waypoints \
+.PHONY: setup system-packages demo test test-unit test-thorough lint bench mutation learn-check learn-check-steps learn-check-waypoints \
   learn-check-waypoints-steps clean
 
 setup: system-packages $(VENV)/.installed
@@ -37,8 +37,22 @@ lint: setup
 	$(BIN)/ruff format --check src tests tools
 	$(BIN)/lint-imports
 
+# pytest-xdist: two workers; tests in one xdist_group (the real servers, Ray) stay on one worker.
+PYTEST_WORKERS ?= 2
+PYTEST_XDIST := -n $(PYTEST_WORKERS) --dist loadgroup
+
 test: lint
-	$(BIN)/python -m pytest
+	$(BIN)/python -m pytest $(PYTEST_XDIST)
+
+# The inner loop: the unit tests only, no linters (under 30 s on a quiet machine).
+test-unit: setup
+	$(BIN)/python -m pytest $(PYTEST_XDIST) tests/unit -q --durations=5
+
+# The large matrices and fuzz counts (marker `thorough`) and every Hypothesis test, ten times its cases.
+# pytest's exit status 5 (nothing collected) is not a failure here: it only means nothing is marked.
+test-thorough: setup
+	PLUGNAV_HYPOTHESIS_PROFILE=thorough $(BIN)/python -m pytest $(PYTEST_XDIST) -m "thorough or hypothesis"; \
+	  status=$$?; if [ $$status -eq 5 ]; then echo "no thorough tests"; else exit $$status; fi
 
 bench: setup
 	$(BIN)/plugnav bench

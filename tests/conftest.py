@@ -1,4 +1,9 @@
-"""Fixtures shared by every test folder."""
+"""Fixtures shared by every test folder: the Hypothesis profile, the tiny checkpoints, the habitat-sim stand-in.
+
+The expensive objects are session fixtures built at most once per test run, also under pytest-xdist: the first
+worker to need one builds it in a folder every worker of the run shares, under a file lock, and the others
+wait for it and read it. Tests only read them.
+"""
 
 from __future__ import annotations
 
@@ -6,17 +11,55 @@ import importlib
 import os
 import sys
 from collections.abc import Iterator
+from pathlib import Path
 from types import ModuleType
 
 import pytest
-from hypothesis import settings
+from filelock import FileLock
 
 from tests.habitat_fake import FAKE_MODULES, FAKES_DIR, forget_fake_modules, pythonpath_with_fakes
+from tests.hypothesis_profiles import load_profile
 
-# `make mutation` runs the suite once per mutant: with the examples drawn the same way every time (and no
-# example database carried from run to run), a mutant's verdict, and so the score, does not depend on luck.
-settings.register_profile("mutation", derandomize=True, database=None)
-settings.load_profile(os.environ.get("PLUGNAV_HYPOTHESIS_PROFILE", "default"))
+# Nothing may come from the hub in tests; set before huggingface_hub is imported and reads its constants.
+os.environ["HF_HUB_OFFLINE"] = "1"
+
+load_profile()
+
+BUILT_SUFFIX = ".built"  # a file beside the folder, written last: without it the build died half-way
+
+
+def shared_build_dir(factory: pytest.TempPathFactory) -> Path:
+    """A folder shared by all workers of this test run (the run's own base folder without xdist)."""
+    base = factory.getbasetemp()
+    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
+
+
+def tiny_checkpoint_once(factory: pytest.TempPathFactory, seed: int) -> Path:
+    """The tiny random Qwen2.5-VL checkpoint of ``seed``, built once per test run whatever the workers.
+
+    Built in this process: ``make_tiny_checkpoint`` blocks triton first where Mesa's llvmpipe is loaded.
+    """
+    from plugnav.vlm.tiny import make_tiny_checkpoint
+
+    out = shared_build_dir(factory) / f"tiny-qwen-seed{seed}"
+    built = out.with_name(out.name + BUILT_SUFFIX)
+    with FileLock(f"{out}.lock"):
+        if not built.exists():
+            make_tiny_checkpoint(out, seed=seed)
+            built.touch()
+    return out
+
+
+@pytest.fixture(scope="session")
+def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The tiny checkpoint of seed 0 (``plugnav vlm make-tiny``'s default)."""
+    return tiny_checkpoint_once(tmp_path_factory, 0)
+
+
+@pytest.fixture(scope="session")
+def tiny_seed2(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The tiny checkpoint of seed 2, the one the pinned seed records were made with."""
+    return tiny_checkpoint_once(tmp_path_factory, 2)
 
 
 @pytest.fixture

@@ -1,9 +1,8 @@
-"""Fixtures for the VLM backend tests: the tiny checkpoint, an in-process model, a real ``transformers serve``."""
+"""Fixtures for the VLM backend tests: an in-process model and a real ``transformers serve`` on the tiny checkpoint."""
 
 from __future__ import annotations
 
 import importlib
-import os
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -11,22 +10,10 @@ import pytest
 
 from plugnav.bench.server import Server, serve_checkpoint
 
-# Nothing may come from the hub in tests; set before huggingface_hub is imported and reads its constants.
-os.environ["HF_HUB_OFFLINE"] = "1"
-
 SERVER_START_TIMEOUT_S = 240.0  # transformers serve imports FastAPI + torch, loads the model: ~11 s, ~80 s loaded
 SERVER_LOG_TAIL = 4000  # characters of the server log attached to a failing server test
 
 _server_log: Path | None = None
-
-
-@pytest.fixture(scope="session")
-def tiny_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The tiny random Qwen2.5-VL checkpoint, built once per session (seed 0)."""
-    importlib.import_module("transformers")
-    from plugnav.vlm.tiny import make_tiny_checkpoint
-
-    return make_tiny_checkpoint(tmp_path_factory.mktemp("tiny-qwen2.5-vl"), seed=0)
 
 
 HF_TEST_MIN_PIXELS = 224 * 224  # below the checkpoint's 256*28*28: 256x256 frames keep their size (252x252)

@@ -11,14 +11,15 @@ import time
 import numpy as np
 import pytest
 from PIL import Image
-from vlm_stub_server import chat_reply, error_reply, stub_server
+from tests.backends.vlm_stub_server import chat_reply, error_reply, stub_server
 
 from plugnav.bench.server import free_port
 from plugnav.config import Config, OpenAIConfig, VLMConfig
 from plugnav.core import GenerationSettings, ImagePart, Message, VideoPart
 from plugnav.errors import ConfigError, PlugnavError
 
-pytestmark = pytest.mark.server
+# One xdist worker runs the stub-server tests: their timing assertions (timeouts, retries) need a core.
+pytestmark = [pytest.mark.server, pytest.mark.xdist_group("stub-server")]
 
 importlib.import_module("openai")
 

@@ -12,7 +12,8 @@ from plugnav.config import HFConfig, OpenAIConfig, VLMConfig
 from plugnav.core import GenerationSettings, ImagePart, Message
 from plugnav.testing import check_vlm_backend
 
-pytestmark = [pytest.mark.server, pytest.mark.hf]
+# One xdist worker runs these: the session's `transformers serve` then starts once, not once per worker.
+pytestmark = [pytest.mark.server, pytest.mark.hf, pytest.mark.xdist_group("tiny-server")]
 
 importlib.import_module("openai")
 

@@ -5,7 +5,6 @@ Timing targets are checked by the benchmark's own table, never here.
 
 from __future__ import annotations
 
-import importlib
 import json
 import math
 from pathlib import Path
@@ -38,13 +37,9 @@ SUBSET_KEYS = (
 @pytest.mark.slow
 @pytest.mark.hf
 @pytest.mark.miniworld
-def test_quick_subset_writes_finite_positive_numbers(tmp_path: Path) -> None:
-    importlib.import_module("transformers")
-    from plugnav.vlm.tiny import make_tiny_checkpoint
-
-    checkpoint = make_tiny_checkpoint(tmp_path / "tiny")
+def test_quick_subset_writes_finite_positive_numbers(tmp_path: Path, tiny_checkpoint: Path) -> None:
     out = tmp_path / "bench.json"
-    result = run_bench(quick=True, json_path=out, only="sim,overhead,tokens", checkpoint=checkpoint)
+    result = run_bench(quick=True, json_path=out, only="sim,overhead,tokens", checkpoint=tiny_checkpoint)
 
     written = json.loads(out.read_text())
     assert written == json.loads(json.dumps(result))

@@ -14,6 +14,7 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
+from tests.cli_runner import run_cli
 from tests.old_configs import save_with_old_key_names
 
 from plugnav.config import build_config
@@ -70,28 +71,10 @@ def test_baseline_runs_three_episodes(agent: str, tmp_path: Path) -> None:
 
 @pytest.mark.hf
 def test_tiny_vlm_runs_three_episodes(tiny_checkpoint: Path, tmp_path: Path) -> None:
-    # In its own process: importing triton (via transformers) after Mesa's llvmpipe is loaded
-    # segfaults, and other tests in this process have made simulators already.
+    # In this process, after other tests made simulators: the backend blocks triton, whose import segfaults
+    # once Mesa's llvmpipe is loaded.
     args = ["--episodes", "embedded:val_unseen:3", "--agent", "vlm", "--vlm", "hf", "--model", str(tiny_checkpoint)]
-    done = subprocess.run(
-        [
-            *PLUGNAV,
-            "eval",
-            "--preset",
-            "paper",
-            *args,
-            "--max-steps",
-            "10",
-            "--save-frames",
-            "on",
-            "--out",
-            str(tmp_path),
-        ],
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert done.returncode == 0, done.stderr[-3000:]
+    run_cli("eval", "--preset", "paper", *args, "--max-steps", "10", "--save-frames", "on", "--out", str(tmp_path))
     records = _check_run(tmp_path, episodes=3, max_steps=10)
     decisions = [d for r in records for d in r.decisions]
     assert all(d.prompt_tokens and d.prompt_tokens > 0 for d in decisions)
@@ -107,13 +90,7 @@ def test_tiny_vlm_lockstep_equals_one_at_a_time(tiny_checkpoint: Path, tmp_path:
     args = ["--episodes", "embedded:val_unseen:2", "--agent", "vlm", "--model", str(tiny_checkpoint)]
     args += ["--max-steps", "4"]
     for k in (1, 2):
-        done = subprocess.run(
-            [*PLUGNAV, "eval", *args, "--batch", str(k), "--save-frames", "off", "--out", str(tmp_path / f"k{k}")],
-            capture_output=True,
-            text=True,
-            timeout=600,
-        )
-        assert done.returncode == 0, done.stderr[-3000:]
+        run_cli("eval", *args, "--batch", str(k), "--save-frames", "off", "--out", str(tmp_path / f"k{k}"))
     one, two = ({r.episode_id: r for r in read_records(tmp_path / f"k{k}")} for k in (1, 2))
     assert one.keys() == two.keys()
     for episode_id, record in one.items():
@@ -191,9 +168,7 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None
 
 def test_resume_refuses_another_configuration(tmp_path: Path) -> None:
     evaluate(_config("zero", episodes="embedded:val_unseen:1"), tmp_path, command=["t"], progress=False)
-    done = subprocess.run(
-        [*PLUGNAV, "eval", "--resume", "--max-steps", "77", "--out", str(tmp_path)], capture_output=True, text=True
-    )
+    done = run_cli("eval", "--resume", "--max-steps", "77", "--out", str(tmp_path), check=False)
     assert done.returncode == 2
     assert "run.max_steps: 50 in the folder, 77 now" in done.stderr
 
@@ -205,7 +180,7 @@ def test_resume_a_folder_whose_config_has_the_old_key_names(tmp_path: Path) -> N
     episodes.write_text(first + "\n")  # one episode is left to run
     old = save_with_old_key_names(tmp_path)
     assert "base_url" in old["vlm"] and "ray_workers" in old["run"]
-    done = subprocess.run([*PLUGNAV, "eval", "--resume", "--out", str(tmp_path)], capture_output=True, text=True)
+    done = run_cli("eval", "--resume", "--out", str(tmp_path), check=False)
     assert done.returncode == 0, done.stderr
     assert len(read_records(tmp_path)) == 2 and read_summary(tmp_path)["episodes"] == 2
     assert json.loads((tmp_path / "config.json").read_text())["config"] == old  # kept as the folder was made
@@ -214,18 +189,14 @@ def test_resume_a_folder_whose_config_has_the_old_key_names(tmp_path: Path) -> N
 
 
 def test_a_renamed_set_key_names_the_new_one(tmp_path: Path) -> None:
-    done = subprocess.run(
-        [*PLUGNAV, "eval", "--set", "run.ray_workers=2", "--out", str(tmp_path / "x")], capture_output=True, text=True
-    )
+    done = run_cli("eval", "--set", "run.ray_workers=2", "--out", str(tmp_path / "x"), check=False)
     assert done.returncode == 2
     assert "'run.ray_workers' is now 'ray.workers'" in done.stderr
     assert not (tmp_path / "x").exists()
 
 
 def test_unknown_set_key_lists_the_valid_keys(tmp_path: Path) -> None:
-    done = subprocess.run(
-        [*PLUGNAV, "eval", "--set", "run.max_stpes=3", "--out", str(tmp_path / "x")], capture_output=True, text=True
-    )
+    done = run_cli("eval", "--set", "run.max_stpes=3", "--out", str(tmp_path / "x"), check=False)
     assert done.returncode == 2
     assert "unknown key 'run.max_stpes'" in done.stderr and "run.max_steps" in done.stderr
 

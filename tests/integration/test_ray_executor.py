@@ -29,7 +29,8 @@ from plugnav.eval.run_folder import SUMMARY_FILE, read_records
 ray = importlib.import_module("ray")
 evaluate_ray = importlib.import_module("plugnav.eval.executors.ray").evaluate_ray
 
-pytestmark = [pytest.mark.slow, pytest.mark.miniworld]
+# One xdist worker runs every Ray test: each starts its own two-CPU Ray, and two at once would fight.
+pytestmark = [pytest.mark.slow, pytest.mark.miniworld, pytest.mark.xdist_group("ray")]
 
 ROOT = Path(__file__).resolve().parents[2]
 EPISODES = "embedded:val_unseen:6"

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
+from tests.cli_runner import run_cli
 
 from plugnav.bench.server import free_port
 from plugnav.eval.run_folder import LOCK_FILE, read_records
@@ -52,7 +53,7 @@ def _check_complete(folder: Path, episodes: int) -> None:
 def test_a_second_eval_on_a_folder_being_written_is_refused_and_the_first_finishes_intact(tmp_path: Path) -> None:
     first = _eval(tmp_path)
     _wait_for_records(first, tmp_path, 1)
-    second = subprocess.run([*PLUGNAV, "eval", "--resume", "--out", str(tmp_path)], capture_output=True, text=True)
+    second = run_cli("eval", "--resume", "--out", str(tmp_path), check=False)
     assert second.returncode == 2
     assert second.stderr.startswith("plugnav: error: ") and "another plugnav process" in second.stderr
     assert second.stderr.count("\n") == 1
@@ -74,7 +75,7 @@ def test_sigterm_keeps_the_record_being_written_says_how_to_resume_and_exits_143
     assert 1 <= done < EPISODES
     assert read_summary(tmp_path)["episodes"] == done  # the summary was brought up to date
     assert not (tmp_path / LOCK_FILE).exists()
-    resumed = subprocess.run([*PLUGNAV, "eval", "--resume", "--out", str(tmp_path)], capture_output=True, text=True)
+    resumed = run_cli("eval", "--resume", "--out", str(tmp_path), check=False)
     assert resumed.returncode == 0, resumed.stderr
     _check_complete(tmp_path, EPISODES)
 
@@ -82,11 +83,11 @@ def test_sigterm_keeps_the_record_being_written_says_how_to_resume_and_exits_143
 def test_a_server_that_is_down_stops_the_run_after_three_errors_in_a_row(tmp_path: Path) -> None:
     url = f"http://127.0.0.1:{free_port()}/v1"
     args = [
-        *PLUGNAV, "eval", "--episodes", "embedded:val_unseen:8", "--agent", "vlm", "--vlm", "openai",
+        "eval", "--episodes", "embedded:val_unseen:8", "--agent", "vlm", "--vlm", "openai",
         "--base-url", url, "--set", "openai.max_retries=0", "--max-steps", "5", "--save-frames", "off",
         "--out", str(tmp_path),
     ]  # fmt: skip
-    done = subprocess.run(args, capture_output=True, text=True, timeout=WAIT_S)
+    done = run_cli(*args, check=False)
     assert done.returncode == 2
     *progress, error = done.stderr.splitlines()  # progress lines off a terminal, then the one error line
     assert error.startswith("plugnav: error: stopped after 3 episodes in a row ended in an error")
@@ -101,11 +102,11 @@ def test_a_server_that_is_down_stops_the_run_after_three_errors_in_a_row(tmp_pat
 def test_a_finished_run_with_errors_says_so_and_exits_non_zero(tmp_path: Path) -> None:
     url = f"http://127.0.0.1:{free_port()}/v1"
     args = [
-        *PLUGNAV, "eval", "--episodes", "embedded:val_unseen:2", "--agent", "vlm", "--vlm", "openai",
+        "eval", "--episodes", "embedded:val_unseen:2", "--agent", "vlm", "--vlm", "openai",
         "--base-url", url, "--set", "openai.max_retries=0", "--set", "run.max_consecutive_errors=0",
         "--max-steps", "5", "--save-frames", "off", "--out", str(tmp_path),
     ]  # fmt: skip
-    done = subprocess.run(args, capture_output=True, text=True, timeout=WAIT_S)
+    done = run_cli(*args, check=False)
     assert done.returncode == 1, done.stderr
     assert "2 of 2 episode(s) ended in an error and are not in the means" in done.stderr
     assert done.stdout.splitlines()[0].rstrip().endswith("| errors |")  # the table's errors column

@@ -1,8 +1,8 @@
 """Adversarial model replies through the whole step: parse, history, prompt, record, HTML report.
 
-Hypothesis draws 10,000 replies in all (100 examples of 100 replies): binary noise, huge texts, deeply
-nested JSON, control characters, markup. Every step must be recorded, nothing may raise, and the report
-must show the replies escaped.
+Hypothesis draws 2,000 replies in all by default (20 examples of 100 replies), 10,000 under
+``make test-thorough`` (100 examples): binary noise, huge texts, deeply nested JSON, control characters,
+markup. Every step must be recorded, nothing may raise, and the report must show the replies escaped.
 """
 
 from __future__ import annotations
@@ -25,7 +25,8 @@ from plugnav.testing import PlaneSimulator, ScriptedModel
 pytestmark = pytest.mark.slow
 
 REPLIES_PER_EXAMPLE = 100
-EXAMPLES = 100
+EXAMPLES = 20
+THOROUGH_EXAMPLES = 100  # not scaled by the profile: each example is a whole episode and report
 MARKUP = ["<script>alert(1)</script>", "<img src=x onerror=alert(1)>", "]]></x>", "{{ 7*7 }}", "{% raw %}"]
 
 
@@ -52,9 +53,25 @@ EPISODE = Episode("fuzz", "plane/0", "walk to the door", (0.0, 0.0, 0.0), yaw_to
 SLOW_DATA = [HealthCheck.too_slow, HealthCheck.data_too_large]
 
 
+REPLY_LISTS = st.lists(replies, min_size=REPLIES_PER_EXAMPLE, max_size=REPLIES_PER_EXAMPLE)
+
+
 @settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=SLOW_DATA)
-@given(st.lists(replies, min_size=REPLIES_PER_EXAMPLE, max_size=REPLIES_PER_EXAMPLE))
+@given(REPLY_LISTS)
 def test_any_reply_is_recorded_and_reported_escaped(tmp_path_factory: pytest.TempPathFactory, texts: list[str]) -> None:
+    _check_recorded_and_reported_escaped(tmp_path_factory, texts)
+
+
+@pytest.mark.thorough
+@settings(max_examples=THOROUGH_EXAMPLES, deadline=None, suppress_health_check=SLOW_DATA)
+@given(REPLY_LISTS)
+def test_any_reply_is_recorded_and_reported_escaped_thorough(
+    tmp_path_factory: pytest.TempPathFactory, texts: list[str]
+) -> None:
+    _check_recorded_and_reported_escaped(tmp_path_factory, texts)
+
+
+def _check_recorded_and_reported_escaped(tmp_path_factory: pytest.TempPathFactory, texts: list[str]) -> None:
     model = ScriptedModel(texts)
     agent = VLMAgent(AgentConfig(parse_retries=1, reflection_max_chars=200), visual_input="images")
     config = Config(run=RunConfig(max_steps=len(texts)))

@@ -4,25 +4,20 @@ a test split without goals, and its leaderboard file."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 from PIL import Image
+from tests.cli_runner import CliResult, run_cli
 
 from plugnav.eval.run_folder import frames_dir, read_records
 from plugnav.eval.summary import read_summary
 
 pytestmark = pytest.mark.miniworld
 
-PLUGNAV = [sys.executable, "-m", "plugnav.cli"]
 
-
-def _run(*args: str) -> subprocess.CompletedProcess[str]:
-    done = subprocess.run([*PLUGNAV, *args], capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr[-3000:]
-    return done
+def _run(*args: str) -> CliResult:
+    return run_cli(*args)
 
 
 def test_the_rxr_preset_runs_on_embedded_houses_in_rxr_layout(tmp_path: Path) -> None:
@@ -51,10 +46,9 @@ def test_the_rxr_preset_runs_on_embedded_houses_in_rxr_layout(tmp_path: Path) ->
 def test_a_language_the_file_lacks_is_one_clear_error(tmp_path: Path) -> None:
     episodes = tmp_path / "val_unseen_guide.json"
     _run("episodes", "build", "--count", "1", "--layout", "rxr", "--out", str(episodes))
-    done = subprocess.run(
-        [*PLUGNAV, "eval", "--episodes", str(episodes), "--language", "te-IN", "--agent", "zero", "--out",
-         str(tmp_path / "run")],
-        capture_output=True, text=True, timeout=300,
+    done = run_cli(
+        "eval", "--episodes", str(episodes), "--language", "te-IN", "--agent", "zero", "--out", str(tmp_path / "run"),
+        check=False,
     )  # fmt: skip
     assert done.returncode == 2
     assert done.stderr.strip() == f"plugnav: error: {episodes}: no instruction in te-IN; the file holds en-US 1"

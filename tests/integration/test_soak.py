@@ -1,5 +1,8 @@
-"""Soak: 200 random-agent episodes interrupted by SIGKILL, SIGTERM and SIGINT at random moments, then resumed,
-end in the same folder an uninterrupted run writes."""
+"""Soak: random-agent episodes interrupted by SIGKILL, SIGTERM and SIGINT at random moments, then resumed,
+end in the same folder an uninterrupted run writes.
+
+60 episodes by default (six strikes take about 20 of them), 200 under ``make test-thorough``.
+"""
 
 from __future__ import annotations
 
@@ -19,16 +22,17 @@ from plugnav.eval.summary import read_summary
 pytestmark = [pytest.mark.slow, pytest.mark.miniworld]
 
 PLUGNAV = [sys.executable, "-m", "plugnav.cli"]
-EPISODES = 200
+EPISODES = 60  # enough that the six strikes land before the run finishes on its own
+THOROUGH_EPISODES = 200
 INTERRUPTIONS = 6  # signals sent before the run is left to finish
 SIGNALS = (signal.SIGKILL, signal.SIGTERM, signal.SIGINT)
 EXPECTED_STATUS = {signal.SIGKILL: -signal.SIGKILL, signal.SIGTERM: 143, signal.SIGINT: 130}
 RUN_TIMEOUT_S = 600.0
 
 
-def _command(out: Path) -> list[str]:
+def _command(out: Path, episodes: int) -> list[str]:
     return [
-        *PLUGNAV, "eval", "--episodes", f"embedded:val_unseen:{EPISODES}", "--agent", "random",
+        *PLUGNAV, "eval", "--episodes", f"embedded:val_unseen:{episodes}", "--agent", "random",
         "--max-steps", "50", "--save-frames", "off", "--out", str(out),
     ]  # fmt: skip
 
@@ -44,15 +48,20 @@ def _view(folder: Path) -> list[tuple]:
     ]
 
 
-def test_a_run_interrupted_by_every_kind_of_signal_ends_as_an_uninterrupted_one(tmp_path: Path) -> None:
+@pytest.mark.parametrize("episodes", [EPISODES, pytest.param(THOROUGH_EPISODES, marks=pytest.mark.thorough)])
+def test_a_run_interrupted_by_every_kind_of_signal_ends_as_an_uninterrupted_one(tmp_path: Path, episodes: int) -> None:
     rng = random.Random(20261215)
     straight = tmp_path / "straight"
     # The uninterrupted run goes on beside the interrupted one: each takes about one of CI's two cores.
-    reference = subprocess.Popen(_command(straight), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    reference = subprocess.Popen(
+        _command(straight, episodes), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
     soaked = tmp_path / "soaked"
     statuses = []
     for number in range(INTERRUPTIONS):
-        process = subprocess.Popen(_command(soaked), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        process = subprocess.Popen(
+            _command(soaked, episodes), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+        )
         start_lines = _lines(soaked / "episodes.jsonl")
         deadline = time.monotonic() + RUN_TIMEOUT_S
         # Let it get going (at least one new record), then strike at a random moment within the next seconds.
@@ -68,13 +77,13 @@ def test_a_run_interrupted_by_every_kind_of_signal_ends_as_an_uninterrupted_one(
         statuses.append((chosen, process.returncode))
         assert process.returncode in (EXPECTED_STATUS[chosen], 0), err[-2000:]
     assert {s for s, code in statuses if code != 0} >= set(SIGNALS), statuses  # each kind struck at least once
-    finish = subprocess.run(_command(soaked), capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
+    finish = subprocess.run(_command(soaked, episodes), capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
     assert finish.returncode == 0, finish.stderr[-2000:]
 
     _, err = reference.communicate(timeout=RUN_TIMEOUT_S)
     assert reference.returncode == 0, err[-2000:]
 
-    assert len(read_records(soaked)) == EPISODES
+    assert len(read_records(soaked)) == episodes
     assert _view(soaked) == _view(straight)
     assert without_timing(read_summary(soaked)) == without_timing(read_summary(straight))
     assert not (soaked / LOCK_FILE).exists()

@@ -7,19 +7,16 @@ the HTML report.
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
+from tests.cli_runner import run_cli
 
 from plugnav.eval.calls import is_decision
 from plugnav.eval.run_folder import frames_dir, read_records
 
 pytestmark = [pytest.mark.hf, pytest.mark.miniworld, pytest.mark.slow]
 
-PLUGNAV = [sys.executable, "-m", "plugnav.cli"]
 RUNS = {  # each lockstep run has 2 episodes, the single run 1
     "waypoints-single": ["--strategy", "waypoints", "--batch", "1", "--set", "agent.stop_votes=2"],
     "waypoints-lockstep": [
@@ -36,14 +33,12 @@ RUNS = {  # each lockstep run has 2 episodes, the single run 1
 def test_strategy_runs_end_to_end(name: str, tiny_seed2: Path, tmp_path: Path) -> None:
     episodes = 1 if name.endswith("single") else 2
     command = [
-        *PLUGNAV, "eval", "--episodes", f"embedded:val_unseen:{episodes}", "--agent", "vlm", "--vlm", "hf",
+        "eval", "--episodes", f"embedded:val_unseen:{episodes}", "--agent", "vlm", "--vlm", "hf",
         "--model", str(tiny_seed2), "--max-steps", "30", "--save-frames", "on",
         "--set", "agent.max_new_tokens=48", "--set", "agent.reflection_max_chars=60", *RUNS[name],
         "--out", str(tmp_path),
     ]  # fmt: skip
-    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
-    done = subprocess.run(command, capture_output=True, text=True, timeout=600, env=env)
-    assert done.returncode == 0, done.stderr[-2000:]
+    assert run_cli(*command).returncode == 0
     records = read_records(tmp_path)
     assert len(records) == episodes and [r.error for r in records if r.error] == []
     steps = [d for r in records for d in r.decisions]

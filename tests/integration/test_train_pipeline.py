@@ -1,7 +1,8 @@
 """The fine-tuning path end to end on the tiny model: export -> sft (LoRA and full) -> merge -> eval of each.
 
-Seconds-sized (a few dozen examples, a few optimizer steps, 2-episode evaluations), run through the CLI in
-subprocesses as a user runs it (MiniWorld renders the export, transformers trains and evaluates).
+Seconds-sized (a few dozen examples, a few optimizer steps, 2-episode evaluations), run through the CLI as a
+user runs it (MiniWorld renders the export, transformers trains and evaluates), in this process; the killed
+training is a real process.
 """
 
 from __future__ import annotations
@@ -14,6 +15,7 @@ import sys
 from pathlib import Path
 
 import pytest
+from tests.cli_runner import CliResult, run_cli
 
 pytestmark = [pytest.mark.hf, pytest.mark.miniworld, pytest.mark.slow]
 
@@ -23,18 +25,15 @@ SETS += ["--set", "spec.width=64", "--set", "spec.height=64"]
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1"}
 
 
-def _run(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    result = subprocess.run([*PLUGNAV, *args], capture_output=True, text=True, timeout=600, env=ENV)
-    if check and result.returncode != 0:
-        raise AssertionError(f"plugnav {' '.join(args)} exited {result.returncode}:\n{result.stderr[-3000:]}")
-    return result
+def _run(*args: str, check: bool = True) -> CliResult:
+    return run_cli(*args, check=check)
 
 
 @pytest.fixture(scope="module")
-def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
+def trained(tmp_path_factory: pytest.TempPathFactory, tiny_checkpoint: Path) -> Path:
     importlib.import_module("trl")
     root = tmp_path_factory.mktemp("finetune")
-    _run("vlm", "make-tiny", "--out", str(root / "base"))
+    (root / "base").symlink_to(tiny_checkpoint)  # `vlm make-tiny`'s default (seed 0), which the tests only read
     _run("data", "export", "--episodes", "embedded:train:3", "--max-steps", "10", "--out", str(root / "data"), *SETS)
     common = [
         "--data",

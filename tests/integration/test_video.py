@@ -87,6 +87,7 @@ def test_the_video_plays_in_headless_chromium(run_dir: Path, tmp_path: Path) -> 
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("ray")  # beside the other Ray tests, never two Rays at once
 def test_a_run_on_ray_writes_its_videos_too(tmp_path: Path) -> None:
     pytest.importorskip("ray", reason="the ray extra is not installed")
     from plugnav.eval.executors import evaluate_with_executor

@@ -6,7 +6,7 @@ import json
 import re
 from pathlib import Path
 
-from runner_doubles import make_episode
+from tests.unit.runner_doubles import make_episode
 
 from plugnav.config import RunConfig
 from plugnav.core import AgentContext

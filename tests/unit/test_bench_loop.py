@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from runner_doubles import PlaneSimulator, RaisingAgent, ScriptedAgent, echo_model, make_episode
+from tests.unit.runner_doubles import PlaneSimulator, RaisingAgent, ScriptedAgent, echo_model, make_episode
 
 from plugnav.bench import run_bench
 from plugnav.bench.loop import KeepGoing, TimedModel, TimedSimulator, _run_timed

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 import pytest
-from runner_doubles import ScriptedAgent, echo_model, make_episode
+from tests.unit.runner_doubles import ScriptedAgent, echo_model, make_episode
 
 from plugnav.agent.vlm_agent import VLMAgent
 from plugnav.config import AgentConfig

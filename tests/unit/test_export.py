@@ -8,7 +8,7 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
-from runner_doubles import PlaneSimulator, ScriptedAgent, make_episode
+from tests.unit.runner_doubles import PlaneSimulator, ScriptedAgent, make_episode
 
 from plugnav.config import Config, RunConfig, SimConfig
 from plugnav.core import Action

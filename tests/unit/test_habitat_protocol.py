@@ -7,6 +7,7 @@ import math
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from tests.hypothesis_profiles import examples
 
 from plugnav.config import PRESETS, SimConfig, build_config
 from plugnav.core import Episode
@@ -51,7 +52,7 @@ points = st.lists(
 )
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(points, points)
 def test_fastdtw_is_never_below_exact_dtw(a, b):
     exact, approx = dtw_distance(a, b), fastdtw_distance(a, b)

@@ -10,6 +10,7 @@ from typing import Any
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from tests.hypothesis_profiles import examples
 from tests.shared_files import shared_file
 
 from plugnav.errors import MissingDependency
@@ -83,7 +84,7 @@ point = st.tuples(coordinate, coordinate, coordinate) | st.tuples(grid, st.just(
 points = st.lists(point, min_size=1, max_size=25)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(path=points, reference=points, goal=point, stop_called=st.booleans(), radius=st.sampled_from([0.5, 3.0]))
 def test_metric_properties(path, reference, goal, stop_called, radius) -> None:
     result = episode_metrics(path, goal, stop_called, reference, success_distance=radius)
@@ -96,14 +97,14 @@ def test_metric_properties(path, reference, goal, stop_called, radius) -> None:
     assert result["path_length"] >= math.dist(path[0], path[-1]) - 1e-9
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100), deadline=None)
 @given(reference=points)
 def test_ndtw_is_one_on_the_reference(reference) -> None:
     assert ndtw(reference, reference) == 1.0
     assert episode_metrics(reference, reference[-1], True, reference)["ndtw"] == 1.0
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100), deadline=None)
 @given(a=points, b=points)
 def test_dtw_equals_the_textbook_double_loop(a, b) -> None:
     assert dtw_distance(a, b) == textbook_dtw(a, b)

@@ -7,6 +7,7 @@ import math
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from tests.hypothesis_profiles import examples
 
 from plugnav.sim.house.motion import Heading, forward_delta, slide_move
 
@@ -84,7 +85,7 @@ def test_no_free_neighbour_means_no_move() -> None:
     assert (result.x, result.z) == (0.0, 0.0)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(
     x=st.floats(0.0, 4.0),
     z=st.floats(0.0, 3.0),

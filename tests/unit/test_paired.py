@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import pytest
-from runner_doubles import GoalSeekingAgent, PlaneSimulator, ScriptedAgent, make_episode
+from tests.unit.runner_doubles import GoalSeekingAgent, PlaneSimulator, ScriptedAgent, make_episode
 
 from plugnav.config import Config, RunConfig, SimConfig
 from plugnav.core import Action

@@ -7,6 +7,7 @@ import json
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from tests.hypothesis_profiles import examples
 
 from plugnav.agent import parsing
 from plugnav.agent.parsing import REPLY_SCHEMA, ParsedReply, normalize_action, parse_reply, reply_schema
@@ -182,7 +183,7 @@ def test_unknown_spelling_is_none() -> None:
     assert normalize_action(3) is None
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(st.text(max_size=400))
 def test_never_raises_on_arbitrary_text(text: str) -> None:
     decision = parse_reply(text, fallback=FALLBACK)
@@ -190,7 +191,7 @@ def test_never_raises_on_arbitrary_text(text: str) -> None:
     assert decision.action in Action
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=examples(100), deadline=None)
 @given(st.text(alphabet="{}[]\"':,\\ actionreflectio_\n", max_size=300))
 def test_never_raises_on_json_like_noise(text: str) -> None:
     assert parse_reply(text, fallback=FALLBACK).action in Action
@@ -212,7 +213,7 @@ def _valid_reply(draw: st.DrawFn) -> tuple[Action, str]:
     return action, text
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(_valid_reply(), st.sampled_from(["fence", "prose", "single", "comma", "case", "cut"]), st.data())
 def test_mutated_valid_replies_keep_their_action(reply: tuple[Action, str], mutation: str, data: st.DataObject) -> None:
     action, text = reply
@@ -235,7 +236,7 @@ def test_mutated_valid_replies_keep_their_action(reply: tuple[Action, str], muta
     assert decision.action is action
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(_valid_reply(), st.integers(min_value=0, max_value=200), st.text(max_size=5))
 def test_randomly_damaged_replies_never_raise(reply: tuple[Action, str], where: int, junk: str) -> None:
     _, text = reply

@@ -7,8 +7,8 @@ import math
 from dataclasses import asdict, replace
 
 import pytest
-from runner_doubles import GoalSeekingAgent, PlaneSimulator, RaisingAgent, make_episode
 from tests.old_configs import save_with_old_key_names
+from tests.unit.runner_doubles import GoalSeekingAgent, PlaneSimulator, RaisingAgent, make_episode
 
 from plugnav.config import AgentConfig, Config, OpenAIConfig, RayConfig, RunConfig, SimConfig, apply_overrides
 from plugnav.core import Action, CallTrace

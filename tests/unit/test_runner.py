@@ -6,7 +6,7 @@ import json
 from dataclasses import replace
 
 import pytest
-from runner_doubles import GoalSeekingAgent, PlaneSimulator, RaisingAgent, ScriptedAgent, make_episode
+from tests.unit.runner_doubles import GoalSeekingAgent, PlaneSimulator, RaisingAgent, ScriptedAgent, make_episode
 
 from plugnav.config import Config, RunConfig, SimConfig
 from plugnav.core import Action

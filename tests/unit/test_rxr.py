@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 
 import pytest
-from runner_doubles import make_episode
+from tests.unit.runner_doubles import make_episode
 
 from plugnav.data.files import load_episode_file
 from plugnav.data.r2r import find_gt_path, save_episodes

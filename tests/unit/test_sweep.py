@@ -6,7 +6,7 @@ import json
 
 import pytest
 from PIL import Image
-from runner_doubles import GoalSeekingAgent, PlaneSimulator, ScriptedAgent, make_episode
+from tests.unit.runner_doubles import GoalSeekingAgent, PlaneSimulator, ScriptedAgent, make_episode
 
 from plugnav.core import Action
 from plugnav.errors import ConfigError

@@ -5,7 +5,7 @@ from __future__ import annotations
 import io
 
 import pytest
-from runner_doubles import GoalSeekingAgent, PlaneSimulator, make_episode
+from tests.unit.runner_doubles import GoalSeekingAgent, PlaneSimulator, make_episode
 
 from plugnav.config import AgentConfig, Config, RunConfig, SimConfig
 from plugnav.eval.evaluation import Components, evaluate

@@ -6,7 +6,7 @@ import json
 from collections.abc import Sequence
 
 import pytest
-from runner_doubles import make_episode
+from tests.unit.runner_doubles import make_episode
 
 from plugnav.bench.instant import InstantModel
 from plugnav.core import Completion, GenerationSettings, Message
