@@ -12,6 +12,7 @@ import io
 import logging
 import sys
 from dataclasses import dataclass
+from typing import TextIO
 
 from plugnav.cli import main
 
@@ -38,12 +39,14 @@ def run_cli(*args: str, check: bool = True) -> CliResult:
     out, err = io.StringIO(), io.StringIO()
     logger = logging.getLogger("plugnav")
     with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
-        before = {h: h.setStream(err) for h in _cli_handlers(logger)}  # its warning lines: into this call's stderr
+        # Its warning lines into this call's stderr. Assigned, not setStream(): that flushes the old stream,
+        # which may be an earlier test's capture, closed since.
+        before = {h: _swap(h, err) for h in _cli_handlers(logger)}
         try:
             code = main(list(args))
         finally:
             for handler in _cli_handlers(logger):  # back to where they wrote; one this call made: to stderr
-                handler.setStream(before.get(handler) or sys.__stderr__)
+                _swap(handler, before.get(handler, sys.__stderr__))
     if check and code != 0:
         raise AssertionError(f"plugnav {' '.join(args)} exited {code}:\n{err.getvalue()[-3000:]}")
     return CliResult(code, out.getvalue(), err.getvalue())
@@ -51,3 +54,9 @@ def run_cli(*args: str, check: bool = True) -> CliResult:
 
 def _cli_handlers(logger: logging.Logger) -> list[logging.StreamHandler]:
     return [h for h in logger.handlers if getattr(h, "plugnav_cli", False) and isinstance(h, logging.StreamHandler)]
+
+
+def _swap(handler: logging.StreamHandler, stream: TextIO) -> TextIO:
+    with handler.lock or contextlib.nullcontext():
+        old, handler.stream = handler.stream, stream
+    return old
