@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, NoReturn
 
 from plugnav import __version__
+from plugnav.config import PRESET_NAMES
 from plugnav.errors import PlugnavError, Terminated
 from plugnav.tables import AGENTS, EXPERTS, SIMULATORS, STRATEGIES, VLM_BACKENDS, describe, names
 
@@ -122,10 +123,10 @@ def bounded(low: float | None, high: float | None, *, kind: type = int) -> Calla
 
 
 def key_range(key: str, *, kind: type = int, high: float | None = None) -> Callable[[str], Any]:
-    """The argparse type of a flag that sets config ``key``: the key's range from ``config.RANGES``."""
-    from plugnav.config import RANGES
+    """The argparse type of a flag that sets config ``key``: the key's range from its field's metadata."""
+    from plugnav.config import key_bounds
 
-    low, key_high = RANGES.get(key, (None, None))
+    low, key_high = key_bounds(key)
     return bounded(low, key_high if high is None else min(high, key_high or high), kind=kind)
 
 
@@ -420,7 +421,7 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
     )
     ev.add_argument(
         "--preset",
-        choices=("paper", "vlnce", "rxr"),
+        choices=PRESET_NAMES,
         help="the paper's, VLN-CE's R2R-CE or VLN-CE's RxR-CE protocol (default: none)",
     )
     ev.add_argument("--config", dest="config_file", help="a TOML or JSON file of config sections (default: none)")
@@ -637,7 +638,7 @@ def _add_sweep(sub: argparse._SubParsersAction) -> None:
     sweep.add_argument("--base-url", help="OpenAI-compatible endpoint(s), comma-separated (not swept)")
     sweep.add_argument("--limit", help="evaluate the first N episodes; 0 = all")
     sweep.add_argument("--max-steps", help="step limit per episode (comma-separated: swept)")
-    sweep.add_argument("--preset", choices=("paper", "vlnce", "rxr"), help="a protocol preset (default: none)")
+    sweep.add_argument("--preset", choices=PRESET_NAMES, help="a protocol preset (default: none)")
     sweep.add_argument("--config", dest="config_file", help="a TOML or JSON file of config sections")
     sweep.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="any config key, repeatable")
     sweep.add_argument("--batch", help="K episodes in lockstep per cell")
@@ -801,7 +802,7 @@ def _add_data(sub: argparse._SubParsersAction) -> None:
     export.add_argument("--sim", choices=names(SIMULATORS), help="simulator backend (default: house)")
     export.add_argument("--vlm", choices=names(VLM_BACKENDS), help="the backend the model will be evaluated with")
     export.add_argument("--max-steps", type=key_range("run.max_steps"), help="step limit per episode, as in the eval")
-    export.add_argument("--preset", choices=("paper", "vlnce"), help="the eval's protocol preset")
+    export.add_argument("--preset", choices=PRESET_NAMES, help="the eval's protocol preset")
     export.add_argument("--config", dest="config_file", help="a TOML or JSON file of config sections")
     export.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="any config key, repeatable")
     export.set_defaults(handler=_cmd_data_export)

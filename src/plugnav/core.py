@@ -20,6 +20,8 @@ from typing import Any, Literal, Protocol, runtime_checkable
 
 import numpy as np
 
+from plugnav.knobs import knob
+
 Point = tuple[float, float, float]
 """A position in metres, Habitat convention (y up, -Z forward)."""
 
@@ -57,17 +59,24 @@ MOVING_ACTIONS: tuple[Action, ...] = (Action.MOVE_FORWARD, Action.TURN_LEFT, Act
 class AgentSpec:
     """The embodiment: what the prompt tells the model and what the simulator enforces."""
 
-    forward_step_m: float = 0.25  # VLN-CE's MOVE_FORWARD
-    turn_deg: float = 15.0  # VLN-CE's TURN_LEFT / TURN_RIGHT
-    hfov_deg: float = 90.0  # VLN-CE's RGB sensor; the seed paper used 120
-    width: int = 256  # RGB width in pixels
-    height: int = 256  # RGB height in pixels
-    radius_m: float = 0.1  # VLN-CE agent radius, used for collisions
-    camera_height_m: float = 1.25  # VLN-CE sensor height above the floor
-    agent_height_m: float = 1.5  # VLN-CE agent (cylinder) height
-    # Extra views rendered at the agent's pose without turning, evenly spaced around it (12 = every 30 degrees,
-    # the panoramic R2R-CE setting of ETPNav and BEVBert); 0 = the single forward camera; 0-36.
-    panorama_views: int = 0
+    forward_step_m: float = knob(0.25, "metres per MOVE_FORWARD (VLN-CE's)", range=(1e-3, None))
+    turn_deg: float = knob(15.0, "degrees per TURN_LEFT / TURN_RIGHT (VLN-CE's)", range=(1e-3, 180.0))
+    hfov_deg: float = knob(
+        90.0,
+        "horizontal field of view of the RGB sensor, degrees (VLN-CE's; the seed paper used 120)",
+        range=(1.0, 179.0),
+    )
+    width: int = knob(256, "RGB width in pixels", range=(1, None))
+    height: int = knob(256, "RGB height in pixels", range=(1, None))
+    radius_m: float = knob(0.1, "agent radius used for collisions, metres (VLN-CE's)", range=(0.0, None))
+    camera_height_m: float = knob(1.25, "sensor height above the floor, metres (VLN-CE's)", range=(0.0, None))
+    agent_height_m: float = knob(1.5, "agent (cylinder) height, metres (VLN-CE's)", range=(0.0, None))
+    # 12 = every 30 degrees, the panoramic R2R-CE setting of ETPNav and BEVBert.
+    panorama_views: int = knob(
+        0,
+        "extra views rendered at the agent's pose without turning, evenly spaced around it; 0 = forward camera only",
+        range=(0, 36),
+    )
 
 
 @dataclass(frozen=True)

@@ -1,10 +1,14 @@
 import dataclasses
 import json
+import re
+import typing
 
 import pytest
 from tests.old_configs import with_old_key_names
 
+from plugnav.cli import build_parser
 from plugnav.config import (
+    PRESET_NAMES,
     PRESETS,
     RENAMED,
     SECTIONS,
@@ -16,6 +20,7 @@ from plugnav.config import (
     VLMConfig,
     apply_overrides,
     build_config,
+    config_keys,
     diff_configs,
     from_dict,
     migrate_keys,
@@ -23,8 +28,13 @@ from plugnav.config import (
     to_dict,
     valid_keys,
 )
+from plugnav.config.keys import key_bounds, key_info
+from plugnav.config.rules import choices_of, doc_of, range_missed, range_of, table_of
+from plugnav.config.sections import _Validated
 from plugnav.core import Action
 from plugnav.errors import ConfigError
+from plugnav.knobs import UNBOUNDED, knob
+from plugnav.tables import AGENTS, SIMULATORS, STRATEGIES, VLM_BACKENDS
 
 
 def test_defaults_follow_vlnce_and_the_paper_agent():
@@ -126,10 +136,8 @@ def test_values_out_of_range_name_the_key_and_the_range(key, value, expected):
     assert expected in str(err.value)
 
 
-def test_every_ranged_key_exists():
-    from plugnav.config import RANGES
-
-    assert set(RANGES) <= set(valid_keys())
+def test_every_key_is_a_field_with_its_rules():
+    assert [k.key for k in config_keys()] == valid_keys()
 
 
 def test_every_section_of_config_is_validated_under_its_own_name():
@@ -217,3 +225,142 @@ def test_a_misspelt_key_gets_a_did_you_mean() -> None:
     with pytest.raises(ConfigError) as info:
         apply_overrides(Config(), {"zzz.qqq": "5"})
     assert "Did you mean" not in str(info.value)
+
+
+# --- the rules in each field's metadata -----------------------------------------------------------------------
+
+NUMBERS = (int, float)
+
+
+def _numeric(hint) -> bool:
+    args = [a for a in typing.get_args(hint) if a is not type(None)] if typing.get_origin(hint) else [hint]
+    return any(a in NUMBERS for a in args)
+
+
+def test_every_key_has_a_one_line_description():
+    for k in config_keys():
+        doc = doc_of(k.field)
+        assert doc and "\n" not in doc and len(doc) <= 160, k.key
+
+
+def test_every_numeric_key_has_a_range_or_says_it_is_unbounded_and_no_other_key_has_one():
+    for k in config_keys():
+        bounds = range_of(k.field)
+        if _numeric(k.hint):
+            assert bounds is not None, f"{k.key}: a number needs range=(low, high) or range=UNBOUNDED"
+            low, high = bounds
+            assert low is None or high is None or low <= high, k.key
+            assert key_bounds(k.key) == bounds
+        else:
+            assert bounds is None, k.key
+    assert range_of(key_info("agent.random_seed").field) == UNBOUNDED
+
+
+def test_descriptions_do_not_repeat_the_range():
+    for k in config_keys():
+        assert not re.search(r"(>=|<=|≥|≤)\s*\d|\b\d+\s*-\s*\d+$", doc_of(k.field)), k.key
+
+
+def _bounded_ends():
+    for k in config_keys():
+        bounds = range_of(k.field)
+        if bounds is None:
+            continue
+        for end, outside in ((bounds[0], -1), (bounds[1], +1)):
+            if end is not None:
+                yield k.key, k.hint, bounds, end, outside
+
+
+@pytest.mark.parametrize(("key", "hint", "bounds", "end", "outside"), list(_bounded_ends()))
+def test_every_range_end_is_valid_and_one_past_it_names_the_key_and_the_range(key, hint, bounds, end, outside):
+    step = 1 if hint is int else max(abs(end) * 0.5, 1e-3)
+    assert _value(apply_overrides(Config(), {key: str(end)}), key) == end
+    bad = end + outside * step
+    with pytest.raises(ConfigError) as err:
+        apply_overrides(Config(), {key: str(bad)})
+    expected = range_missed(bad, *bounds)
+    assert expected is not None
+    assert str(err.value) == f"--set: '{key}' must be {expected}; got {hint(bad)!r}"
+
+
+def _value(cfg, key):
+    for part in key.split("."):
+        cfg = getattr(cfg, part)
+    return cfg
+
+
+def test_range_missed_phrases_each_kind_of_range():
+    assert range_missed(0, 1, None) == "at least 1"
+    assert range_missed(5, None, 4) == "at most 4"
+    assert range_missed(2.5, 0.0, 1.0) == "between 0 and 1"
+    assert range_missed(0.0001, 1e-3, None) == "at least 0.001"
+    assert range_missed(2_000_000, 1, 1_000_000) == "between 1 and 1000000"
+    assert range_missed(7, None, None) is None and range_missed(1, 1, 1) is None
+
+
+def test_table_choices_come_from_the_fields_and_take_a_module_class():
+    tables = {k.key: table_of(k.field) for k in config_keys() if table_of(k.field) is not None}
+    assert tables == {
+        "sim.backend": SIMULATORS,
+        "agent.kind": AGENTS,
+        "agent.strategy": STRATEGIES,
+        "vlm.backend": VLM_BACKENDS,
+    }
+    for key, table in tables.items():
+        with pytest.raises(ConfigError, match=f"'{key}' must be one of {', '.join(table)}, or a module:Class"):
+            apply_overrides(Config(), {key: "no-such-name"})
+        assert _value(apply_overrides(Config(), {key: "my_pkg.mod:Thing"}), key) == "my_pkg.mod:Thing"
+
+
+def test_literal_and_enum_choices_come_from_the_type():
+    info = key_info("run.order")
+    assert choices_of(info.field, info.hint) == ("file", "habitat")
+    info = key_info("agent.fallback_action")
+    assert choices_of(info.field, info.hint) == tuple(a.value for a in Action)
+    with pytest.raises(ConfigError, match=r"^--set: 'run.order' must be one of file, habitat; got 'random'$"):
+        apply_overrides(Config(), {"run.order": "random"})
+
+
+def test_knob_refuses_a_field_without_its_rules():
+    with pytest.raises(TypeError, match="one-line description"):
+        knob(1)
+    with pytest.raises(TypeError, match="range=UNBOUNDED"):
+        knob(1, "a count")
+    with pytest.raises(TypeError, match="range= is for numbers"):
+        knob("x", "a name", range=(0, 1))
+    f = knob(0.5, "a share", range=(0.0, 1.0))
+    assert f.default == 0.5 and f.metadata == {"doc": "a share", "range": (0.0, 1.0)}
+
+
+def test_a_tuple_of_choices_is_checked_at_construction():
+    @dataclasses.dataclass(frozen=True)
+    class Colours(_Validated):
+        colour: str = knob("red", "a colour", choices=("red", "blue"))
+
+    SECTIONS["Colours"] = "colours"
+    try:
+        assert Colours("blue").colour == "blue"
+        with pytest.raises(ConfigError, match=r"^'colours.colour' must be one of red, blue; got 'green'$"):
+            Colours("green")
+    finally:
+        del SECTIONS["Colours"]
+
+
+def test_key_bounds_refuses_unknown_and_non_numeric_keys():
+    assert key_bounds("run.max_steps") == (1, None) and key_bounds("spec.hfov_deg") == (1.0, 179.0)
+    with pytest.raises(ConfigError, match=r"unknown config key 'run\.nope'"):
+        key_bounds("run.nope")
+    with pytest.raises(ConfigError, match=r"'run\.episodes' is not a number"):
+        key_bounds("run.episodes")
+
+
+def test_every_preset_is_a_literal_of_valid_keys_and_the_cli_offers_them_all():
+    assert PRESET_NAMES == tuple(PRESETS) == ("paper", "vlnce", "rxr")
+    for name, overrides in PRESETS.items():
+        assert set(overrides) <= set(valid_keys()), name
+        build_config(preset=name)
+    commands = build_parser()._subparsers._group_actions[0].choices  # type: ignore[union-attr]
+    data_export = commands["data"]._subparsers._group_actions[0].choices["export"]  # type: ignore[union-attr]
+    for parser in (commands["eval"], commands["sweep"], data_export):
+        (preset,) = [a for a in parser._actions if a.dest == "preset"]
+        assert tuple(preset.choices) == PRESET_NAMES
