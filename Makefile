@@ -7,7 +7,7 @@ APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 chromium
 DEMO_OUT ?= runs/demo
 
 .PHONY: setup system-packages demo test lint bench mutation learn-check learn-check-steps learn-check-waypoints \
-  learn-check-waypoints-steps clean
+  learn-check-waypoints-steps clean config-doc
 
 setup: system-packages $(VENV)/.installed
 
@@ -39,6 +39,10 @@ lint: setup
 
 test: lint
 	$(BIN)/python -m pytest
+
+# docs/configuration.md from the config fields' metadata (a test fails when the committed page is stale).
+config-doc: setup
+	$(BIN)/python -m plugnav.config.reference
 
 bench: setup
 	$(BIN)/plugnav bench

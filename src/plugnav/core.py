@@ -71,10 +71,11 @@ class AgentSpec:
     radius_m: float = knob(0.1, "agent radius used for collisions, metres (VLN-CE's)", range=(0.0, None))
     camera_height_m: float = knob(1.25, "sensor height above the floor, metres (VLN-CE's)", range=(0.0, None))
     agent_height_m: float = knob(1.5, "agent (cylinder) height, metres (VLN-CE's)", range=(0.0, None))
-    # 12 = every 30 degrees, the panoramic R2R-CE setting of ETPNav and BEVBert.
+    # 12 is the panoramic R2R-CE setting of ETPNav and BEVBert.
     panorama_views: int = knob(
         0,
-        "extra views rendered at the agent's pose without turning, evenly spaced around it; 0 = forward camera only",
+        "extra views rendered at the agent's pose without turning, evenly spaced around it (12 = every 30 degrees); "
+        "0 = the single forward camera",
         range=(0, 36),
     )
 

@@ -240,7 +240,7 @@ def _numeric(hint) -> bool:
 def test_every_key_has_a_one_line_description():
     for k in config_keys():
         doc = doc_of(k.field)
-        assert doc and "\n" not in doc and len(doc) <= 160, k.key
+        assert doc and "\n" not in doc and len(doc) <= 240, k.key
 
 
 def test_every_numeric_key_has_a_range_or_says_it_is_unbounded_and_no_other_key_has_one():

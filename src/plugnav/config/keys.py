@@ -32,11 +32,11 @@ class Key:
     hint: Any
 
 
-def config_keys() -> list[Key]:
-    """Every key of ``Config``, in declaration order."""
+def config_keys(root: type = Config) -> list[Key]:
+    """Every key of ``root`` (a class of sections, ``Config`` but in tests), in declaration order."""
     out: list[Key] = []
-    sections = type_hints(Config)
-    for section in dataclasses.fields(Config):
+    sections = type_hints(root)
+    for section in dataclasses.fields(root):
         owner = sections[section.name]
         hints = type_hints(owner)
         for f in dataclasses.fields(owner):

@@ -49,10 +49,10 @@ class SimConfig(_Validated):
 
     backend: str = knob("house", "the simulator; the embedded MiniWorld houses need no GPU", choices=SIMULATORS)
     depth: bool = knob(False, "also render depth (metres) into each observation")
-    # Habitat: one simulator per process, so 0 means run.batch processes when run.batch > 1, and fewer is an error.
     workers: int = knob(
         0,
-        "> 0: the lockstep simulators of a local run live in this many spawned processes, stepped in parallel",
+        "spawned processes holding a local run's lockstep simulators, stepped in parallel (--workers N without Ray); "
+        "Habitat: one simulator per process, so 0 = run.batch processes, and fewer is an error",
         range=AT_LEAST_0,
     )
     scenes_dir: str = knob("data/scene_datasets", "Habitat: folder that scene_id paths are relative to")
@@ -77,10 +77,10 @@ class AgentConfig(_Validated):
     own settings are a section of their own (``waypoints``).
     """
 
-    kind: str = knob("vlm", "who acts: a name in plugnav.tables.AGENTS or a module:Class of your own", choices=AGENTS)
+    kind: str = knob("vlm", "who acts: a name in plugnav.tables.AGENTS (--agent)", choices=AGENTS)
     strategy: str = knob(
         "seed",
-        "how agent.kind = vlm decides: a name in plugnav.tables.STRATEGIES or a module:Class",
+        "how agent.kind = vlm decides (--strategy): a name in plugnav.tables.STRATEGIES",
         choices=STRATEGIES,
     )
     history_window: int = knob(
@@ -135,8 +135,11 @@ class WaypointsConfig(_Validated):
     min_free_m: float = knob(
         1.0, "a direction is navigable when the agent's body can walk this far along it (metres)", range=(0.0, None)
     )
-    # Measured with the oracle chooser: 1.5 m gave SR 90%, 2 m 85%.
-    max_waypoint_m: float = knob(1.5, "a waypoint lies at most this far away (metres)", range=(0.05, None))
+    max_waypoint_m: float = knob(
+        1.5,
+        "a waypoint lies at most this far away (metres; the oracle chooser's SR: 90% at 1.5, 85% at 2)",
+        range=(0.05, None),
+    )
     obstacle_margin_m: float = knob(
         0.5, "and this much short of the first obstacle along its direction (metres)", range=(0.0, None)
     )
@@ -167,7 +170,7 @@ class VLMConfig(_Validated):
 
     backend: str = knob(
         "hf",
-        "the model backend: in-process transformers (hf), an OpenAI-compatible server (openai), the blind random",
+        "the model backend: in-process transformers (hf), an OpenAI-compatible server (openai), or the blind chooser",
         choices=VLM_BACKENDS,
     )
     model: str = knob("Qwen/Qwen2.5-VL-7B-Instruct", "hub id, local folder, or the server's model name")
@@ -189,17 +192,26 @@ class HFConfig(_Validated):
     max_pixels: int = knob(
         640 * 28 * 28, "Qwen2.5-VL processor: upper bound on pixels per image/frame", range=AT_LEAST_1
     )
-    # On a small CPU box that also renders, 1 avoids OpenMP threads spinning against the renderer (much faster).
-    cpu_threads: int = knob(0, "torch's CPU threads; 0 = torch's default (all cores)", range=AT_LEAST_0)
-    # Set explicitly: the 7B's generation_config has 1.05.
-    repetition_penalty: float = knob(1.0, "penalises tokens already in the sequence; 1.0 = off", range=(1e-3, None))
+    cpu_threads: int = knob(
+        0,
+        "torch's CPU threads; 0 = torch's default (all cores). On a small CPU box that also renders, 1 avoids "
+        "OpenMP threads spinning against the renderer",
+        range=AT_LEAST_0,
+    )
+    repetition_penalty: float = knob(
+        1.0,
+        "penalises tokens already in the sequence; 1.0 = off. Set explicitly: the 7B's generation_config has 1.05",
+        range=(1e-3, None),
+    )
 
 
 @dataclass(frozen=True)
 class OpenAIConfig(_Validated):
     """The OpenAI-compatible backend (``vlm.backend = openai``): which servers, and how requests are sent."""
 
-    base_url: str = knob("http://127.0.0.1:8000/v1", "endpoint(s) ending in /v1; comma-separated = round-robin")
+    base_url: str = knob(
+        "http://127.0.0.1:8000/v1", "endpoint(s) ending in /v1; comma-separated = round-robin (--base-url)"
+    )
     api_key_env: str = knob(
         "OPENAI_API_KEY", "name of the environment variable holding the key (the key is never stored)"
     )
@@ -212,10 +224,10 @@ class OpenAIConfig(_Validated):
     retry_backoff_s: float = knob(
         1.0, "first retry wait, seconds; doubles each try, plus up to as much jitter", range=(0.0, None)
     )
-    # A server that rejects it (400/422) is asked again without it, with one warning.
     structured_output_style: Literal["response_format", "vllm", "none"] = knob(
         "response_format",
-        "how a JSON schema is sent: OpenAI's response_format, vLLM's extra_body structured_outputs, or not at all",
+        "how a JSON schema is sent: OpenAI's response_format, vLLM's extra_body structured_outputs, or not at all; "
+        "a server that rejects it (400/422) is asked again without it, with one warning",
     )
 
 
@@ -247,10 +259,10 @@ class RunConfig(_Validated):
         "", 'this folder holds shard I of N ("I/N", 1-based; contiguous blocks of the episode list); empty = all'
     )
     executor: Literal["local", "ray"] = knob("local", "where episodes run: this process, or Ray actors (section ray)")
-    # "habitat" is habitat-lab's EpisodeIterator default, which VLN-CE's evaluation keeps.
     order: Literal["file", "habitat"] = knob(
         "file",
-        "episode order, before run.limit: file as the source lists them; habitat grouped by scene in first-seen order",
+        "episode order, before run.limit: file as the source lists them; habitat grouped by scene in order of first "
+        "appearance (habitat-lab's EpisodeIterator default, which VLN-CE's evaluation keeps)",
     )
     # Needs the `video` extra (imageio, imageio-ffmpeg); auto without it says so once.
     video: Literal["auto", "on", "off"] = knob(
@@ -267,11 +279,15 @@ class RayConfig(_Validated):
     """The Ray executor (``run.executor = ray``): which cluster, how many actors, what each reserves."""
 
     address: str = knob(
-        "", 'empty = a private Ray on this machine (shut down at the end); "auto" = the cluster of ray start; HOST:PORT'
+        "",
+        'empty = a private Ray on this machine (shut down at the end); "auto" = the cluster of ray start; or HOST:PORT '
+        "of a cluster's head (--ray-address)",
     )
-    # Not sim.workers, which puts the lockstep simulators of a local run in spawned processes.
     workers: int = knob(
-        0, "actors, each owning one simulator, agent and (transformers) model; 0 = as many as fit", range=AT_LEAST_0
+        0,
+        "actors, each owning one simulator, agent and (transformers) model; 0 = as many as fit (--workers N with "
+        "--executor ray). Not sim.workers",
+        range=AT_LEAST_0,
     )
     actor_cpus: float = knob(1.0, "CPUs reserved per actor (fractions let more actors share a core)", range=(0.0, None))
     actor_gpus: float = knob(
@@ -286,10 +302,11 @@ class RayConfig(_Validated):
 class MetricsConfig(_Validated):
     """How the metrics are computed."""
 
-    # fastdtw's distance is never below the exact one, so its nDTW/sDTW are never above. summary.json names it.
+    # fastdtw's distance is never below the exact one, so its nDTW/sDTW are never above.
     dtw: Literal["exact", "fastdtw"] = knob(
         "exact",
-        "DTW inside nDTW/sDTW: exact, or fastdtw (radius 1, as VLN-CE computes it: compare with published numbers)",
+        "DTW inside nDTW/sDTW: exact, or fastdtw (PyPI fastdtw, radius 1, as VLN-CE computes it: compare with "
+        "published numbers); summary.json names it under protocol.dtw",
     )
 
 
