@@ -52,7 +52,7 @@ class SimConfig(_Validated):
     workers: int = knob(
         0,
         "spawned processes holding a local run's lockstep simulators, stepped in parallel (--workers N without Ray); "
-        "Habitat: one simulator per process, so 0 = run.batch processes, and fewer is an error",
+        "Habitat: one simulator per process, so 0 = run.batch processes when run.batch > 1, and fewer is an error",
         range=AT_LEAST_0,
     )
     scenes_dir: str = knob("data/scene_datasets", "Habitat: folder that scene_id paths are relative to")
