@@ -7,7 +7,7 @@ APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 chromium
 DEMO_OUT ?= runs/demo
 
 .PHONY: setup system-packages demo test test-unit test-thorough lint bench mutation learn-check learn-check-steps learn-check-waypoints \
-  learn-check-waypoints-steps clean
+  learn-check-waypoints-steps clean config-doc
 
 setup: system-packages $(VENV)/.installed
 
@@ -53,6 +53,10 @@ test-unit: setup
 test-thorough: setup
 	PLUGNAV_HYPOTHESIS_PROFILE=thorough $(BIN)/python -m pytest $(PYTEST_XDIST) -m "thorough or hypothesis"; \
 	  status=$$?; if [ $$status -eq 5 ]; then echo "no thorough tests"; else exit $$status; fi
+
+# docs/configuration.md from the config fields' metadata (a test fails when the committed page is stale).
+config-doc: setup
+	$(BIN)/python -m plugnav.config.reference
 
 bench: setup
 	$(BIN)/plugnav bench
