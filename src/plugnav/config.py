@@ -121,6 +121,18 @@ class WaypointsConfig(_Validated):
 
 
 @dataclass(frozen=True)
+class GraphConfig(_Validated):
+    """The graph strategy and the graph-oracle: a topological map of the episode, built from depth and odometry.
+
+    The waypoints proposals come from the ``waypoints`` section; this one says how they are remembered.
+    """
+
+    merge_radius_m: float = 0.75  # a place within this distance of a known node is that node (metres); 0.1-5
+    max_frontiers: int = 3  # frontier nodes out of view offered at a decision, nearest along known edges; 0-9
+    picture: bool = True  # also send a picture of the graph (drawn from the agent's memory) with the view
+
+
+@dataclass(frozen=True)
 class VLMConfig(_Validated):
     """What every VLM backend takes; each backend's own settings are its section (``hf``, ``openai``)."""
 
@@ -222,6 +234,7 @@ class Config:
     sim: SimConfig = field(default_factory=SimConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
     waypoints: WaypointsConfig = field(default_factory=WaypointsConfig)  # the waypoints strategy and its oracle
+    graph: GraphConfig = field(default_factory=GraphConfig)  # the graph strategy and its oracle
     vlm: VLMConfig = field(default_factory=VLMConfig)
     hf: HFConfig = field(default_factory=HFConfig)
     openai: OpenAIConfig = field(default_factory=OpenAIConfig)
@@ -285,6 +298,7 @@ SECTIONS: dict[str, str] = {
 }
 """The ``--set`` section of each validated config class."""
 SECTIONS["WaypointsConfig"] = "waypoints"
+SECTIONS["GraphConfig"] = "graph"
 
 CHOICES: dict[str, Mapping[str, Entry]] = {
     "sim.backend": SIMULATORS,
@@ -442,6 +456,8 @@ RANGES: dict[str, tuple[float | None, float | None]] = {
     "waypoints.obstacle_min_height_m": (0.0, None),
     "waypoints.max_range_m": (0.1, None),
     "waypoints.goal_stop_m": (0.0, None),
+    "graph.merge_radius_m": (0.1, 5.0),
+    "graph.max_frontiers": (0, 9),
     "agent.history_window": (0, None),
     "agent.frames": (1, None),
     "agent.parse_retries": (0, None),

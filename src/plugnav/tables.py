@@ -56,12 +56,18 @@ AGENTS: Mapping[str, Entry] = {
     "waypoints-oracle": Entry(
         "plugnav.agent.waypoints:WaypointsOracleAgent", "the waypoint proposals, nearest the goal chosen (upper bound)"
     ),
+    "graph-oracle": Entry(
+        "plugnav.agent.graph:GraphOracleAgent", "the graph's choices: waypoints oracle, plus walking back (upper bound)"
+    ),
 }
 
 STRATEGIES: Mapping[str, Entry] = {
     "seed": Entry("plugnav.agent.vlm_agent:VLMAgent", "one primitive action per model call, history of reflections"),
     "waypoints": Entry(
         "plugnav.agent.waypoints:WaypointsAgent", "chooses among numbered waypoints from depth, drawn on the view"
+    ),
+    "graph": Entry(
+        "plugnav.agent.graph:GraphAgent", "waypoints in view plus remembered frontier places, with a map picture"
     ),
 }
 """How ``agent.kind = vlm`` decides; ``agent.strategy`` names one."""
@@ -71,6 +77,7 @@ EXPERTS: Mapping[str, Entry] = {
     "waypoints": Entry(
         "plugnav.train.experts:WaypointsExpert", "the waypoints oracle: the offered waypoint nearest the goal"
     ),
+    "graph": Entry("plugnav.train.experts:GraphExpert", "the graph oracle: waypoints oracle, plus walking back"),
 }
 """The expert that labels ``plugnav data export`` for each strategy; built by ``from_config(config, simulator)``."""
 
