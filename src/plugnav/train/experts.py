@@ -3,7 +3,9 @@
 An expert answers in the strategy's own reply format. ``ActionExpert`` (seed strategy) is the shortest-path
 follower, one primitive action per step. ``WaypointsExpert`` (waypoints strategy) is the waypoints oracle
 chooser: among the proposals the agent offers at a decision, the waypoint nearest the goal (geodesic), or a
-turn where none gets closer, or stop. Both answer a ``verify_stop`` call with the verdict their label implies:
+turn where none gets closer, or stop. ``GraphExpert`` (graph strategy) is the graph oracle chooser over the same
+map the agent builds: the waypoints oracle's answer, or a frontier walked back to where that would turn or stop.
+All three answer a ``verify_stop`` call with the verdict their label implies:
 reached when the label is stop, else not reached with the label as what to do instead. A stop the expert makes
 for want of a way on (not at the goal) is carried out, but its stop check is not a row: no verdict is right.
 
@@ -20,6 +22,7 @@ from typing import Protocol
 from plugnav.agent.baselines import OracleAgent
 from plugnav.agent.choice import STOP, parse_choice
 from plugnav.agent.controller import primitives
+from plugnav.agent.graph import GraphOracleAgent, Offer, Walker
 from plugnav.agent.parsing import parse_reply
 from plugnav.agent.proposals import TURN_AROUND_RAD, WALK, Proposal, propose
 from plugnav.agent.vlm_agent import VERIFY_ALTERNATIVES
@@ -197,6 +200,96 @@ class WaypointsExpert:
             text = f"No offered waypoint gets me closer and turning did not help; I stop {remaining:.1f} m short."
             return text[: self.max_chars]
         doing = None if value == STOP else first_person(self._offered[value])
+        action = self._action(value)
+        return narrate(_started(self._episode), position, remaining, action, max_chars=self.max_chars, doing=doing)
+
+
+class GraphExpert:
+    """The graph strategy's expert: the graph oracle chooser, answering ``{"choice", "reflection"}``.
+
+    It keeps its own copy of the agent's map, built from the same decisions' observations and told which node each
+    decision walked to (``carried_out``), so it offers exactly what the agent offers.
+    """
+
+    def __init__(self, simulator: Simulator, config: Config) -> None:
+        self.simulator = simulator
+        self.waypoints = config.waypoints
+        self.max_chars = config.agent.reflection_max_chars
+        self.oracle = GraphOracleAgent(simulator, config.waypoints, config.graph)
+        self._episode: Episode | None = None
+        self._spec = AgentSpec()
+        self._offer: Offer | None = None
+        self._observation: Observation | None = None
+        self._where: tuple[Point, float] = ((0.0, 0.0, 0.0), 0.0)
+
+    @classmethod
+    def from_config(cls, config: Config, simulator: Simulator) -> GraphExpert:
+        return cls(simulator, config)
+
+    def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
+        self._episode = episode
+        self._spec = spec
+        self.oracle.reset(episode, spec, max_steps)
+        self._offer = None
+
+    def label(self, observation: Observation) -> Label:
+        offer = self.oracle.tracker.update(observation, self._spec)
+        self._offer, self._observation = offer, observation
+        chosen = self.oracle.choose(observation, offer)
+        remaining = chosen.inner.distance_m if math.isfinite(chosen.inner.distance_m) else 0.0
+        self._where = (observation.position, remaining)
+        reached = chosen.reached(self.waypoints.goal_stop_m)
+        value = str(chosen.choice)
+        offered = tuple(str(n) for n in offer.numbers)
+        return Label(value, self._action(value), self._reflection(value, reached), offered, reached)
+
+    def reply(self, value: str, label: Label) -> str:
+        reflection = label.reflection if value == label.value else self._reflection(value, reached=False)
+        return json.dumps({"choice": _choice(value), "reflection": reflection}, ensure_ascii=False)
+
+    def read(self, text: str, label: Label) -> str | None:
+        choice = parse_choice(text, self._started_offer().numbers).choice
+        return None if choice is None else str(choice)
+
+    def verdict(self, label: Label) -> str:
+        reached = label.value == STOP
+        alternative = _choice(next(iter(label.alternatives), "0") if reached else label.value)
+        return verdict_reply(reached, alternative, label.reflection)
+
+    def carried_out(self, observation: Observation, decision: Decision) -> None:
+        self.oracle.carried_out(observation, self._started_offer(), decision.extras.get("choice"))
+
+    def _started_offer(self) -> Offer:
+        if self._offer is None:
+            raise PlugnavError("an expert labels only after reset()")
+        return self._offer
+
+    def _action(self, value: str) -> Action:
+        if value == STOP:
+            return Action.STOP
+        offer = self._started_offer()
+        frontier = offer.frontier(int(value))
+        if frontier is not None and self._observation is not None:
+            walker = Walker()
+            walker.reset(self._spec)
+            first = walker.start_legs(self.oracle.tracker.legs(frontier), self._observation)
+            return first if first is not None else Action.TURN_LEFT
+        proposal = next(p for p in offer.proposals if p.number == int(value))
+        return primitives(proposal, self._spec)[0]
+
+    def _reflection(self, value: str, reached: bool) -> str:
+        position, remaining = self._where
+        if value == STOP and not reached:
+            text = f"No way in view or known gets me closer and turning did not help; I stop {remaining:.1f} m short."
+            return text[: self.max_chars]
+        doing = None
+        if value != STOP:
+            offer = self._started_offer()
+            frontier = offer.frontier(int(value))
+            if frontier is not None:
+                doing = f"I go back to place {frontier.number}, seen earlier, {frontier.path_m:.1f} m along known ways"
+            else:
+                doing = first_person(next(p for p in offer.proposals if p.number == int(value)))
         action = self._action(value)
         return narrate(_started(self._episode), position, remaining, action, max_chars=self.max_chars, doing=doing)
 
