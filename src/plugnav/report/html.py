@@ -23,6 +23,7 @@ from plugnav.eval.records import EpisodeRecord
 from plugnav.eval.run_folder import frames_dir, load_episode_map, read_config_document, read_records, safe_name
 from plugnav.eval.summary import write_summary
 from plugnav.eval.video import video_path
+from plugnav.report.graph_map import draw_remembered_graph, remembered_graph
 from plugnav.report.plots import DistanceCharts, histogram_chart, path_plot
 from plugnav.report.table import columns_for, run_row
 
@@ -162,4 +163,7 @@ def episode_map(run_dir: Path, record: EpisodeRecord) -> Image.Image:
     if len(points) > 1:
         width = max(2, round(0.06 * top_down.scale))
         ImageDraw.Draw(image).line(points, fill=top_down.path_color, width=width, joint="curve")
+    graph = remembered_graph(record)  # the graph strategy's memory, over the path
+    if graph is not None:
+        draw_remembered_graph(image, top_down, graph)
     return image
