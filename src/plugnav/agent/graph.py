@@ -16,9 +16,10 @@ Records: every decision's ``extras`` carry ``kind`` (``in_view``, ``backtrack``,
 graph's size (``graph_nodes``, ``graph_edges``, ``graph_frontiers``) and what the decision added to it
 (``graph_changes``), from which the report draws the agent's map.
 
-``GraphOracleAgent`` chooses as the waypoints oracle does among the proposals in view; where that would turn or stop
-for want of a waypoint that gets closer, it walks back to the offered frontier that is closer to the goal
-(geodesic, privileged), shortest walk plus remaining distance first.
+``GraphOracleAgent`` chooses as the waypoints oracle does among the proposals in view; where that would turn for want
+of a waypoint that gets closer, it walks back to an offered frontier that is closer to the goal (geodesic,
+privileged); where it would stop short of the goal, to any offered frontier (shortest walk plus remaining distance
+first).
 """
 
 from __future__ import annotations
@@ -550,8 +551,9 @@ class GraphOracleAgent:
     """The graph's choices with a privileged chooser (upper bound): the waypoints oracle, plus backtracking.
 
     In view it answers as the waypoints oracle. Where that finds no waypoint at least ``PROGRESS_M`` closer to the
-    goal (it would turn or stop), it walks back to the offered frontier that is at least that much closer than
-    here, the one with the least walk plus remaining geodesic distance.
+    goal and would turn, it walks back to the offered frontier that is at least that much closer than here; where
+    it would stop short of the goal (turning did not help), to any offered frontier. Among those, the one with the
+    least walk plus remaining geodesic distance.
     """
 
     requires = frozenset({"depth"})
@@ -609,10 +611,12 @@ class GraphOracleAgent:
         moves_closer = inner.proposal is not None and inner.proposal.kind == WALK
         if moves_closer or not math.isfinite(here) or inner.reached(self.waypoints.goal_stop_m):
             return GraphChoice(inner, None, inner.reason)
+        # Stuck (the waypoints oracle would stop short): any frontier is a way on; else only one that gets closer.
+        stuck = inner.proposal is None
         best: tuple[float, Frontier, float] | None = None
         for frontier in offer.frontiers:
             remaining = self.simulator.geodesic_distance(frontier.point, self._goal)
-            if not math.isfinite(remaining) or remaining > here - PROGRESS_M:
+            if not math.isfinite(remaining) or (remaining > here - PROGRESS_M and not stuck):
                 continue
             total = frontier.path_m + remaining
             if best is None or total < best[0]:
@@ -621,7 +625,7 @@ class GraphOracleAgent:
             return GraphChoice(inner, None, inner.reason)
         _, frontier, remaining = best
         why = f"frontier {frontier.number} is {remaining:.2f} m from the goal ({here:.2f} m here)"
-        why += f", {frontier.path_m:.1f} m back"
+        why += f", {frontier.path_m:.1f} m back" + ("; no way in view gets closer" if stuck else "")
         return GraphChoice(inner, frontier, why)
 
     def carried_out(self, observation: Observation, offer: Offer, choice: Choice | None) -> None:
