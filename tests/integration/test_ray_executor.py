@@ -229,7 +229,21 @@ def _agent_view(run: Path) -> list[tuple]:
     ]
 
 
-def test_a_strategy_with_two_calls_or_none_per_step_runs_alike_everywhere(local_ray: None, tmp_path: Path) -> None:
+GRAPH_BLIND = {  # the graph strategy (its map, frontiers and walks back) with the blind chooser
+    "run.episodes": "embedded:val_unseen:4",
+    "agent.kind": "vlm",
+    "agent.strategy": "graph",
+    "agent.look_around": "never",
+    "vlm.backend": "random",
+    "run.max_steps": "40",
+    "run.save_frames": "off",
+}
+
+
+@pytest.mark.parametrize("strategy", [TWO_CALLS, GRAPH_BLIND], ids=["two-calls", "graph"])
+def test_a_strategy_with_two_calls_or_none_per_step_runs_alike_everywhere(
+    local_ray: None, tmp_path: Path, strategy: dict[str, str]
+) -> None:
     """Single, lockstep K = 4, simulators in 2 worker processes, and Ray: identical records, every call kept."""
     runs = {
         "single": {},
@@ -239,7 +253,7 @@ def test_a_strategy_with_two_calls_or_none_per_step_runs_alike_everywhere(local_
     }
     views = {}
     for name, settings in runs.items():
-        config = build_config(overrides={**TWO_CALLS, **settings})
+        config = build_config(overrides={**strategy, **settings})
         run_dir = tmp_path / name
         if name == "ray":
             evaluate_ray(config, run_dir, command=["test"], progress=False)
@@ -250,6 +264,11 @@ def test_a_strategy_with_two_calls_or_none_per_step_runs_alike_everywhere(local_
     records = read_records(tmp_path / "single")
     assert [r.error for r in records if r.error] == []
     decisions = [d for r in records for d in r.decisions]
+    if strategy is GRAPH_BLIND:
+        kinds = {d.extras["kind"] for d in decisions if d.extras.get("decision")}
+        assert {"in_view", "backtrack"} <= kinds
+        assert all(d.calls == () for d in decisions if d.extras.get("decision") is False)
+        return
     tags = [[c.tag for c in d.calls] for d in decisions]
     assert ["describe", "decide"] in tags and ["decide", "check"] in tags
     planned = [d for d in decisions if d.extras.get("planned")]
