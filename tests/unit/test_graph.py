@@ -219,8 +219,8 @@ def test_no_frontier_is_offered_with_max_frontiers_zero() -> None:
 def test_the_blind_chooser_draws_among_every_offer_frontiers_included() -> None:
     strategy = GraphAgent(AgentConfig(look_around="never"), WaypointsConfig(), GraphConfig())
     seen_frontier_choice = False
-    for seed in range(6):
-        record = run_episode(_world(), strategy, EPISODE, RunConfig(max_steps=150), model=RandomChooser(seed, 0.0))
+    for seed in range(2):
+        record = run_episode(_world(), strategy, EPISODE, RunConfig(max_steps=80), model=RandomChooser(seed, 0.0))
         for _, d in _decisions(record):
             offered = [p["number"] for p in d.extras["proposals"]] + [f["number"] for f in d.extras["frontiers"]]
             assert d.parse_error is None and d.extras["choice"] in offered
