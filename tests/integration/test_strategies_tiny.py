@@ -1,7 +1,7 @@
 """Every strategy and option end to end with the tiny checkpoint, single and lockstep: no crash, honest records.
 
 Records must show the zero-call steps of a plan being played out and of a look-around, a verify_stop call
-for every stop the model chose, and the annotated frame of every waypoints decision in the run folder and in
+for every stop the model chose, and the annotated frame of every waypoints and graph decision in the run folder and in
 the HTML report.
 """
 
@@ -26,6 +26,7 @@ RUNS = {  # each lockstep run has 2 episodes, the single run 1
         "--strategy", "waypoints", "--batch", "2", "--set", "agent.look_around=every_decision",
         "--set", "waypoints.plain_frame=true", "--set", "agent.stop_votes=2",
     ],
+    "graph-lockstep": ["--strategy", "graph", "--batch", "2", "--set", "agent.stop_votes=2"],
     "seed-options-lockstep": [
         "--strategy", "seed", "--batch", "2", "--set", "agent.look_around=start", "--set", "agent.stop_votes=2",
     ],
@@ -51,12 +52,14 @@ def test_strategy_runs_end_to_end(name: str, tiny_seed2: Path, tmp_path: Path) -
     for step in steps:  # every run has stop_votes = 2: no stop of the model's goes unchecked
         if step.calls and (step.action == "stop" or step.extras.get("vetoed_stop")):
             assert step.calls[-1].tag == "verify_stop"
-    if name.startswith("waypoints"):
+    if name.startswith(("waypoints", "graph")):
         record = records[0]
         decisions = [(i, d) for i, d in enumerate(record.decisions) if d.extras.get("decision")]
         assert decisions and all(d.extras["proposals"] for _, d in decisions)
         for i, _ in decisions:
             assert (frames_dir(tmp_path, record.episode_id) / f"{i}_overlay.jpg").is_file()
+            if name.startswith("graph"):  # the map picture the model was sent
+                assert (frames_dir(tmp_path, record.episode_id) / f"{i}_graph.jpg").is_file()
         report = (tmp_path / "report.html").read_text(encoding="utf-8")
         assert "_overlay.jpg" in report
     if "look_around" in " ".join(RUNS[name]):
