@@ -31,6 +31,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import jinja2
 import numpy as np
 
 from plugnav.agent.choice import STOP, Choice, choice_schema, parse_choice
@@ -459,8 +460,8 @@ class GraphAgent:
         context = {**self._context(self._steps_done, None), **extra}
         try:
             return self._templates[name].render(context).strip()
-        except Exception as exc:  # jinja2's UndefinedError and TemplateError: a broken template is a config error
-            raise ConfigError(f"prompt template {PROMPT_FOLDER / (name + '.j2')}: {exc}") from None
+        except jinja2.UndefinedError as exc:
+            raise ConfigError(f"prompt template {PROMPT_FOLDER / (name + '.j2')}: {exc.message}") from None
 
     def _messages(
         self,
@@ -596,6 +597,7 @@ class GraphOracleAgent:
             first = self._walker.start_legs(self.tracker.legs(chosen.frontier), observation)
             extras = _chosen_extras(chosen.choice, BACKTRACK, offer, self._walker.left + 1)
             extras["route"] = list(chosen.frontier.route)
+            # No leg only when the frontier is within half a step of here (a merge radius that small): turn instead.
             return Decision(first or Action.TURN_LEFT, chosen.reason, extras=extras, pictures=pictures)
         if chosen.proposal is None:
             return Decision(Action.STOP, chosen.reason, extras=_chosen_extras(STOP, STOP, offer, 0), pictures=pictures)
