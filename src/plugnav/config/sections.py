@@ -165,6 +165,22 @@ class WaypointsConfig(_Validated):
 
 
 @dataclass(frozen=True)
+class GraphConfig(_Validated):
+    """The graph strategy and the graph-oracle: a topological map of the episode, built from depth and odometry.
+
+    The waypoints proposals come from the ``waypoints`` section; this one says how they are remembered.
+    """
+
+    merge_radius_m: float = knob(
+        0.75, "a place within this distance of a known node is that node (metres)", range=(0.1, 5.0)
+    )
+    max_frontiers: int = knob(
+        3, "frontier nodes out of view offered at a decision, nearest along known edges", range=(0, 9)
+    )
+    picture: bool = knob(True, "also send a picture of the graph (drawn from the agent's memory) with the view")
+
+
+@dataclass(frozen=True)
 class VLMConfig(_Validated):
     """What every VLM backend takes; each backend's own settings are its section (``hf``, ``openai``)."""
 
@@ -320,6 +336,7 @@ class Config:
     sim: SimConfig = field(default_factory=SimConfig)
     agent: AgentConfig = field(default_factory=AgentConfig)
     waypoints: WaypointsConfig = field(default_factory=WaypointsConfig)
+    graph: GraphConfig = field(default_factory=GraphConfig)
     vlm: VLMConfig = field(default_factory=VLMConfig)
     hf: HFConfig = field(default_factory=HFConfig)
     openai: OpenAIConfig = field(default_factory=OpenAIConfig)
@@ -332,6 +349,7 @@ SECTIONS: dict[str, str] = {
     "SimConfig": "sim",
     "AgentConfig": "agent",
     "WaypointsConfig": "waypoints",
+    "GraphConfig": "graph",
     "VLMConfig": "vlm",
     "HFConfig": "hf",
     "OpenAIConfig": "openai",
