@@ -96,7 +96,8 @@ class _Parser(argparse.ArgumentParser):
     """An argument parser whose errors are one line, like every other plugnav error, with exit status 2."""
 
     def error(self, message: str) -> NoReturn:
-        self.exit(2, f"plugnav: error: {self.prog.removeprefix('plugnav ')}: {message} (see {self.prog} --help)\n")
+        where = self.prog.removeprefix("plugnav").strip()  # the top-level parser names no command
+        self.exit(2, f"plugnav: error: {where + ': ' if where else ''}{message} (see {self.prog} --help)\n")
 
 
 def bounded(low: float | None, high: float | None, *, kind: type = int) -> Callable[[str], Any]:
@@ -132,6 +133,11 @@ def key_range(key: str, *, kind: type = int, high: float | None = None) -> Calla
 MAX_EPISODES = 1_000_000  # --count, --limit: more than any split (R2R train has 10,819), so a typo stays small
 MAX_MAP_PX = 8192  # scenes show --size: pixels of the longer side (a map of 100000 px took 24 GB)
 MAX_FRAME_PX = 4096  # scenes view --width/--height
+# train sft: a typo stays small; the rank is bounded again by the model's width, the batch by free memory
+MAX_LORA_RANK = 65536
+MAX_BATCH = 4096
+MAX_STEPS = 10_000_000
+MAX_EPOCHS = 10_000.0
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -165,36 +171,9 @@ def refuse_ignored_flags(cfg: Any, model_flags: dict[str, str | None]) -> None:
 
 def output_file(path: str | Path, *, force: bool) -> Path:
     """Where a command may write a file, or a ``PlugnavError`` that says in one line why not."""
-    out = Path(path)
-    if not str(path).strip():
-        raise PlugnavError("--out: the path is empty")
-    if out.is_dir():
-        raise PlugnavError(f"--out {out}: is a folder; give a file name")
-    if out.exists() and not force:
-        raise PlugnavError(f"--out {out}: exists; pass --force to overwrite it")
-    if not out.parent.is_dir():
-        raise PlugnavError(f"--out {out}: the folder {out.parent} does not exist")
-    if not os.access(out.parent, os.W_OK):
-        raise PlugnavError(f"--out {out}: the folder {out.parent} is not writable")
-    return out
+    from plugnav.folders import claim_output_file
 
-
-def output_folder(path: str, *, force: bool) -> Path:
-    """A folder a command may fill, or a ``PlugnavError``: not a file, not already holding files unless ``force``."""
-    out = Path(path)
-    if not path.strip():
-        raise PlugnavError("--out: the path is empty")
-    if out.exists() and not out.is_dir():
-        raise PlugnavError(f"--out {out}: is a file; give a folder")
-    if out.is_dir() and any(out.iterdir()) and not force:
-        raise PlugnavError(f"--out {out}: already holds files; pass --force to overwrite them")
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise PlugnavError(f"--out {out}: cannot create the folder ({exc.strerror})") from None
-    if not os.access(out, os.W_OK):
-        raise PlugnavError(f"--out {out}: the folder is not writable")
-    return out
+    return claim_output_file(path, force=force)
 
 
 # --- episodes -------------------------------------------------------------------------------------
@@ -223,7 +202,7 @@ def _add_episodes(sub: argparse._SubParsersAction) -> None:
         help="R2R-CE's file layout, or RxR-CE's (name it SPLIT_guide.json.gz, as VLN-CE does) (default: r2r)",
     )
     build.add_argument(
-        "--language", choices=("en-US", "en-IN", "hi-IN", "te-IN"), default="en-US", help="rxr layout: the label"
+        "--language", choices=("en-US", "en-IN", "hi-IN", "te-IN"), default=None, help="rxr layout: the label (en-US)"
     )
     build.add_argument(
         "--no-goals", action="store_true", help="leave goals and reference paths out, as in a test split"
@@ -239,6 +218,8 @@ def _cmd_episodes_build(args: argparse.Namespace) -> int:
     from plugnav.eval.expert import write_embedded_split
     from plugnav.sim.house.episodes import DEFAULT_COUNTS, make_episodes
 
+    if args.language is not None and args.layout != "rxr":
+        raise PlugnavError(f"--language {args.language}: only used with --layout rxr; this file's layout is r2r")
     count = DEFAULT_COUNTS[args.split] if args.count is None else args.count
     gt_path = None if args.no_gt or args.no_goals else default_gt_path(args.out)
     for path in (args.out, gt_path):
@@ -258,7 +239,7 @@ def _cmd_episodes_build(args: argparse.Namespace) -> int:
             for e in episodes
         ]
     if args.layout == "rxr":
-        save_rxr_episodes(episodes, args.out, gt_path=gt_path, language=args.language)
+        save_rxr_episodes(episodes, args.out, gt_path=gt_path, language=args.language or "en-US")
     else:
         write_embedded_split(episodes, args.out, gt_path=gt_path)
     print(f"wrote {count} {args.split} episodes to {args.out}" + (f" (dense paths: {gt_path})" if gt_path else ""))
@@ -364,7 +345,7 @@ def _add_vlm(sub: argparse._SubParsersAction) -> None:
 def _cmd_vlm_make_tiny(args: argparse.Namespace) -> int:
     from plugnav.vlm.tiny import make_tiny_checkpoint
 
-    print(make_tiny_checkpoint(output_folder(args.out, force=args.force), seed=args.seed, size=args.size))
+    print(make_tiny_checkpoint(args.out, seed=args.seed, size=args.size, force=args.force))
     return 0
 
 
@@ -519,7 +500,9 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         resume=args.resume,
         workers=args.workers,
     )
-    refuse_ignored_flags(cfg, {"--vlm": args.vlm, "--model": args.model, "--base-url": args.base_url})
+    refuse_ignored_flags(
+        cfg, {"--strategy": args.strategy, "--vlm": args.vlm, "--model": args.model, "--base-url": args.base_url}
+    )
     try:
         result = evaluate_with_executor(cfg, args.out, command=sys.argv, label=args.label)
     except Terminated:
@@ -804,6 +787,7 @@ def _add_data(sub: argparse._SubParsersAction) -> None:
     export.add_argument("--preset", choices=("paper", "vlnce"), help="the eval's protocol preset")
     export.add_argument("--config", dest="config_file", help="a TOML or JSON file of config sections")
     export.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="any config key, repeatable")
+    export.add_argument("--force", action="store_true", help="replace an export already in --out (only an export)")
     export.set_defaults(handler=_cmd_data_export)
 
 
@@ -827,7 +811,7 @@ def _cmd_data_export(args: argparse.Namespace) -> int:
         seed=args.seed,
         dagger_model=args.dagger_model,
     )
-    result = export_dataset(settings, cfg, args.out, log=lambda line: print(line, file=sys.stderr))
+    result = export_dataset(settings, cfg, args.out, log=lambda line: print(line, file=sys.stderr), force=args.force)
     print(f"{result.out_dir}: {result.examples} examples from {result.episodes} episodes ({result.exported} new)")
     return 0
 
@@ -842,23 +826,54 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     sft.add_argument("--data", required=True, help="an export folder (plugnav data export --out)")
     sft.add_argument("--model", required=True, help="the base model: hub id or local checkpoint folder")
     sft.add_argument("--out", required=True, help="the checkpoint folder to write")
-    sft.add_argument("--lora-rank", type=int, default=d.lora_rank, help=f"0 = full fine-tuning ({d.lora_rank})")
-    sft.add_argument("--lora-alpha", type=float, default=d.lora_alpha, help="0 = twice the rank (default: 0)")
-    sft.add_argument("--epochs", type=float, default=d.epochs, help=f"passes over the data ({d.epochs:g})")
-    sft.add_argument("--max-steps", type=int, default=d.max_steps, help="optimizer steps; 0 = from --epochs")
-    sft.add_argument("--batch-size", type=int, default=d.batch_size, help=f"examples per step ({d.batch_size})")
-    sft.add_argument("--grad-accum", type=int, default=d.grad_accum, help=f"gradient accumulation ({d.grad_accum})")
-    sft.add_argument("--lr", type=float, default=d.learning_rate, help=f"peak learning rate ({d.learning_rate:g})")
-    sft.add_argument("--val-fraction", type=float, default=d.val_fraction, help="episodes held out for val loss")
+    sft.add_argument(
+        "--lora-rank", type=bounded(0, MAX_LORA_RANK), default=d.lora_rank, help=f"0 = full fine-tuning ({d.lora_rank})"
+    )
+    sft.add_argument(
+        "--lora-alpha", type=bounded(0, 1e6, kind=float), default=d.lora_alpha, help="0 = twice the rank (default: 0)"
+    )
+    sft.add_argument(
+        "--epochs",
+        type=bounded(1e-6, MAX_EPOCHS, kind=float),
+        default=d.epochs,
+        help=f"passes over the data ({d.epochs:g})",
+    )
+    sft.add_argument(
+        "--max-steps", type=bounded(0, MAX_STEPS), default=d.max_steps, help="optimizer steps; 0 = from --epochs"
+    )
+    sft.add_argument(
+        "--batch-size", type=bounded(1, MAX_BATCH), default=d.batch_size, help=f"examples per step ({d.batch_size})"
+    )
+    sft.add_argument(
+        "--grad-accum", type=bounded(1, MAX_BATCH), default=d.grad_accum, help=f"gradient accumulation ({d.grad_accum})"
+    )
+    sft.add_argument(
+        "--lr",
+        type=bounded(1e-12, 1.0, kind=float),
+        default=d.learning_rate,
+        help=f"peak learning rate ({d.learning_rate:g})",
+    )
+    sft.add_argument(
+        "--val-fraction",
+        type=bounded(0, 0.5, kind=float),
+        default=d.val_fraction,
+        help="episodes held out for val loss",
+    )
     sft.add_argument("--train-vision", action="store_true", help="also train the vision tower (frozen by default)")
-    sft.add_argument("--logging-steps", type=int, default=d.logging_steps, help="train loss every N steps")
-    sft.add_argument("--eval-steps", type=int, default=d.eval_steps, help="validation loss every N steps")
-    sft.add_argument("--save-steps", type=int, default=d.save_steps, help="checkpoint every N steps")
-    sft.add_argument("--seed", type=int, default=d.seed, help="data order, split, adapter init (default: 0)")
+    sft.add_argument(
+        "--logging-steps", type=bounded(1, MAX_STEPS), default=d.logging_steps, help="train loss every N steps"
+    )
+    sft.add_argument(
+        "--eval-steps", type=bounded(1, MAX_STEPS), default=d.eval_steps, help="validation loss every N steps"
+    )
+    sft.add_argument("--save-steps", type=bounded(1, MAX_STEPS), default=d.save_steps, help="checkpoint every N steps")
+    sft.add_argument("--seed", type=bounded(0, None), default=d.seed, help="data order, split, adapter init (0)")
+    sft.add_argument("--force", action="store_true", help="replace a checkpoint already in --out (only a checkpoint)")
     sft.set_defaults(handler=_cmd_train_sft)
     merge = cmds.add_parser("merge", help="write a LoRA adapter merged into its base model (for vLLM)")
     merge.add_argument("--adapter", required=True, help="the adapter folder (plugnav train sft --out)")
     merge.add_argument("--out", required=True, help="the merged checkpoint folder to write")
+    merge.add_argument("--force", action="store_true", help="replace a model already in --out (only a model)")
     merge.set_defaults(handler=_cmd_train_merge)
 
 
@@ -885,14 +900,14 @@ def _cmd_train_sft(args: argparse.Namespace) -> int:
         save_steps=args.save_steps,
         seed=args.seed,
     )
-    print(train_sft(settings, log=lambda line: print(line, file=sys.stderr)))
+    print(train_sft(settings, log=lambda line: print(line, file=sys.stderr), force=args.force))
     return 0
 
 
 def _cmd_train_merge(args: argparse.Namespace) -> int:
     from plugnav.train.merge import merge_checkpoint
 
-    print(merge_checkpoint(args.adapter, args.out))
+    print(merge_checkpoint(args.adapter, args.out, force=args.force))
     return 0
 
 

@@ -154,8 +154,11 @@ def test_a_strategy_without_an_expert_and_a_bad_rate_are_refused() -> None:
 
 def test_a_folder_holding_something_else_is_not_overwritten(tmp_path: Path) -> None:
     (tmp_path / "other.txt").write_text("mine")
-    with pytest.raises(ConfigError, match="not an export folder"):
+    with pytest.raises(
+        PlugnavError, match=r"holds files plugnav did not write \(other.txt\); refusing to write an export"
+    ):
         _export(tmp_path)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["other.txt"]
 
 
 WAYPOINTS = {

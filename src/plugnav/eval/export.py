@@ -26,6 +26,7 @@ from plugnav.core import Action, wrap_angle
 from plugnav.errors import PlugnavError
 from plugnav.eval.records import END_ERROR, EpisodeRecord
 from plugnav.eval.run_folder import EPISODES_FILE, read_records, write_atomic
+from plugnav.folders import RUN, check_input, claim_output_file
 
 Format = Literal["r2r", "rxr"]
 FORMATS: tuple[str, ...] = ("r2r", "rxr")
@@ -100,9 +101,8 @@ def export_predictions(
         PlugnavError: the run holds no episodes, the format does not fit it, or ``out`` exists and
             ``overwrite`` is not set.
     """
-    target = Path(out)
-    if target.exists() and not overwrite:
-        raise PlugnavError(f"--out {target}: exists; pass --force to overwrite it")
+    check_input(run_dir, (RUN,))
+    target = claim_output_file(out, force=overwrite)
     if not (Path(run_dir) / EPISODES_FILE).is_file():
         raise PlugnavError(f"{run_dir}: not a run folder (no {EPISODES_FILE})")
     records = read_records(run_dir)

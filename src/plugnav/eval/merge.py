@@ -33,6 +33,7 @@ from plugnav.eval.run_folder import (
 )
 from plugnav.eval.summary import write_summary
 from plugnav.eval.video import video_path
+from plugnav.folders import RUN, check_input, claim_output, folder_kind
 
 # What merge ignores when it compares the shards' configurations: the shard itself and how it was executed.
 MERGE_IGNORED_KEYS = ("run.shard", *EXECUTION_KEYS)
@@ -102,9 +103,12 @@ def _check_out_dir(out: Path, shards: Sequence[Path]) -> None:
     resolved = out.resolve()
     if any(shard.resolve() == resolved for shard in shards):
         raise ConfigError(f"merge: --out {out} is one of the shards; write the merged run to a new folder")
+    for shard in shards:
+        check_input(shard, (RUN,), flag="merge: shard")
     episodes = out / EPISODES_FILE
-    if episodes.exists() and episodes.stat().st_size > 0:
+    if folder_kind(out) == RUN and episodes.exists() and episodes.stat().st_size > 0:
         raise PlugnavError(f"merge: {episodes} already holds episodes; choose a new --out folder or remove it")
+    claim_output(out, RUN)
 
 
 def _check_same_configuration(shards: Sequence[Path], documents: Sequence[Mapping[str, Any]]) -> None:

@@ -36,6 +36,7 @@ from plugnav.config import Config, diff_configs, flatten, from_dict, migrate_key
 from plugnav.core import TopDownMap
 from plugnav.errors import ConfigError, PlugnavError, Terminated
 from plugnav.eval.records import END_ERROR, EpisodeRecord
+from plugnav.folders import FILE, KINDS, MISSING, RUN, check_input, claim_output, folder_kind
 
 CONFIG_FILE = "config.json"
 EPISODES_FILE = "episodes.jsonl"
@@ -87,6 +88,8 @@ def read_config_document(run_dir: str | Path) -> dict[str, Any]:
     Raises:
         PlugnavError: the file is missing or not a config document.
     """
+    if folder_kind(run_dir) in (*KINDS, MISSING, FILE):  # a damaged run's own files get the messages below
+        check_input(run_dir, (RUN,))
     path = Path(run_dir) / CONFIG_FILE
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
@@ -126,21 +129,9 @@ def make_run_dir(run_dir: str | Path) -> Path:
     """Create the run folder (and its parents) if needed, or say in one line why it cannot be one.
 
     Raises:
-        PlugnavError: the path is empty, is a file, or cannot be created or written.
+        PlugnavError: the path is empty, a file or a folder of another kind, or cannot be created or written.
     """
-    text = str(run_dir)
-    if not text.strip():
-        raise PlugnavError("--out: the run folder's path is empty")
-    path = Path(run_dir)
-    if path.exists() and not path.is_dir():
-        raise PlugnavError(f"--out {path}: is a file, not a folder; give a folder for the run")
-    try:
-        path.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise PlugnavError(f"--out {path}: cannot create the run folder ({exc.strerror})") from None
-    if not os.access(path, os.W_OK | os.X_OK):
-        raise PlugnavError(f"--out {path}: the folder is not writable")
-    return path
+    return claim_output(run_dir, RUN)
 
 
 def _extends(saved_limit: Any, new_limit: int) -> bool:

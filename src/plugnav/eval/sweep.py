@@ -9,6 +9,7 @@ finished cell is skipped after reading its records, an unfinished one continues 
 from __future__ import annotations
 
 import contextlib
+import difflib
 import itertools
 import json
 from collections.abc import Callable, Mapping, Sequence
@@ -16,12 +17,13 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from plugnav.config import Config, apply_overrides, build_config, valid_keys
+from plugnav.config import RENAMED, Config, apply_overrides, build_config, valid_keys
 from plugnav.core import Episode
 from plugnav.errors import ConfigError
 from plugnav.eval.evaluation import DEFAULT_COMPONENTS, Components, RunResult
 from plugnav.eval.executors import evaluate_with_executor
 from plugnav.eval.run_folder import safe_name, write_atomic
+from plugnav.folders import SWEEP, claim_output, folder_kind
 
 SWEEP_FILE = "sweep.json"
 SWEEP_FORMAT = 1
@@ -51,8 +53,12 @@ def parse_axis(item: str) -> Axis:
     key = key.strip()
     if not sep or not key:
         raise ConfigError(f"--grid expects KEY=V1,V2,... (for example agent.frames=1,2); got {item!r}")
+    if key in RENAMED:
+        raise ConfigError(f"--grid: '{key}' is now '{RENAMED[key]}'")
     if key not in valid_keys():
-        raise ConfigError(f"--grid: unknown key '{key}'. Valid keys: {', '.join(valid_keys())}")
+        close = difflib.get_close_matches(key, valid_keys(), n=3, cutoff=0.6)
+        hint = f" Did you mean {' or '.join(repr(k) for k in close)}?" if close else ""
+        raise ConfigError(f"--grid: unknown key '{key}'.{hint} Valid keys: {', '.join(valid_keys())}")
     values = tuple(v.strip() for v in values_text.split(","))
     if not values or any(not v for v in values):
         raise ConfigError(f"--grid {key}: expected comma-separated values, none empty; got {values_text!r}")
@@ -117,7 +123,8 @@ def plan_sweep(
     grid = cells(axes)
     configs = {}
     for cell in grid:
-        config = build_config(preset=preset, config_file=config_file, overrides={**(overrides or {}), **cell.settings})
+        config = build_config(preset=preset, config_file=config_file, overrides=overrides)
+        config = apply_overrides(config, cell.settings, source="--grid")
         if workers is not None:
             key = "ray.workers" if config.run.executor == "ray" else "sim.workers"
             config = apply_overrides(config, {key: workers}, source="--workers")
@@ -138,15 +145,16 @@ def sweep_document(plan: SweepPlan) -> dict[str, Any]:
 def _check_or_write_sweep_file(plan: SweepPlan) -> None:
     path = plan.out_dir / SWEEP_FILE
     document = sweep_document(plan)
-    if path.exists():
+    if folder_kind(plan.out_dir) == SWEEP and path.exists():
         saved = read_sweep(plan.out_dir)
         if saved["axes"] != document["axes"]:
             raise ConfigError(
                 f"{path}: this folder holds a sweep over another grid ({_describe_axes(saved['axes'])}); "
                 f"this one is {_describe_axes(document['axes'])}. Use another --out folder."
             )
+        claim_output(plan.out_dir, SWEEP)
         return
-    plan.out_dir.mkdir(parents=True, exist_ok=True)
+    claim_output(plan.out_dir, SWEEP)
     write_atomic(path, json.dumps(document, indent=2) + "\n")
 
 

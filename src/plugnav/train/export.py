@@ -21,6 +21,7 @@ arguments resumes: finished episodes are skipped, and the same seed always gives
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 import random
@@ -31,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from plugnav.agent.options import VERIFY_TAG, parse_verdict
-from plugnav.config import Config, to_dict
+from plugnav.config import Config, flatten, to_dict
 from plugnav.core import (
     Action,
     Agent,
@@ -49,6 +50,7 @@ from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.checkpoint_note import prompt_template_hash
 from plugnav.eval.evaluation import DEFAULT_COMPONENTS, with_agent_requirements
 from plugnav.eval.sources import load_episode_source
+from plugnav.folders import EXPORT, claim_output, folder_kind
 from plugnav.tables import EXPERTS, resolve
 from plugnav.train.experts import Expert, Label, verdict_value
 from plugnav.train.rows import conversation_row, features
@@ -120,6 +122,7 @@ def export_dataset(
     make_simulator: Callable[[Config], Simulator] | None = None,
     dagger_model: VisionLanguageModel | None = None,
     log: Callable[[str], None] = lambda line: None,
+    force: bool = False,
 ) -> ExportResult:
     """Roll out the expert on ``settings.episodes`` and write (or finish) the export in ``out_dir``.
 
@@ -130,6 +133,7 @@ def export_dataset(
         make_simulator: builds the simulator (default: the one ``config.sim`` names).
         dagger_model: the model DAgger steps ask (default: ``settings.dagger_model`` through ``config.vlm``).
         log: receives one line per episode written.
+        force: replace an export already in ``out_dir`` (never a folder of another kind).
 
     Raises:
         ConfigError: ``out_dir`` holds an export of other settings or another format version.
@@ -139,7 +143,11 @@ def export_dataset(
     episodes = load_episode_source(settings.episodes, limit=settings.limit or None)
     if not episodes:
         raise ConfigError(f"{settings.episodes}: no episodes to export")
-    manifest = _start_manifest(out, settings, config, episodes)
+    if settings.dagger_model and dagger_model is None and config.vlm.backend == "hf":
+        from plugnav.vlm.model_source import resolve_model_source
+
+        resolve_model_source(settings.dagger_model, key="--dagger-model")
+    manifest = _start_manifest(out, settings, config, episodes, force=force)
     if dagger_model is None and settings.dagger_model:
         from plugnav.vlm import make_vlm
 
@@ -150,15 +158,18 @@ def export_dataset(
         manifest["visual_input"] = getattr(agent, "visual_input", None)
         expert: Expert = resolve(EXPERTS, settings.strategy, key="export.strategy").from_config(config, simulator)
         outcomes = manifest.setdefault("outcomes", {})
+        listed = manifest.get("shards")  # None: an export written before shards were listed
         exported = 0
         for index, episode in enumerate(episodes):
             shard = out / DATA_DIR / f"episode-{index:06d}.parquet"
-            if shard.exists():
+            if shard.exists() and (listed is None or shard.name in listed):
                 continue
             rows, outcome = _rollout(simulator, agent, expert, dagger_model, episode, config, settings)
-            outcomes[episode.episode_id] = asdict(outcome)  # before the shard: a shard never lacks its outcome
-            _write_json(out / MANIFEST, manifest)
+            outcomes[episode.episode_id] = asdict(outcome)
             _write_shard(rows, shard)
+            if listed is not None:
+                listed[shard.name] = {"rows": len(rows), "sha256": file_sha256(shard)}
+            _write_json(out / MANIFEST, manifest)  # after the shard: a shard it does not list is written again
             exported += 1
             ended = "stopped" if outcome.stopped else "step limit"
             where = "unreachable" if outcome.distance_m is None else f"{outcome.distance_m:.2f} m from the goal"
@@ -316,25 +327,39 @@ def _settings_document(settings: ExportSettings, config: Config) -> dict[str, An
     return {"settings": asdict(settings), "config": to_dict(config)}
 
 
-def _start_manifest(out: Path, settings: ExportSettings, config: Config, episodes: list[Episode]) -> dict[str, Any]:
-    wanted = _settings_document(settings, config)
+def _start_manifest(
+    out: Path, settings: ExportSettings, config: Config, episodes: list[Episode], *, force: bool = False
+) -> dict[str, Any]:
+    """The manifest to fill: a resumed export's (checked), or a new one in a claimed folder.
+
+    An export whose folder holds no shard yet (a start that failed) takes the new settings; a larger ``limit``
+    (or 0, all) extends an export, as a larger ``run.limit`` extends a run.
+    """
+    wanted = json.loads(json.dumps(_settings_document(settings, config)))
     path = out / MANIFEST
-    if path.exists():
+    if not force and folder_kind(out) == EXPORT and path.exists() and shard_paths(out):
         manifest = read_manifest(out, require_complete=False)
         if manifest["format_version"] != FORMAT_VERSION:
             raise ConfigError(
                 f"{out}: an export of format version {manifest['format_version']} (an older plugnav); it trains as "
                 f"it is, but only version {FORMAT_VERSION} exports resume: export again to a new --out"
             )
-        have = {"settings": manifest.get("settings"), "config": manifest.get("config")}
-        if have != json.loads(json.dumps(wanted)):
+        have = flatten({"settings": manifest.get("settings") or {}, "config": manifest.get("config") or {}})
+        new = flatten(wanted)
+        differing = sorted(k for k in set(have) | set(new) if have.get(k) != new.get(k))
+        old_limit = int(have.get("settings.limit") or 0)
+        if differing == ["settings.limit"] and old_limit != 0 and (settings.limit == 0 or settings.limit > old_limit):
+            differing = []  # a larger --limit: the folder's episodes are the first ones of the longer list
+        if differing:
+            changes = "; ".join(f"{k}: {have.get(k)!r} in the folder, {new.get(k)!r} now" for k in differing)
             raise ConfigError(
-                f"{out}: holds an export made with other settings or configuration; use another --out, "
-                "or the same arguments to resume it"
+                f"{out}: holds an export made with other settings ({len(differing)} differ: {changes}); repeat "
+                "them to resume, pass --force to replace it, or use another --out"
             )
+        manifest.update(wanted, planned_episodes=len(episodes), complete=False)
+        _write_json(path, manifest)
         return manifest
-    if out.exists() and any(out.iterdir()):
-        raise ConfigError(f"{out}: exists and is not an export folder (no {MANIFEST}); use an empty or new --out")
+    claim_output(out, EXPORT, force=force)
     manifest = {
         "format_version": FORMAT_VERSION,
         **wanted,
@@ -342,9 +367,8 @@ def _start_manifest(out: Path, settings: ExportSettings, config: Config, episode
         "prompt_template_hash": prompt_template_hash(config),
         "planned_episodes": len(episodes),
         "complete": False,
+        "shards": {},
     }
-    out.mkdir(parents=True, exist_ok=True)
-    _write_json(path, manifest)
     return manifest
 
 
@@ -450,6 +474,52 @@ def read_manifest(out_dir: str | Path, *, require_complete: bool = True) -> dict
     if require_complete and not shards:
         raise PlugnavError(f"{out}: empty export (no {DATA_DIR}/episode-*.parquet shards)")
     return manifest
+
+
+def file_sha256(path: Path) -> str:
+    """The SHA-256 of a file's bytes, in hex."""
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def check_shards(out_dir: str | Path, manifest: dict[str, Any]) -> list[Path]:
+    """The shards the manifest lists, each checked against the hash it had when written.
+
+    An export written before shards were listed gets its shards as they are.
+
+    Raises:
+        PlugnavError: a listed shard is missing or altered, or a shard on disk is not listed.
+    """
+    out = Path(out_dir)
+    on_disk = shard_paths(out)
+    listed = manifest.get("shards")
+    if not isinstance(listed, dict):
+        counted = manifest.get("episodes")
+        if isinstance(counted, int) and manifest.get("complete") and len(on_disk) != counted:
+            raise PlugnavError(
+                f"{out}: {len(on_disk)} shard(s) in {DATA_DIR}/, the manifest counts {counted}; a shard was removed "
+                "or added: export again"
+            )
+        return on_disk
+    missing = sorted(set(listed) - {p.name for p in on_disk})
+    if missing:
+        raise PlugnavError(
+            f"{out}: {len(missing)} shard(s) the manifest lists are missing ({', '.join(missing[:3])}); rerun the "
+            "same `plugnav data export` command to write them again"
+        )
+    unlisted = sorted({p.name for p in on_disk} - set(listed))
+    if unlisted:
+        raise PlugnavError(f"{out}: {DATA_DIR}/{unlisted[0]} is not in the manifest (not written by this export)")
+    for shard in on_disk:
+        if file_sha256(shard) != listed[shard.name].get("sha256"):
+            raise PlugnavError(
+                f"{out}: {DATA_DIR}/{shard.name} was changed or truncated after the export wrote it (its hash "
+                "differs from the manifest's); delete it and rerun the same `plugnav data export` command"
+            )
+    return on_disk
 
 
 def shard_paths(out_dir: str | Path) -> list[Path]:

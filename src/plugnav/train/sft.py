@@ -13,8 +13,10 @@ of the same command after a kill resumes from the latest one.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
+import os
 import random
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -22,9 +24,11 @@ from pathlib import Path
 from typing import Any
 
 from plugnav._optional import require
-from plugnav.errors import ConfigError
+from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.checkpoint_note import write_note
-from plugnav.train.export import read_manifest, shard_paths
+from plugnav.folders import CHECKPOINT, EXPORT, check_input, claim_output
+from plugnav.train.export import check_shards, read_manifest
+from plugnav.train.limits import check_fits, check_lora_rank, example_tokens, read_model_dims
 from plugnav.train.rows import row_conversation
 
 FEATURE = "fine-tuning (plugnav train sft)"
@@ -111,13 +115,19 @@ class ReplyOnlyCollator:
 
 def load_export(data: str | Path) -> tuple[dict[str, Any], Any]:
     """The export's manifest (checked) and its rows as one ``datasets.Dataset``."""
+    check_input(data, (EXPORT,), flag="--data")
     manifest = read_manifest(data)
+    shards = check_shards(data, manifest)
     datasets = require("datasets", feature=FEATURE, hint=HINT)
     datasets.disable_progress_bars()
-    return manifest, datasets.Dataset.from_parquet([str(p) for p in shard_paths(data)])
+    try:
+        return manifest, datasets.Dataset.from_parquet([str(p) for p in shards])
+    except Exception as exc:  # pyarrow and datasets raise many types for a damaged Parquet file
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise PlugnavError(f"--data {data}: a shard cannot be read ({type(exc).__name__}: {first})") from None
 
 
-def train_sft(settings: SFTSettings, *, log: Any = print) -> Path:
+def train_sft(settings: SFTSettings, *, log: Any = print, force: bool = False) -> Path:
     """Fine-tune ``settings.model`` on the export ``settings.data`` into ``settings.out``; resumes a killed run.
 
     Raises:
@@ -125,14 +135,28 @@ def train_sft(settings: SFTSettings, *, log: Any = print) -> Path:
         ConfigError: bad settings, or a base model that cannot be loaded.
     """
     manifest, rows = load_export(settings.data)
-    train_ids, val_ids = split_episodes(rows["episode_id"], settings.val_fraction, settings.seed)
-    train_rows = rows.filter(lambda r: r["episode_id"] in train_ids, input_columns=None)
-    val_rows = rows.filter(lambda r: r["episode_id"] in val_ids) if val_ids else None
-
+    local_only = _check_model(settings.model)
+    vlm_cfg = _pixel_section(manifest["config"])
+    dims = read_model_dims(settings.model)
+    if settings.lora_rank > 0:
+        check_lora_rank(settings.lora_rank, dims)
     from plugnav.vlm.triton_guard import block_triton_if_mesa_llvm_loaded
 
     block_triton_if_mesa_llvm_loaded()
     torch = require("torch", feature=FEATURE, hint=HINT)
+    cuda = torch.cuda.is_available()  # decides the memory the estimate is held against
+    tokens = example_tokens(rows["prompt"], rows["frame_ids"], int(vlm_cfg["max_pixels"]))
+    check_fits(dims, batch=settings.batch_size, tokens=tokens, lora_rank=settings.lora_rank, cuda=cuda)
+    claim_output(
+        settings.out,
+        CHECKPOINT,
+        force=force,
+        settings=resume_settings(settings, manifest),
+        compare=RESUME_KEYS,
+    )
+    train_ids, val_ids = split_episodes(rows["episode_id"], settings.val_fraction, settings.seed)
+    train_rows = rows.filter(lambda r: r["episode_id"] in train_ids, input_columns=None)
+    val_rows = rows.filter(lambda r: r["episode_id"] in val_ids) if val_ids else None
     transformers = require("transformers", feature=FEATURE, hint=HINT)
     trl = require("trl", feature=FEATURE, hint=HINT)
     from plugnav.vlm.checkpoints import checkpoint_kind
@@ -140,15 +164,17 @@ def train_sft(settings: SFTSettings, *, log: Any = print) -> Path:
     if checkpoint_kind(settings.model, key="--model") == "adapter":
         raise ConfigError(f"--model: {settings.model} is a LoRA adapter; train from its base or a merged checkpoint")
     base = str(Path(settings.model).expanduser().resolve()) if Path(settings.model).is_dir() else settings.model
-    cuda = torch.cuda.is_available()
     model_class = getattr(transformers, "AutoModelForImageTextToText", None) or (
         transformers.Qwen2_5_VLForConditionalGeneration
     )
     try:
-        processor = transformers.AutoProcessor.from_pretrained(base)
-        model = model_class.from_pretrained(base, dtype=torch.bfloat16 if cuda else torch.float32)
-    except OSError as exc:
-        raise ConfigError(f"--model: cannot load '{settings.model}' ({type(exc).__name__}: {exc})") from None
+        processor = transformers.AutoProcessor.from_pretrained(base, local_files_only=local_only)
+        model = model_class.from_pretrained(
+            base, dtype=torch.bfloat16 if cuda else torch.float32, local_files_only=local_only
+        )
+    except (OSError, ValueError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        raise ConfigError(f"--model: cannot load '{settings.model}' ({type(exc).__name__}: {first})") from None
     if not settings.train_vision:
         for parameter in _vision_tower(model).parameters():
             parameter.requires_grad_(False)
@@ -164,7 +190,6 @@ def train_sft(settings: SFTSettings, *, log: Any = print) -> Path:
         )
     out = Path(settings.out)
     checkpoints = out / CHECKPOINTS_DIR
-    vlm_cfg = _pixel_section(manifest["config"])
     args = trl.SFTConfig(
         output_dir=str(checkpoints),
         num_train_epochs=settings.epochs,
@@ -243,6 +268,50 @@ def train_sft(settings: SFTSettings, *, log: Any = print) -> Path:
         },
     )
     return out
+
+
+# The settings a resumed training must repeat (the logging cadence and the output folder may change).
+RESUME_KEYS = (
+    "data",
+    "data_shards",
+    "model",
+    "lora_rank",
+    "lora_alpha",
+    "epochs",
+    "max_steps",
+    "batch_size",
+    "grad_accum",
+    "learning_rate",
+    "val_fraction",
+    "train_vision",
+    "seed",
+)
+
+
+def resume_settings(settings: SFTSettings, manifest: dict[str, Any]) -> dict[str, Any]:
+    """What the checkpoint folder's marker keeps: the settings, the export and its shards' fingerprint."""
+    shards = manifest.get("shards")
+    fingerprint = (
+        hashlib.sha256(json.dumps(shards, sort_keys=True).encode()).hexdigest()[:16]
+        if isinstance(shards, dict)
+        else f"{manifest.get('episodes')} episodes, {manifest.get('examples')} examples"
+    )
+    values = asdict(settings)
+    values["data"] = str(Path(settings.data).expanduser().resolve())
+    if Path(settings.model).expanduser().is_dir():
+        values["model"] = str(Path(settings.model).expanduser().resolve())
+    values["data_shards"] = fingerprint
+    return {k: values[k] for k in RESUME_KEYS}
+
+
+def _check_model(model: str) -> bool:
+    """Check the base model before anything loads; True when it must come from the local cache only."""
+    from plugnav.vlm.model_source import resolve_model_source
+
+    local_only = resolve_model_source(model, key="--model")
+    if local_only:
+        os.environ["HF_HUB_OFFLINE"] = "1"  # transformers retries the hub for minutes otherwise
+    return local_only
 
 
 def _pixel_section(config: dict[str, Any]) -> dict[str, Any]:

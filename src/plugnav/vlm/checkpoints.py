@@ -13,6 +13,7 @@ from typing import Any, Literal
 
 from plugnav._optional import require
 from plugnav.errors import ConfigError
+from plugnav.folders import CHECKPOINT, MODEL, check_input, claim_output
 
 ADAPTER_CONFIG = "adapter_config.json"
 MODEL_CONFIG = "config.json"
@@ -39,6 +40,44 @@ def checkpoint_kind(model: str, *, key: str = "vlm.model") -> Kind:
         f"LoRA adapter ({ADAPTER_CONFIG}); pass a folder written by save_pretrained (`plugnav vlm make-tiny`, "
         "`plugnav train sft` or `plugnav train merge`) or a hub id"
     )
+
+
+WEIGHT_SUFFIXES = (".safetensors", ".bin")
+
+
+def check_loadable(folder: str | Path, *, key: str = "vlm.model") -> None:
+    """Refuse, in one line, a checkpoint folder whose files cannot make a model: an unreadable ``config.json``,
+    no weights, or an adapter whose local base is such a folder (checked the same way).
+
+    Raises:
+        ConfigError: what is missing or unreadable, and where.
+    """
+    path = Path(folder).expanduser()
+    if (path / ADAPTER_CONFIG).is_file():
+        if not any(p.name.startswith("adapter_model") for p in path.iterdir()):
+            raise ConfigError(f"{key}: {path} is a LoRA adapter without its weights (adapter_model.*)")
+        base = adapter_base(path)
+        if looks_local(base):
+            if not Path(base).expanduser().is_dir():
+                raise ConfigError(f"{key}: {path} is an adapter of {base}, which does not exist")
+            check_loadable(base, key=f"{key} {path}: its base model")
+        return
+    config_path = path / MODEL_CONFIG
+    try:
+        config = json.loads(config_path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"{key}: {config_path}: cannot read it ({exc.strerror})") from None
+    except ValueError as exc:
+        raise ConfigError(f"{key}: {config_path}: not valid JSON ({exc}); the checkpoint is damaged") from None
+    if not isinstance(config, dict) or "model_type" not in config:
+        raise ConfigError(f"{key}: {config_path}: not a model configuration (no model_type)")
+    if not any(p.name.endswith(WEIGHT_SUFFIXES) for p in path.iterdir()):
+        raise ConfigError(f"{key}: {path} holds no weights (*.safetensors or *.bin); the checkpoint is incomplete")
+
+
+def looks_local(name: str) -> bool:
+    """``name`` is written as a path, not a hub id."""
+    return name.startswith(("/", ".", "~")) or name.count("/") > 1 or Path(name).expanduser().exists()
 
 
 def adapter_base(adapter_dir: str | Path) -> str:
@@ -80,7 +119,7 @@ def load_model(
     return tuned.merge_and_unload() if merge else tuned
 
 
-def merge_adapter(adapter_dir: str | Path, out_dir: str | Path) -> Path:
+def merge_adapter(adapter_dir: str | Path, out_dir: str | Path, *, force: bool = False) -> Path:
     """Write the adapter merged into its base model, with the processor, as a plain checkpoint in ``out_dir``.
 
     Raises:
@@ -88,14 +127,19 @@ def merge_adapter(adapter_dir: str | Path, out_dir: str | Path) -> Path:
     """
     transformers = require("transformers", feature="merging an adapter")
     adapter = str(Path(adapter_dir).expanduser())
+    check_input(adapter, (CHECKPOINT,), flag="--adapter")
     if checkpoint_kind(adapter, key="--adapter") != "adapter":
         raise ConfigError(f"--adapter: {adapter} is not a LoRA adapter folder (no {ADAPTER_CONFIG})")
     model_class = getattr(transformers, "AutoModelForImageTextToText", None) or (
         transformers.Qwen2_5_VLForConditionalGeneration
     )
-    merged = load_model(adapter, model_class, dtype="auto", device_map=None, merge=True)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    check_loadable(adapter, key="--adapter")
+    out = claim_output(out_dir, MODEL, force=force, resumable=False)
+    try:
+        merged = load_model(adapter, model_class, dtype="auto", device_map=None, merge=True)
+    except (OSError, ValueError, KeyError, RuntimeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+        raise ConfigError(f"--adapter: cannot load {adapter} on its base ({type(exc).__name__}: {first})") from None
     merged.save_pretrained(out)
     transformers.AutoProcessor.from_pretrained(processor_source(adapter)).save_pretrained(out)
     return out

@@ -9,9 +9,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from plugnav.errors import ConfigError
-from plugnav.vlm.checkpoints import checkpoint_kind
+from plugnav.folders import CHECKPOINT, MODEL, check_input
+from plugnav.vlm.checkpoints import check_loadable, checkpoint_kind
 
-HUB_PROBE_TIMEOUT_S = 10.0  # how long to wait for the hub before saying it cannot be reached
+HUB_PROBE_TIMEOUT_S = 5.0  # how long to wait for the hub before saying it cannot be reached (a decision within 10 s)
 
 
 def looks_like_path(name: str) -> bool:
@@ -20,7 +21,7 @@ def looks_like_path(name: str) -> bool:
     return written_as_path or Path(name).expanduser().exists()
 
 
-def resolve_model_source(name: str) -> bool:
+def resolve_model_source(name: str, *, key: str = "vlm.model") -> bool:
     """Check that ``name`` can be loaded; True when it must come from the local cache only (no hub to reach).
 
     Raises:
@@ -30,39 +31,56 @@ def resolve_model_source(name: str) -> bool:
     if looks_like_path(name):
         folder = Path(name).expanduser()
         if not folder.exists():
-            raise ConfigError(f"vlm.model: {folder} does not exist; pass a checkpoint folder or a hub id")
+            raise ConfigError(f"{key}: {folder} does not exist; pass a checkpoint folder or a hub id")
         if not folder.is_dir():
-            raise ConfigError(f"vlm.model: {folder} is a file; pass a checkpoint folder or a hub id")
-        checkpoint_kind(str(folder))  # raises, in one line, for a folder that holds no checkpoint
+            raise ConfigError(f"{key}: {folder} is a file; pass a checkpoint folder or a hub id")
+        check_input(folder, (MODEL, CHECKPOINT), flag=key)
+        checkpoint_kind(str(folder), key=key)  # raises, in one line, for a folder that holds no checkpoint
+        check_loadable(folder, key=key)
         return False
+    if not _valid_repo_id(name):
+        raise ConfigError(
+            f"{key}: '{name}' is neither an existing folder nor a hub id (ORG/NAME); pass a checkpoint folder or a "
+            "hub id"
+        )
     from huggingface_hub import constants, try_to_load_from_cache
 
     cached = try_to_load_from_cache(name, "config.json")
     if isinstance(cached, str):
-        return constants.HF_HUB_OFFLINE or not _hub_reachable(name)
+        return constants.HF_HUB_OFFLINE or not _hub_reachable(name, key)
     if constants.HF_HUB_OFFLINE:
         raise ConfigError(
-            f"vlm.model: '{name}' is not in the local Hugging Face cache and HF_HUB_OFFLINE is set; download it "
+            f"{key}: '{name}' is not in the local Hugging Face cache and HF_HUB_OFFLINE is set; download it "
             "where there is internet (huggingface-cli download NAME), pass a local folder (e.g. one written by "
             "`plugnav vlm make-tiny --out DIR`), or use --vlm openai with a server"
         )
-    if not _hub_reachable(name):
+    if not _hub_reachable(name, key):
         raise ConfigError(
-            f"vlm.model: '{name}' is not in the local Hugging Face cache and the hub cannot be reached within "
+            f"{key}: '{name}' is not in the local Hugging Face cache and the hub cannot be reached within "
             f"{HUB_PROBE_TIMEOUT_S:g} s; download it where there is internet, pass a local folder (e.g. one written "
             "by `plugnav vlm make-tiny --out DIR`), or use --vlm openai with a server"
         )
     return False
 
 
-def _hub_reachable(name: str) -> bool:
+def _valid_repo_id(name: str) -> bool:
+    from huggingface_hub.utils import HFValidationError, validate_repo_id
+
+    try:
+        validate_repo_id(name)
+    except HFValidationError:
+        return False
+    return True
+
+
+def _hub_reachable(name: str, key: str = "vlm.model") -> bool:
     from huggingface_hub import HfApi
-    from huggingface_hub.errors import HfHubHTTPError, RepositoryNotFoundError
+    from huggingface_hub.errors import RepositoryNotFoundError
 
     try:
         HfApi().model_info(name, timeout=HUB_PROBE_TIMEOUT_S)
     except RepositoryNotFoundError:
-        raise ConfigError(f"vlm.model: the hub has no model '{name}' (or it is private)") from None
-    except (OSError, HfHubHTTPError):
+        raise ConfigError(f"{key}: the hub has no model '{name}' (or it is private)") from None
+    except Exception:  # no route, DNS, refused, timeout (httpx's errors are not OSErrors), a proxy's error page
         return False
     return True

@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from plugnav._optional import require
+from plugnav.folders import MODEL, claim_output
 from plugnav.vlm.tiny_corpus import CORPUS
 from plugnav.vlm.triton_guard import block_triton_if_mesa_llvm_loaded
 
@@ -108,7 +109,7 @@ PROCESSOR_MIN_PIXELS = 256 * 28 * 28
 PROCESSOR_MAX_PIXELS = 640 * 28 * 28
 
 
-def make_tiny_checkpoint(out_dir: str | Path, *, seed: int = 0, size: str = "tiny") -> Path:
+def make_tiny_checkpoint(out_dir: str | Path, *, seed: int = 0, size: str = "tiny", force: bool = False) -> Path:
     """Write a tiny random Qwen2.5-VL checkpoint (model, tokenizer, processors) to ``out_dir``.
 
     The same ``seed`` and ``size`` give the same files. Takes about a second on a CPU.
@@ -117,21 +118,22 @@ def make_tiny_checkpoint(out_dir: str | Path, *, seed: int = 0, size: str = "tin
         out_dir: the folder to write.
         seed: weight initialisation seed.
         size: a key of ``SIZES``: ``tiny`` (0.3 M parameters), ``small`` (1.1 M), ``base`` (6.2 M).
+        force: replace a model already in ``out_dir`` (never a folder of another kind).
 
     Raises:
         ValueError: an unknown size.
+        PlugnavError: ``out_dir`` is a file, holds a model (without ``force``) or a folder of another kind.
 
     Returns:
         The checkpoint folder, ready for ``from_pretrained``.
     """
     if size not in SIZES:
         raise ValueError(f"unknown tiny checkpoint size {size!r}; expected one of {', '.join(SIZES)}")
+    out = claim_output(out_dir, MODEL, force=force, resumable=False)  # before the imports: a refusal is at once
     text_dims, vision_dims = ({**TEXT_DIMS, **SIZES[size][0]}, {**VISION_DIMS, **SIZES[size][1]})
     block_triton_if_mesa_llvm_loaded()  # before transformers imports torch._dynamo (and with it triton)
     torch = require("torch", feature=FEATURE)
     transformers = require("transformers", feature=FEATURE)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
 
     tokenizer = _train_tokenizer(transformers)
     ids = {token: tokenizer.convert_tokens_to_ids(token) for token in SPECIAL_TOKENS}
