@@ -178,9 +178,9 @@ def claim_output(
         raise PlugnavError(f"{flag} {out}: cannot create the {kind} folder ({exc.strerror})") from None
     if not os.access(out, os.W_OK | os.X_OK):
         raise PlugnavError(f"{flag} {out}: the folder is not writable")
-    marker = read_marker(out)
-    if marker is None or marker.get("kind") != kind or (settings is not None and "settings" not in marker):
-        write_marker(out, kind, settings)
+    marker = read_marker(out) if found == kind and not force else None
+    if marker is None or (settings is not None and "settings" not in marker):
+        write_marker(out, kind, settings)  # a new, emptied or left-over folder takes this command's settings
     return out
 
 

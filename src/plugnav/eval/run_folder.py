@@ -36,7 +36,7 @@ from plugnav.config import Config, diff_configs, flatten, from_dict, migrate_key
 from plugnav.core import TopDownMap
 from plugnav.errors import ConfigError, PlugnavError, Terminated
 from plugnav.eval.records import END_ERROR, EpisodeRecord
-from plugnav.folders import FILE, KINDS, MISSING, RUN, check_input, claim_output, folder_kind
+from plugnav.folders import FILE, FOREIGN, KINDS, MISSING, RUN, check_input, claim_output, folder_kind
 
 CONFIG_FILE = "config.json"
 EPISODES_FILE = "episodes.jsonl"
@@ -88,8 +88,9 @@ def read_config_document(run_dir: str | Path) -> dict[str, Any]:
     Raises:
         PlugnavError: the file is missing or not a config document.
     """
-    if folder_kind(run_dir) in (*KINDS, MISSING, FILE):  # a damaged run's own files get the messages below
-        check_input(run_dir, (RUN,))
+    kind = folder_kind(run_dir)
+    if kind in (*KINDS, MISSING, FILE) or (kind == FOREIGN and not (Path(run_dir) / CONFIG_FILE).exists()):
+        check_input(run_dir, (RUN,))  # a damaged run's own files get the messages below
     path = Path(run_dir) / CONFIG_FILE
     try:
         data = json.loads(path.read_text(encoding="utf-8"))

@@ -23,6 +23,7 @@ from plugnav.eval.records import EpisodeRecord
 from plugnav.eval.run_folder import frames_dir, load_episode_map, read_config_document, read_records, safe_name
 from plugnav.eval.summary import write_summary
 from plugnav.eval.video import video_path
+from plugnav.folders import RUN, check_input
 from plugnav.report.plots import DistanceCharts, histogram_chart, path_plot
 from plugnav.report.table import columns_for, run_row
 
@@ -45,6 +46,7 @@ def _environment() -> jinja2.Environment:
 
 def write_report(run_dir: str | Path) -> Path:
     """(Re)write ``summary.json`` and ``report.html`` of a run folder; returns the report's path."""
+    check_input(run_dir, (RUN,))
     run_dir = Path(run_dir)
     summary = write_summary(run_dir)
     document = read_config_document(run_dir)

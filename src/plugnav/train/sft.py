@@ -116,8 +116,8 @@ class ReplyOnlyCollator:
 def load_export(data: str | Path) -> tuple[dict[str, Any], Any]:
     """The export's manifest (checked) and its rows as one ``datasets.Dataset``."""
     check_input(data, (EXPORT,), flag="--data")
+    shards = check_shards(data, read_manifest(data, require_complete=False))
     manifest = read_manifest(data)
-    shards = check_shards(data, manifest)
     datasets = require("datasets", feature=FEATURE, hint=HINT)
     datasets.disable_progress_bars()
     try:
@@ -140,6 +140,9 @@ def train_sft(settings: SFTSettings, *, log: Any = print, force: bool = False) -
     dims = read_model_dims(settings.model)
     if settings.lora_rank > 0:
         check_lora_rank(settings.lora_rank, dims)
+    claim_output(
+        settings.out, CHECKPOINT, force=force, settings=resume_settings(settings, manifest), compare=RESUME_KEYS
+    )
     from plugnav.vlm.triton_guard import block_triton_if_mesa_llvm_loaded
 
     block_triton_if_mesa_llvm_loaded()
@@ -147,13 +150,6 @@ def train_sft(settings: SFTSettings, *, log: Any = print, force: bool = False) -
     cuda = torch.cuda.is_available()  # decides the memory the estimate is held against
     tokens = example_tokens(rows["prompt"], rows["frame_ids"], int(vlm_cfg["max_pixels"]))
     check_fits(dims, batch=settings.batch_size, tokens=tokens, lora_rank=settings.lora_rank, cuda=cuda)
-    claim_output(
-        settings.out,
-        CHECKPOINT,
-        force=force,
-        settings=resume_settings(settings, manifest),
-        compare=RESUME_KEYS,
-    )
     train_ids, val_ids = split_episodes(rows["episode_id"], settings.val_fraction, settings.seed)
     train_rows = rows.filter(lambda r: r["episode_id"] in train_ids, input_columns=None)
     val_rows = rows.filter(lambda r: r["episode_id"] in val_ids) if val_ids else None

@@ -53,6 +53,7 @@ class HFVisionLanguageModel:
         return cls(config.vlm, config.hf)
 
     def __init__(self, vlm: VLMConfig, hf: HFConfig) -> None:
+        local_only = resolve_model_source(vlm.model)  # before torch loads: a model that is not here fails at once
         block_triton_if_mesa_llvm_loaded()  # before transformers imports torch._dynamo (and with it triton)
         self._torch = require("torch", feature=FEATURE)
         self._transformers = require("transformers", feature=FEATURE)
@@ -61,7 +62,7 @@ class HFVisionLanguageModel:
         self.hf = hf
         if hf.cpu_threads > 0:
             self._torch.set_num_threads(hf.cpu_threads)
-        self.processor, self.model = _load(vlm.model, hf, self._torch, self._transformers)
+        self.processor, self.model = _load(vlm.model, hf, self._torch, self._transformers, local_only)
         self.processor.tokenizer.padding_side = "left"  # new tokens continue every row at the same column
         generation = self.model.generation_config
         eos = generation.eos_token_id if generation.eos_token_id is not None else self.processor.tokenizer.eos_token_id
@@ -186,7 +187,7 @@ def _completion_length(row: np.ndarray, eos_ids: tuple[int, ...]) -> int:
     return int(ends[0]) + 1 if ends.size else len(row)
 
 
-def _load(model_name: str, hf: HFConfig, torch: Any, transformers: Any) -> tuple[Any, Any]:
+def _load(model_name: str, hf: HFConfig, torch: Any, transformers: Any, local_only: bool) -> tuple[Any, Any]:
     """Processor and model, or a one-line ``ConfigError`` saying what to pass when the weights are not here."""
     cuda = torch.cuda.is_available()
     device_map = ("auto" if cuda else None) if hf.device == "auto" else hf.device
@@ -195,7 +196,6 @@ def _load(model_name: str, hf: HFConfig, torch: Any, transformers: Any) -> tuple
     model_class = getattr(transformers, "AutoModelForImageTextToText", None) or (
         transformers.Qwen2_5_VLForConditionalGeneration
     )
-    local_only = resolve_model_source(model_name)
     try:
         processor = transformers.AutoProcessor.from_pretrained(
             processor_source(model_name), local_files_only=local_only
