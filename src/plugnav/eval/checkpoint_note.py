@@ -64,7 +64,39 @@ def checkpoint_warnings(config: Config) -> list[str]:
             f"the checkpoint was trained on prompt templates {note.get('prompt_template_hash')!r}, "
             f"evaluated with {current!r}"
         )
+    trained_on, evaluated_with = note.get("visual_input"), evaluated_visual_input(config)
+    if trained_on and evaluated_with and trained_on != evaluated_with:
+        problems.append(
+            f"the checkpoint was trained on frames sent as {trained_on}, evaluated with {evaluated_with} "
+            "(agent.visual_input)"
+        )
     return [f"{config.vlm.model}: {p}" for p in problems]
+
+
+def evaluated_visual_input(config: Config) -> str | None:
+    """How ``config``'s agent sends frames (``video`` or ``images``): a strategy's own choice, else the config's,
+    ``auto`` being video for the transformers backend and images for servers; ``None`` if unknown."""
+    try:
+        strategy = resolve(STRATEGIES, config.agent.strategy, key="agent.strategy")
+    except Exception:  # an unknown strategy fails the run elsewhere, with its own message
+        return None
+    fixed = getattr(strategy, "visual_input", None)
+    if isinstance(fixed, str):
+        return fixed
+    if config.agent.visual_input != "auto":
+        return config.agent.visual_input
+    return "video" if config.vlm.backend == "hf" else "images"
+
+
+def dagger_model_warnings(model: str, strategy: str) -> list[str]:
+    """Why a DAgger model may answer the export's prompts unlike it was trained (another strategy)."""
+    note = read_note(model)
+    if note is None or "unreadable" in note or note.get("strategy") in (None, strategy):
+        return []
+    return [
+        f"--dagger-model {model}: the checkpoint was trained for strategy {note.get('strategy')!r}; this export's "
+        f"prompts are {strategy!r}'s, so its DAgger decisions answer prompts it was not trained on"
+    ]
 
 
 def prompt_template_hash(config: Config) -> str:

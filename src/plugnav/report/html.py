@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -33,11 +34,24 @@ MAP_PX = 560  # longer side of an episode map (the legend strip needs this width
 CHART_MAX_EPISODES = 200  # per-episode distance charts up to this many episodes (as frames): ~50 ms each
 
 
+# C0 and C1 control characters other than tab and newline: byte-level tokens of a random or confused model put
+# them into replies; HTML escaping leaves them, and browsers show them as boxes or drop the text around them.
+_CONTROL = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]")
+
+
+def visible_controls(value: Any) -> Any:
+    """A string with each control character written out as ``\\xNN`` (other values as they are)."""
+    if isinstance(value, str):
+        return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", value)
+    return value
+
+
 @functools.cache
 def _environment() -> jinja2.Environment:
     return jinja2.Environment(
         loader=jinja2.PackageLoader("plugnav.report", "templates"),
         autoescape=True,  # model replies can hold <script>: everything from the run is escaped
+        finalize=visible_controls,  # and no raw control character reaches the page
         undefined=jinja2.StrictUndefined,
         trim_blocks=True,
         lstrip_blocks=True,

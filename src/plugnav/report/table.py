@@ -19,6 +19,7 @@ from typing import Any
 
 from plugnav.config import flatten
 from plugnav.core import AgentSpec
+from plugnav.eval.checkpoint_note import read_warnings
 from plugnav.eval.run_folder import EPISODES_FILE, SUMMARY_FILE, read_config_document, read_records
 from plugnav.eval.sources import EMBEDDED_PREFIX
 from plugnav.eval.summary import read_summary, summarize
@@ -237,6 +238,13 @@ def compare(run_dirs: Sequence[str | Path], *, published: bool = False) -> str:
     if published:
         rows.extend(published_rows())
     parts = [format_markdown(rows)]
+    mismatches = [
+        f"warning: {row.name}: {warning}"
+        for row, run_dir in zip(rows, run_dirs, strict=False)
+        for warning in read_warnings(run_dir)
+    ]
+    if mismatches:
+        parts.append("\n".join(mismatches))
     if len(run_dirs) > 1:
         differences = run_differences(run_dirs)
         if differences:

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import math
 import random
 from collections import Counter
@@ -47,7 +48,7 @@ from plugnav.core import (
     VisionLanguageModel,
 )
 from plugnav.errors import ConfigError, PlugnavError
-from plugnav.eval.checkpoint_note import prompt_template_hash
+from plugnav.eval.checkpoint_note import dagger_model_warnings, prompt_template_hash
 from plugnav.eval.evaluation import DEFAULT_COMPONENTS, with_agent_requirements
 from plugnav.eval.sources import load_episode_source
 from plugnav.folders import EXPORT, claim_output, folder_kind
@@ -148,6 +149,10 @@ def export_dataset(
 
         resolve_model_source(settings.dagger_model, key="--dagger-model")
     manifest = _start_manifest(out, settings, config, episodes, force=force)
+    warnings = dagger_model_warnings(settings.dagger_model, settings.strategy) if settings.dagger_model else []
+    for warning in warnings:
+        logging.getLogger(__name__).warning("%s", warning)
+    manifest["warnings"] = warnings
     if dagger_model is None and settings.dagger_model:
         from plugnav.vlm import make_vlm
 
@@ -438,6 +443,7 @@ def dataset_card(manifest: dict[str, Any]) -> str:
         f"{manifest.get('rollouts_succeeded')} of {manifest.get('episodes')} |",
         f"| scenes | {len(manifest.get('scenes', []))} |",
         f"| format version | {manifest['format_version']} |",
+        *(f"| warning | {w} |" for w in manifest.get("warnings", [])),
         "",
     ]
     return "\n".join(lines)

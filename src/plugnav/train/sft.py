@@ -29,6 +29,7 @@ from plugnav.eval.checkpoint_note import write_note
 from plugnav.folders import CHECKPOINT, EXPORT, check_input, claim_output
 from plugnav.train.export import check_shards, read_manifest
 from plugnav.train.limits import check_fits, check_lora_rank, example_tokens, read_model_dims
+from plugnav.train.progress import progress_callback
 from plugnav.train.rows import row_conversation
 
 FEATURE = "fine-tuning (plugnav train sft)"
@@ -212,7 +213,7 @@ def train_sft(settings: SFTSettings, *, log: Any = print, force: bool = False) -
         max_length=None,
         report_to="none",
         dataloader_num_workers=0,
-        disable_tqdm=False,
+        disable_tqdm=True,  # the lines of train/progress.py instead of nested bars
     )
     trainer = trl.SFTTrainer(
         model=model,
@@ -223,8 +224,9 @@ def train_sft(settings: SFTSettings, *, log: Any = print, force: bool = False) -
         processing_class=processor,
         peft_config=peft_config,
     )
-    trainer.remove_callback(transformers.ProgressCallback)
-    trainer.add_callback(_loss_bar(transformers)())
+    for noisy in (transformers.ProgressCallback, transformers.PrinterCallback):  # bars and raw dicts
+        trainer.remove_callback(noisy)
+    trainer.add_callback(progress_callback(transformers, log, settings.batch_size * settings.grad_accum))
     last = transformers.trainer_utils.get_last_checkpoint(str(checkpoints)) if checkpoints.is_dir() else None
     if last is not None:
         log(f"resuming from {last}")
@@ -325,16 +327,3 @@ def _vision_tower(model: Any) -> Any:
     if tower is None:
         raise ConfigError(f"{type(model).__name__} has no vision tower (.visual) to freeze; pass --train-vision")
     return tower
-
-
-def _loss_bar(transformers: Any) -> Any:
-    """transformers' progress bar (steps, ETA) with the latest train loss shown beside it."""
-
-    class LossBar(transformers.ProgressCallback):
-        def on_log(self, args: Any, state: Any, control: Any, logs: Any = None, **kwargs: Any) -> None:
-            bar = getattr(self, "training_bar", None)
-            if bar is not None and logs and "loss" in logs:
-                bar.set_postfix(loss=f"{logs['loss']:.3f}", refresh=False)
-            super().on_log(args, state, control, logs=logs, **kwargs)
-
-    return LossBar
