@@ -132,7 +132,7 @@ def test_bad_folders_give_one_line(trained: Path, tmp_path: Path) -> None:
         check=False,
     )
     assert result.returncode == 2
-    assert result.stderr.strip().count("\n") == 0 and "neither a model checkpoint" in result.stderr
+    assert result.stderr.strip().count("\n") == 0 and "holds files plugnav did not write (notes.txt)" in result.stderr
     manifest = json.loads((trained / "data" / "plugnav_export.json").read_text())
     half = tmp_path / "half"
     half.mkdir()

@@ -53,7 +53,7 @@ def summary_line(history: list[Mapping[str, Any]], steps: int, examples_per_step
 
 
 def progress_callback(transformers: Any, log: Callable[[str], None], examples_per_step: int) -> Any:
-    """A ``TrainerCallback`` that writes :func:`progress_line` per logging step and :func:`summary_line` at the end."""
+    """A ``TrainerCallback`` writing :func:`progress_line` per logging step; ``.summary(state)``: the last line."""
 
     class ProgressLines(transformers.TrainerCallback):
         def __init__(self) -> None:
@@ -71,8 +71,9 @@ def progress_callback(transformers: Any, log: Callable[[str], None], examples_pe
             if line is not None:
                 log(line)
 
-        def on_train_end(self, args: Any, state: Any, control: Any, **kwargs: Any) -> None:
+        def summary(self, state: Any) -> str:
+            """The closing line, after the last validation loss is in ``state.log_history``."""
             ran = state.global_step - self.first_step
-            log(summary_line(state.log_history, ran, examples_per_step, time.monotonic() - self.started))
+            return summary_line(state.log_history, ran, examples_per_step, time.monotonic() - self.started)
 
     return ProgressLines()

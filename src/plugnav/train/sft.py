@@ -165,6 +165,7 @@ def train_sft(settings: SFTSettings, *, log: Any = print, force: bool = False) -
         transformers.Qwen2_5_VLForConditionalGeneration
     )
     try:
+        transformers.utils.logging.disable_progress_bar()  # a "Loading weights" bar per load is only noise
         processor = transformers.AutoProcessor.from_pretrained(base, local_files_only=local_only)
         model = model_class.from_pretrained(
             base, dtype=torch.bfloat16 if cuda else torch.float32, local_files_only=local_only
@@ -206,7 +207,7 @@ def train_sft(settings: SFTSettings, *, log: Any = print, force: bool = False) -
         save_total_limit=2,
         seed=settings.seed,
         bf16=cuda,
-        gradient_checkpointing=cuda,
+        **_checkpointing_argument(trl, cuda),
         use_cpu=not cuda,
         remove_unused_columns=False,
         dataset_kwargs={"skip_prepare_dataset": True},
@@ -226,7 +227,8 @@ def train_sft(settings: SFTSettings, *, log: Any = print, force: bool = False) -
     )
     for noisy in (transformers.ProgressCallback, transformers.PrinterCallback):  # bars and raw dicts
         trainer.remove_callback(noisy)
-    trainer.add_callback(progress_callback(transformers, log, settings.batch_size * settings.grad_accum))
+    progress = progress_callback(transformers, log, settings.batch_size * settings.grad_accum)
+    trainer.add_callback(progress)
     last = transformers.trainer_utils.get_last_checkpoint(str(checkpoints)) if checkpoints.is_dir() else None
     if last is not None:
         log(f"resuming from {last}")
@@ -237,8 +239,9 @@ def train_sft(settings: SFTSettings, *, log: Any = print, force: bool = False) -
         f"vision tower {'trained' if settings.train_vision else 'frozen'}, {'cuda bf16' if cuda else 'cpu fp32'}"
     )
     trainer.train(resume_from_checkpoint=last)
-    if val_rows is not None:
-        trainer.evaluate()
+    if val_rows is not None and trainer.state.global_step % settings.eval_steps != 0:
+        trainer.evaluate()  # the last step's validation loss, unless the schedule just took it
+    log(progress.summary(trainer.state))
     trainer.save_model(str(out))
     processor.save_pretrained(str(out))
     history = trainer.state.log_history
@@ -310,6 +313,17 @@ def _check_model(model: str) -> bool:
     if local_only:
         os.environ["HF_HUB_OFFLINE"] = "1"  # transformers retries the hub for minutes otherwise
     return local_only
+
+
+def _checkpointing_argument(trl: Any, cuda: bool) -> dict[str, bool]:
+    """Activation checkpointing on a GPU only, under the name this transformers knows (renamed in 5.x): passing
+    the old name at all warns, even as False, and a CPU user can do nothing about it."""
+    import dataclasses
+
+    names = {f.name for f in dataclasses.fields(trl.SFTConfig)}
+    if "activation_checkpointing" in names:
+        return {"activation_checkpointing": cuda}
+    return {"gradient_checkpointing": cuda} if cuda or "gradient_checkpointing" not in names else {}
 
 
 def _pixel_section(config: dict[str, Any]) -> dict[str, Any]:
