@@ -134,11 +134,30 @@ def plan_sweep(
     return plan
 
 
+# Sections and keys only the VLM agent reads: a cell of another agent accepts them and records them as not applying.
+VLM_ONLY_SECTIONS = ("vlm", "hf", "openai")
+VLM_ONLY_KEYS = ("agent.strategy",)
+
+
+def not_applying(config: Config, settings: Mapping[str, str]) -> list[str]:
+    """The keys of a cell's settings that its agent does not read (``agent.strategy`` of a ``zero`` cell)."""
+    if config.agent.kind == "vlm":
+        return []
+    return [k for k in settings if k in VLM_ONLY_KEYS or k.split(".")[0] in VLM_ONLY_SECTIONS]
+
+
 def sweep_document(plan: SweepPlan) -> dict[str, Any]:
+    cells = []
+    for c in plan.cells:
+        cell: dict[str, Any] = {"name": c.name, "settings": dict(c.settings)}
+        ignored = not_applying(plan.configs[c.name], c.settings)
+        if ignored:
+            cell["not_applying"] = ignored  # the agent of this cell does not read them
+        cells.append(cell)
     return {
         "format": SWEEP_FORMAT,
         "axes": [{"key": a.key, "values": list(a.values)} for a in plan.axes],
-        "cells": [{"name": c.name, "settings": dict(c.settings)} for c in plan.cells],
+        "cells": cells,
     }
 
 
