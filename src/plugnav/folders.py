@@ -80,6 +80,8 @@ def _kind_from_files(path: Path, names: set[str]) -> str:
         return MODEL if note.get("kind") == "merged" else CHECKPOINT
     if isinstance(config, dict) and "model_type" in config:
         return MODEL
+    if "config.json" in names and config is None and any(n.endswith((".safetensors", ".bin")) for n in names):
+        return MODEL  # weights beside a damaged config.json: a damaged model, which the model checks name
     if "checkpoints" in names and (path / "checkpoints").is_dir():
         return CHECKPOINT  # a `train sft` killed before its first save
     return FOREIGN

@@ -14,12 +14,19 @@ pytestmark = pytest.mark.hf
 
 def test_a_folder_without_a_checkpoint_is_refused_with_what_to_pass(tmp_path: Path) -> None:
     (tmp_path / "weights.bin").write_bytes(b"x")
-    with pytest.raises(ConfigError, match=r"is not a checkpoint folder: .* pass a folder written by save_pretrained"):
+    with pytest.raises(ConfigError, match=r"holds files plugnav did not write \(weights.bin\), not a model"):
         resolve_model_source(str(tmp_path))
     with pytest.raises(ConfigError, match="does not exist"):
         resolve_model_source(str(tmp_path / "missing" / "ckpt"))
-    (tmp_path / "config.json").write_text("{}")
+    (tmp_path / "config.json").write_text('{"model_type": "qwen2_5_vl", ')
+    with pytest.raises(ConfigError, match=r"config.json: not valid JSON .*; the checkpoint is damaged"):
+        resolve_model_source(str(tmp_path))
+    (tmp_path / "config.json").write_text('{"model_type": "qwen2_5_vl"}')
     assert resolve_model_source(str(tmp_path)) is False
+    (tmp_path / "weights.bin").unlink()
+    (tmp_path / "notes.txt").write_text("")
+    with pytest.raises(ConfigError, match=r"holds no weights \(\*.safetensors or \*.bin\)"):
+        resolve_model_source(str(tmp_path))
 
 
 def test_a_hub_id_that_is_not_cached_fails_at_once_when_offline(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -42,7 +49,7 @@ def test_an_unreachable_hub_is_one_line_not_minutes_of_retries(monkeypatch: pyte
 
     monkeypatch.setattr(constants, "HF_HUB_OFFLINE", False)
     monkeypatch.setattr(HfApi, "model_info", refused)
-    with pytest.raises(ConfigError, match="the hub cannot be reached within 10 s"):
+    with pytest.raises(ConfigError, match="the hub cannot be reached within 5 s"):
         resolve_model_source("Qwen/Qwen2.5-VL-7B-Instruct")
 
 
@@ -55,5 +62,5 @@ def test_the_transformers_backend_refuses_a_folder_that_is_no_checkpoint(tmp_pat
     from plugnav.config import HFConfig, VLMConfig
     from plugnav.vlm.hf import HFVisionLanguageModel
 
-    with pytest.raises(ConfigError, match="is not a checkpoint folder"):
+    with pytest.raises(ConfigError, match="is an empty folder, not a model"):
         HFVisionLanguageModel(VLMConfig(backend="hf", model=str(tmp_path)), HFConfig())

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from plugnav.errors import ConfigError
+from plugnav.errors import ConfigError, PlugnavError
 from plugnav.folders import CHECKPOINT, MODEL, check_input
 from plugnav.vlm.checkpoints import check_loadable, checkpoint_kind
 
@@ -34,7 +34,10 @@ def resolve_model_source(name: str, *, key: str = "vlm.model") -> bool:
             raise ConfigError(f"{key}: {folder} does not exist; pass a checkpoint folder or a hub id")
         if not folder.is_dir():
             raise ConfigError(f"{key}: {folder} is a file; pass a checkpoint folder or a hub id")
-        check_input(folder, (MODEL, CHECKPOINT), flag=key)
+        try:
+            check_input(folder, (MODEL, CHECKPOINT), flag=key)
+        except PlugnavError as exc:  # a model setting that is wrong: a ConfigError like the others here
+            raise ConfigError(str(exc)) from None
         checkpoint_kind(str(folder), key=key)  # raises, in one line, for a folder that holds no checkpoint
         check_loadable(folder, key=key)
         return False
