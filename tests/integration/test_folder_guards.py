@@ -107,8 +107,21 @@ WRITERS: dict[str, tuple[str, Callable[[dict[str, Path]], list[str]]]] = {
 FORCEABLE = ("data export", "train sft", "train merge", "vlm make-tiny")
 TARGETS = ("run", "sweep", "export", "checkpoint", "model", "foreign", "file")
 TARGETS += ("legacy-run", "legacy-sweep", "legacy-export", "legacy-model")
+
+
+def _marks(first_wrong: bool, target: str, force: bool = False) -> tuple:
+    """The default suite runs, per command, its first wrong kind and a file; ``make test-thorough`` all of them."""
+    return () if (first_wrong or target == "file") and not force else (pytest.mark.thorough,)
+
+
 OUTPUT_CASES = [
-    pytest.param(command, target, force, id=f"{command}-{target}{'-force' if force else ''}")
+    pytest.param(
+        command,
+        target,
+        force,
+        id=f"{command}-{target}{'-force' if force else ''}",
+        marks=_marks(target == next(t for t in TARGETS if _kind(t) != own), target, force),
+    )
     for command, (own, _) in WRITERS.items()
     for target in TARGETS
     if _kind(target) != own
@@ -171,7 +184,12 @@ READERS: dict[str, tuple[tuple[str, ...], Callable[[Path, Path], list[str]]]] = 
     "merge": (("run",), lambda i, tmp: ["merge", str(i), "--out", str(tmp / "merged")]),
 }
 INPUT_CASES = [
-    pytest.param(command, target, id=f"{command}-{target}")
+    pytest.param(
+        command,
+        target,
+        id=f"{command}-{target}",
+        marks=_marks(target == next(t for t in TARGETS if _kind(t) not in accepted), target),
+    )
     for command, (accepted, _) in READERS.items()
     for target in TARGETS
     if _kind(target) not in accepted
