@@ -14,7 +14,7 @@ from typing import Any
 from plugnav.config import Config
 from plugnav.core import Agent, AgentContext, PrefersVisualInput, Simulator, VisionLanguageModel
 from plugnav.errors import ConfigError
-from plugnav.eval.checkpoint_note import prompt_template_hash, read_note
+from plugnav.eval.checkpoint_note import evaluated_visual_input, prompt_template_hash, read_note
 from plugnav.tables import AGENTS, STRATEGIES, resolve
 
 
@@ -112,6 +112,12 @@ def checkpoint_warnings(config: Config) -> list[str]:
         problems.append(
             f"the checkpoint was trained on prompt templates {note.get('prompt_template_hash')!r}, "
             f"evaluated with {current!r}"
+        )
+    trained_on, evaluated_with = note.get("visual_input"), evaluated_visual_input(config)
+    if trained_on and evaluated_with and trained_on != evaluated_with:
+        problems.append(
+            f"the checkpoint was trained on frames sent as {trained_on}, evaluated with {evaluated_with} "
+            "(agent.visual_input)"
         )
     return [f"{config.vlm.model}: {p}" for p in problems]
 

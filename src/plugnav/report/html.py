@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import math
+import re
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,7 @@ from plugnav.eval.records import EpisodeRecord
 from plugnav.eval.run_folder import frames_dir, load_episode_map, read_config_document, read_records, safe_name
 from plugnav.eval.summary import write_summary
 from plugnav.eval.video import video_path
+from plugnav.folders import RUN, check_input
 from plugnav.report.graph_map import draw_remembered_graph, remembered_graph
 from plugnav.report.plots import DistanceCharts, histogram_chart, path_plot
 from plugnav.report.table import columns_for, run_row
@@ -33,11 +35,24 @@ MAP_PX = 560  # longer side of an episode map (the legend strip needs this width
 CHART_MAX_EPISODES = 200  # per-episode distance charts up to this many episodes (as frames): ~50 ms each
 
 
+# C0 and C1 control characters other than tab and newline: byte-level tokens of a random or confused model put
+# them into replies; HTML escaping leaves them, and browsers show them as boxes or drop the text around them.
+_CONTROL = re.compile(r"[\x00-\x08\x0b\x0c\x0e-\x1f\x7f-\x9f]")
+
+
+def visible_controls(value: Any) -> Any:
+    """A string with each control character written out as ``\\xNN`` (other values as they are)."""
+    if isinstance(value, str):
+        return _CONTROL.sub(lambda m: f"\\x{ord(m.group()):02x}", value)
+    return value
+
+
 @functools.cache
 def _environment() -> jinja2.Environment:
     return jinja2.Environment(
         loader=jinja2.PackageLoader("plugnav.report", "templates"),
         autoescape=True,  # model replies can hold <script>: everything from the run is escaped
+        finalize=visible_controls,  # and no raw control character reaches the page
         undefined=jinja2.StrictUndefined,
         trim_blocks=True,
         lstrip_blocks=True,
@@ -46,6 +61,7 @@ def _environment() -> jinja2.Environment:
 
 def write_report(run_dir: str | Path) -> Path:
     """(Re)write ``summary.json`` and ``report.html`` of a run folder; returns the report's path."""
+    check_input(run_dir, (RUN,))
     run_dir = Path(run_dir)
     summary = write_summary(run_dir)
     document = read_config_document(run_dir)
