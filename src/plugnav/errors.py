@@ -25,3 +25,10 @@ class Terminated(KeyboardInterrupt):
 
 class RunAborted(PlugnavError):
     """A run stopped itself: too many episodes in a row ended in an error (a server down, wrong episodes)."""
+
+
+class ServerLimitError(ConfigError):
+    """A server refused a request for a limit it was started with (images per prompt, context length).
+
+    No episode can pass it, so the evaluation driver lets it stop the run instead of recording it per episode.
+    """

@@ -17,6 +17,17 @@ from typing import Any
 Reply = tuple[int, dict[str, Any]]  # HTTP status, JSON body
 
 
+@dataclass(frozen=True)
+class RawReply:
+    """A reply written byte for byte: any body, a Content-Length that may promise more, a body sent slowly."""
+
+    body: bytes
+    status: int = 200
+    content_length: int | None = None  # None = len(body); larger = the connection closes before the body is complete
+    drip_s: float = 0.0  # wait between chunks of drip_bytes (a body that keeps arriving)
+    drip_bytes: int = 1
+
+
 @dataclass
 class Recorded:
     """What the stub saw: request bodies and headers, arrival times, the most requests in flight at once."""
@@ -57,7 +68,7 @@ class StubServer:
 
 
 @contextmanager
-def stub_server(answer: Callable[[dict[str, Any]], Reply], *, delay_s: float = 0.0) -> Iterator[StubServer]:
+def stub_server(answer: Callable[[dict[str, Any]], Reply | RawReply], *, delay_s: float = 0.0) -> Iterator[StubServer]:
     """Serve ``answer(body)`` for every POST, after ``delay_s`` (to make requests overlap or time out)."""
     recorded = Recorded()
 
@@ -73,13 +84,19 @@ def stub_server(answer: Callable[[dict[str, Any]], Reply], *, delay_s: float = 0
                 recorded.max_in_flight = max(recorded.max_in_flight, recorded.in_flight)
             try:
                 time.sleep(delay_s)
-                status, payload = answer(body)
-                data = json.dumps(payload).encode()
-                self.send_response(status)
+                reply = answer(body)
+                raw = reply if isinstance(reply, RawReply) else RawReply(json.dumps(reply[1]).encode(), reply[0])
+                self.send_response(raw.status)
                 self.send_header("Content-Type", "application/json")
-                self.send_header("Content-Length", str(len(data)))
+                self.send_header("Content-Length", str(raw.content_length or len(raw.body)))
                 self.end_headers()
-                self.wfile.write(data)
+                if raw.drip_s <= 0:
+                    self.wfile.write(raw.body)
+                    return
+                for start in range(0, len(raw.body), raw.drip_bytes):
+                    self.wfile.write(raw.body[start : start + raw.drip_bytes])
+                    self.wfile.flush()
+                    time.sleep(raw.drip_s)
             except (BrokenPipeError, ConnectionResetError):
                 pass  # the client gave up (a timeout test)
             finally:

@@ -9,8 +9,9 @@ and Ray actors all decide through this function, so they make the same calls in 
 
 A batch that fails is asked again row by row, so a failure costs only the slots whose own call
 fails; a failed call, or a transient failure inside an agent (:data:`TRANSIENT_ERRORS`), ends its slot's
-step with the exception, which the runner records as the episode's error. Any other exception is a bug
-in an agent and propagates.
+step with the exception, which the runner records as the episode's error. A server refusing for a limit it
+was started with (:class:`~plugnav.errors.ServerLimitError`) would refuse every episode alike, so it
+propagates and stops the run at its first call. Any other exception is a bug in an agent and propagates.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 from plugnav.core import Completion, Decision, ModelCall, StepProgram, VisionLanguageModel
-from plugnav.errors import PlugnavError
+from plugnav.errors import PlugnavError, ServerLimitError
 
 Outcome = Decision | Exception
 """What a step ends in: the agent's decision, or the exception that stopped it (the episode's error)."""
@@ -125,6 +126,8 @@ def _generate(model: VisionLanguageModel, calls: Sequence[ModelCall]) -> list[Co
         completions = model.generate([call.messages for call in calls], calls[0].settings)
         if len(completions) != len(calls):
             raise PlugnavError(f"the model returned {len(completions)} completions for {len(calls)} prompts")
+    except ServerLimitError:
+        raise
     except MODEL_ERRORS as exc:
         if len(calls) == 1:
             return [exc]

@@ -5,6 +5,13 @@ Frames travel as base64 JPEG data URLs: one ``image_url`` part per ``ImagePart``
 concurrent requests (at most ``OpenAIConfig.concurrency`` in flight), which servers with continuous batching run as one
 batch. Connection errors, timeouts, 429 and 5xx are retried with exponential backoff and jitter; other 4xx are not.
 
+A 200 reply is read by this module, not by the SDK's models: a body that is not JSON, is cut off, is larger than
+``MAX_BODY_BYTES``, is still arriving ``timeout_s`` after the request was sent, or lacks a text at
+``choices[0].message.content`` is a malformed reply, retried like a 5xx and then one ``PlugnavError`` naming the
+reason, so it costs the calling episode only. A 400 saying the prompt exceeds a limit the server was started with
+(images or videos per prompt, the model's context) is a :class:`~plugnav.errors.ServerLimitError` naming the serve
+flag that raises it: no episode can pass it, so it stops the run at its first call.
+
 The API key is read from the environment variable named by ``OpenAIConfig.api_key_env`` each time a request is signed
 (``"EMPTY"`` when unset, which local servers accept); it is never logged and never kept on this object.
 """
@@ -14,9 +21,11 @@ from __future__ import annotations
 import base64
 import io
 import itertools
+import json
 import logging
 import os
 import random
+import re
 import threading
 import time
 import urllib.parse
@@ -24,6 +33,7 @@ import weakref
 from collections import OrderedDict
 from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -32,7 +42,7 @@ from PIL import Image
 from plugnav._optional import require
 from plugnav.config import Config, OpenAIConfig, VLMConfig
 from plugnav.core import Completion, GenerationSettings, ImagePart, Message, VideoPart
-from plugnav.errors import ConfigError, PlugnavError
+from plugnav.errors import ConfigError, PlugnavError, ServerLimitError
 
 FEATURE = "the OpenAI-compatible VLM backend (vlm.backend = openai)"
 SCHEMA_NAME = "nav_decision"  # the json_schema name sent with response_format
@@ -42,6 +52,7 @@ RETRYABLE_STATUS = 429  # plus every 5xx
 # Encoded frames remembered across calls: a step's current frame is the next step's previous one, so each frame
 # is encoded once. Enough for the frames of a batch of 8 slots with a few frames each; ~20 kB of text per frame.
 FRAME_CACHE_SIZE = 64
+MAX_BODY_BYTES = 10 * 1024 * 1024  # a chat reply is a few kB; a larger body is a broken server or proxy, not read on
 
 logger = logging.getLogger(__name__)
 
@@ -130,30 +141,29 @@ class OpenAIVisionLanguageModel:
         structured = self._structured_params(json_schema)
         if structured:
             try:
-                response = self._with_retries(index, {**params, **structured}, messages)
+                reply = self._with_retries(index, {**params, **structured}, messages)
             except self._sdk.APIStatusError as exc:
-                if exc.status_code not in STRUCTURED_REJECTED:
+                if exc.status_code not in STRUCTURED_REJECTED or server_limit(exc.status_code, _error_detail(exc)):
                     raise self._status_error(index, exc) from None
-                response = self._with_retries_or_raise(index, params, messages)
+                reply = self._with_retries_or_raise(index, params, messages)
                 self._degrade(index, exc.status_code)
         else:
-            response = self._with_retries_or_raise(index, params, messages)
-        usage = response.usage
+            reply = self._with_retries_or_raise(index, params, messages)
         return Completion(
-            text=response.choices[0].message.content or "",
+            text=reply.text,
             latency_s=time.perf_counter() - start,
-            prompt_tokens=usage.prompt_tokens if usage is not None else None,
-            completion_tokens=usage.completion_tokens if usage is not None else None,
+            prompt_tokens=reply.prompt_tokens,
+            completion_tokens=reply.completion_tokens,
         )
 
-    def _with_retries_or_raise(self, index: int, params: dict[str, Any], messages: list[dict]) -> Any:
+    def _with_retries_or_raise(self, index: int, params: dict[str, Any], messages: list[dict]) -> ChatReply:
         try:
             return self._with_retries(index, params, messages)
         except self._sdk.APIStatusError as exc:
             raise self._status_error(index, exc) from None
 
-    def _with_retries(self, index: int, params: dict[str, Any], messages: list[dict]) -> Any:
-        """The response; raises ``APIStatusError`` for a non-retryable status, ``PlugnavError`` after the last try."""
+    def _with_retries(self, index: int, params: dict[str, Any], messages: list[dict]) -> ChatReply:
+        """The reply; raises ``APIStatusError`` for a non-retryable status, ``PlugnavError`` after the last try."""
         sdk = self._sdk
         tries = 1 + self.openai.max_retries
         reason = ""
@@ -162,7 +172,9 @@ class OpenAIVisionLanguageModel:
                 wait = self.openai.retry_backoff_s * 2 ** (attempt - 1)
                 time.sleep(wait + random.uniform(0.0, wait))
             try:
-                return self._clients[index].chat.completions.create(model=self.vlm.model, messages=messages, **params)
+                return self._request(index, params, messages)
+            except MalformedReply as exc:
+                reason = f"malformed reply: {exc}"
             except sdk.APITimeoutError:
                 reason = f"timed out after {self.openai.timeout_s:g} s"
             except sdk.APIConnectionError as exc:
@@ -175,7 +187,38 @@ class OpenAIVisionLanguageModel:
             f"openai.base_url {self.base_urls[index]}: chat request failed after {tries} tries; last: {reason}"
         )
 
+    def _request(self, index: int, params: dict[str, Any], messages: list[dict]) -> ChatReply:
+        """One request; the body is read here, at most ``MAX_BODY_BYTES`` and within ``timeout_s`` in all."""
+        deadline = time.monotonic() + self.openai.timeout_s
+        completions = self._clients[index].chat.completions
+        with completions.with_streaming_response.create(model=self.vlm.model, messages=messages, **params) as response:
+            request = response.http_response.request
+            chunks = response.iter_bytes()  # each chunk as it arrives (a chunk size would wait to fill it)
+            body = bytearray()
+            while True:
+                try:
+                    chunk = next(chunks, None)
+                except Exception as exc:  # the SDK's HTTP library's own error types (httpx, httpx2) while reading
+                    if isinstance(exc, TimeoutError) or "Timeout" in type(exc).__name__:
+                        raise self._sdk.APITimeoutError(request=request) from exc
+                    raise MalformedReply(f"the body was cut off ({_root_cause(exc)})") from exc
+                if chunk is None:
+                    break
+                body += chunk
+                if len(body) > MAX_BODY_BYTES:
+                    raise MalformedReply(f"the body is larger than {MAX_BODY_BYTES // 2**20} MB")
+                if time.monotonic() > deadline:
+                    raise self._sdk.APITimeoutError(request=request)
+        return parse_chat_body(bytes(body))
+
     def _status_error(self, index: int, exc: Any) -> PlugnavError:
+        limit = server_limit(exc.status_code, _error_detail(exc, limit=400))
+        if limit is not None:
+            return ServerLimitError(
+                f"openai.base_url {self.base_urls[index]}: the server refused a prompt over its {limit.what} "
+                f"({_error_detail(exc)}); start it with a larger {limit.flag} (plugnav vlm serve-args prints the "
+                "flags this configuration needs) or send less per call"
+            )
         return PlugnavError(
             f"openai.base_url {self.base_urls[index]}: the server refused the chat request with HTTP "
             f"{exc.status_code}: {_error_detail(exc)} (model {self.vlm.model!r})"
@@ -206,6 +249,94 @@ class OpenAIVisionLanguageModel:
             self.openai.structured_output_style,
             status,
         )
+
+
+class MalformedReply(Exception):
+    """A 200 reply that carries no usable completion; the message says what is wrong with it."""
+
+
+@dataclass(frozen=True)
+class ChatReply:
+    """What one chat completion body gives: the text and the server's token counts (None where absent)."""
+
+    text: str
+    prompt_tokens: int | None
+    completion_tokens: int | None
+
+
+def parse_chat_body(body: bytes) -> ChatReply:
+    """The first choice's text and the usage counts of a chat completion body.
+
+    Raises:
+        MalformedReply: the body is not JSON, or has no string at ``choices[0].message.content`` (a list of text
+            parts is joined). Usage counts that are not non-negative integers are read as unknown.
+    """
+    try:
+        data = json.loads(body)
+    except (ValueError, RecursionError):  # UnicodeDecodeError is a ValueError
+        head = " ".join(body[:60].decode("utf-8", "replace").split())
+        raise MalformedReply(f"the body is not JSON ({len(body)} bytes: {head!r})") from None
+    if not isinstance(data, dict):
+        raise MalformedReply(f"the body is a JSON {_json_type(data)}, not an object")
+    choices = data.get("choices")
+    if not isinstance(choices, list) or not choices:
+        raise MalformedReply("no choices" if choices in (None, []) else f"choices is a JSON {_json_type(choices)}")
+    choice = choices[0]
+    message = choice.get("message") if isinstance(choice, dict) else None
+    if not isinstance(message, dict):
+        what = "null or absent" if message is None else f"a JSON {_json_type(message)}"
+        raise MalformedReply(f"choices[0].message is {what}")
+    content = message.get("content")
+    if isinstance(content, list) and all(isinstance(p, dict) and isinstance(p.get("text"), str) for p in content):
+        content = "".join(p["text"] for p in content)
+    if not isinstance(content, str):
+        what = "null or absent" if content is None else f"a JSON {_json_type(content)}"
+        raise MalformedReply(f"choices[0].message.content is {what}")
+    usage = data.get("usage")
+    usage = usage if isinstance(usage, dict) else {}
+    return ChatReply(content, _count(usage.get("prompt_tokens")), _count(usage.get("completion_tokens")))
+
+
+def _count(value: object) -> int | None:
+    return value if isinstance(value, int) and not isinstance(value, bool) and value >= 0 else None
+
+
+def _json_type(value: object) -> str:
+    names = {dict: "object", list: "array", str: "string", bool: "boolean", int: "number", float: "number"}
+    return "null" if value is None else names.get(type(value), type(value).__name__)
+
+
+@dataclass(frozen=True)
+class ServerLimit:
+    """A limit a server was started with, read from its refusal, and the ``vllm serve`` flag that raises it."""
+
+    what: str  # "images per prompt", "videos per prompt", "context length"
+    flag: str  # "--limit-mm-per-prompt", "--max-model-len"
+
+
+# vLLM's wordings: "At most 2 image(s) may be provided in one prompt." and "This model's maximum context length is
+# 4096 tokens. However, you requested ..." / "The decoder prompt (length 5000) is longer than the maximum model
+# length of 4096." / "... longer than the maximum model length ...".
+_LIMIT_PATTERNS = (
+    (re.compile(r"at most \d+ (image|video|audio)\(s\) may be provided", re.IGNORECASE), "--limit-mm-per-prompt"),
+    (
+        re.compile(r"maximum context length|maximum model length|prompt is too long|too many tokens", re.IGNORECASE),
+        "--max-model-len",
+    ),
+)
+
+
+def server_limit(status: int, detail: str) -> ServerLimit | None:
+    """The server limit a refusal (HTTP ``status``, message ``detail``) names, or None for any other refusal."""
+    if status != 400:
+        return None
+    for pattern, flag in _LIMIT_PATTERNS:
+        found = pattern.search(detail)
+        if found is not None:
+            if flag == "--max-model-len":
+                return ServerLimit("context length", flag)
+            return ServerLimit(f"{found.group(1).lower()}s per prompt", flag)
+    return None
 
 
 class FrameEncoder:
