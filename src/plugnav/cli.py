@@ -359,6 +359,23 @@ def _add_vlm(sub: argparse._SubParsersAction) -> None:
     )
     check.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (any key)")
     check.set_defaults(handler=_cmd_vlm_check)
+    serve = cmds.add_parser("serve-args", help="the vllm serve flags this configuration's strategy needs")
+    serve.add_argument("--strategy", choices=names(STRATEGIES), default=None, help="(default: agent.strategy)")
+    serve.add_argument("--model", default=None, help="a local checkpoint folder: caps --max-model-len at its context")
+    serve.add_argument("--config", default=None, help="a config file (JSON or TOML) to read first")
+    serve.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (any key)")
+    serve.set_defaults(handler=_cmd_vlm_serve_args)
+
+
+def _cmd_vlm_serve_args(args: argparse.Namespace) -> int:
+    from plugnav.bench.serve_args import format_note, serve_args
+    from plugnav.config import build_config, command_overrides
+
+    overrides = command_overrides(args.set, {"agent.strategy": args.strategy})
+    result = serve_args(build_config(config_file=args.config, overrides=overrides), model=args.model)
+    print(format_note(result), file=sys.stderr)
+    print(result.command_line())
+    return 0
 
 
 def _cmd_vlm_make_tiny(args: argparse.Namespace) -> int:

@@ -236,6 +236,34 @@ class HashesPrompts(Protocol):
         ...
 
 
+@dataclass(frozen=True)
+class CallBudget:
+    """The most one model call of a strategy can send under a configuration: what a server must be started for.
+
+    A server refuses a prompt over its limits (vLLM: ``--limit-mm-per-prompt``, ``--max-model-len``), so a
+    strategy states these bounds and ``plugnav vlm serve-args`` turns them into the server's flags.
+    """
+
+    images: int  # image parts in one call's messages, at most
+    videos: int  # video parts in one call's messages, at most
+    prompt_tokens: int  # upper bound on one call's prompt tokens, text and frames (byte-level BPE, Qwen2.5-VL frames)
+
+    def widest(self, other: CallBudget) -> CallBudget:
+        """Each bound the larger of the two (calls of several kinds, or several configurations)."""
+        return CallBudget(
+            max(self.images, other.images), max(self.videos, other.videos), max(self.prompt_tokens, other.prompt_tokens)
+        )
+
+
+@runtime_checkable
+class StatesCallBudget(Protocol):
+    """A strategy class that states its per-call budget under a configuration (a classmethod on the class)."""
+
+    def call_budget(self, config: Any) -> CallBudget:
+        """The bounds over every call the strategy can make under ``config`` (a ``plugnav.config.Config``)."""
+        ...
+
+
 @runtime_checkable
 class PrefersVisualInput(Protocol):
     """A model backend that says how frames are cheapest for it: ``"video"`` or ``"images"``."""

@@ -274,8 +274,9 @@ def test_cli_check_against_a_server(capsys: pytest.CaptureFixture[str]) -> None:
     out = capsys.readouterr().out
     assert code == 0
     assert "frames:      2 as images" in out and "prompt 300, completion 12" in out
-    assert "parsed:      turn_right" in out
-    (body,) = stub.recorded.bodies
+    assert "parsed:      turn_right" in out and "strategy:    seed" in out
+    first, body = stub.recorded.bodies  # the strategy's first two decisions; the second has history and two frames
+    assert [p["type"] for p in first["messages"][1]["content"]].count("image_url") == 1
     types = [p["type"] for p in body["messages"][1]["content"]]
     assert types[0] == "text" and types.count("image_url") == 2  # the agent's own step prompt, two frames
     assert "Walk through the doorway ahead" in body["messages"][0]["content"]

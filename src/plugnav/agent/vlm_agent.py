@@ -12,8 +12,20 @@ from collections import deque
 
 import numpy as np
 
+from plugnav.agent.budget import (
+    FRAME_MARKER_TOKENS,
+    MESSAGE_TOKENS,
+    frame_tokens,
+    look_around_views,
+    retry_tokens,
+    strip_text_bytes,
+    text_tokens,
+    verify_text_tokens,
+    video_tokens,
+)
 from plugnav.agent.history import HistoryBuffer
 from plugnav.agent.options import (
+    LOOK_EVERY,
     LOOK_NEVER,
     VERIFY_TAG,
     LookAround,
@@ -26,6 +38,9 @@ from plugnav.agent.options import (
 from plugnav.agent.parsing import normalize_action, parse_reply, reply_schema
 from plugnav.agent.prompt import (
     PROMPT_ACTION_ORDER,
+    PROMPTS_DIR,
+    REQUIRED_TEMPLATES,
+    RETRY_TEMPLATE,
     VISUAL_INPUTS,
     PromptBuilder,
     PromptState,
@@ -40,6 +55,7 @@ from plugnav.core import (
     Action,
     AgentContext,
     AgentSpec,
+    CallBudget,
     Decision,
     Episode,
     GenerationSettings,
@@ -79,6 +95,39 @@ class VLMAgent:
     def template_hash(cls, config: Config) -> str:
         """``core.HashesPrompts``: the fingerprint of the templates ``config.agent`` selects."""
         return seed_template_hash(config.agent)
+
+    @classmethod
+    def call_budget(cls, config: Config) -> CallBudget:
+        """``core.StatesCallBudget``: a decision (the look-around strip, ``agent.frames`` frames, the re-asks) and,
+        with ``agent.stop_votes`` > 1, a stop check (one frame). ``agent.visual_input = auto`` counts both modes."""
+        agent = config.agent
+        folder = load_templates(agent).folder
+
+        def path(name: str):
+            return folder / name if (folder / name).is_file() else PROMPTS_DIR / "default" / name
+
+        look = resolve_look_around(agent.look_around, LOOK_NEVER)
+        views = look_around_views(config, look)
+        # A look-around clears the frame window: its decision shows the strip and the one frame after it.
+        window = agent.frames if look != LOOK_EVERY else 1
+        image = frame_tokens(config) + FRAME_MARKER_TOKENS
+        text = (
+            text_tokens([path(n) for n in REQUIRED_TEMPLATES], config, extra_bytes=strip_text_bytes(views))
+            + 2 * MESSAGE_TOKENS
+            + retry_tokens(config, path(RETRY_TEMPLATE))
+        )
+        budget = CallBudget(0, 0, 0)
+        for mode in VISUAL_INPUTS if agent.visual_input == "auto" else (agent.visual_input,):
+            if mode == "video":
+                budget = budget.widest(
+                    CallBudget(views, 1, text + views * image + video_tokens(config, window) + FRAME_MARKER_TOKENS)
+                )
+            else:
+                images = max(views + 1, window) if views else window
+                budget = budget.widest(CallBudget(images, 0, text + images * image))
+        if agent.stop_votes > 1:
+            budget = budget.widest(CallBudget(1, 0, verify_text_tokens(config) + image))
+        return budget
 
     def __init__(self, config: AgentConfig, *, visual_input: str) -> None:
         if visual_input not in VISUAL_INPUTS:

@@ -23,6 +23,16 @@ from typing import Any
 import jinja2
 import numpy as np
 
+from plugnav.agent.budget import (
+    FRAME_MARKER_TOKENS,
+    MESSAGE_TOKENS,
+    frame_tokens,
+    look_around_views,
+    retry_tokens,
+    strip_text_bytes,
+    text_tokens,
+    verify_text_tokens,
+)
 from plugnav.agent.choice import STOP, Choice, choice_schema, parse_choice, read_choice
 from plugnav.agent.controller import Plan, primitives
 from plugnav.agent.options import (
@@ -45,6 +55,7 @@ from plugnav.core import (
     Action,
     AgentContext,
     AgentSpec,
+    CallBudget,
     ContentPart,
     Decision,
     Episode,
@@ -63,6 +74,7 @@ from plugnav.errors import ConfigError
 PROMPT_FOLDER = PROMPTS_DIR / "waypoints"
 OVERLAY = "overlay"  # the picture name of the annotated frame in the run folder (frames/<episode>/<step>_overlay.jpg)
 DEFAULT_LOOK_AROUND = "start"
+OPTION_BYTES = 60  # one offered option as listed: "2: walk 1.5 m, 30 deg to your left" and its line
 PROGRESS_M = 0.1  # the oracle takes a waypoint only if it is at least this much closer to the goal (geodesic)
 
 
@@ -158,6 +170,25 @@ class WaypointsAgent:
         files = [(f"waypoints/{name}.j2", PROMPT_FOLDER / f"{name}.j2") for name in ("system", "user", "retry")]
         look_around = resolve_look_around(config.agent.look_around, DEFAULT_LOOK_AROUND)
         return hash_templates(files + option_templates(look_around, config.agent.stop_votes))
+
+    @classmethod
+    def call_budget(cls, config: Config) -> CallBudget:
+        """``core.StatesCallBudget``: a decision (the look-around strip, the annotated frame, the plain frame with
+        ``waypoints.plain_frame``, the re-asks) and, with ``agent.stop_votes`` > 1, a stop check (two frames)."""
+        views = look_around_views(config, resolve_look_around(config.agent.look_around, DEFAULT_LOOK_AROUND))
+        images = views + 1 + int(config.waypoints.plain_frame)
+        options = (config.waypoints.max_proposals + 3) * OPTION_BYTES  # walks, and turning around, left, right
+        image = frame_tokens(config) + FRAME_MARKER_TOKENS
+        templates = [PROMPT_FOLDER / "system.j2", PROMPT_FOLDER / "user.j2"]
+        text = (
+            text_tokens(templates, config, extra_bytes=strip_text_bytes(views) + options)
+            + 2 * MESSAGE_TOKENS
+            + retry_tokens(config, PROMPT_FOLDER / "retry.j2")
+        )
+        budget = CallBudget(images, 0, text + images * image)
+        if config.agent.stop_votes > 1:
+            budget = budget.widest(CallBudget(2, 0, verify_text_tokens(config, options) + 2 * image))
+        return budget
 
     def __init__(self, config: AgentConfig, waypoints: WaypointsConfig) -> None:
         self.config = config
