@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import math
 import shlex
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -85,6 +86,25 @@ def serve_args(config: Config, model: str | None = None) -> ServeArgs:
     if config.openai.structured_output_style != "none" and config.agent.structured_output:
         args += ["--structured-outputs-config", json.dumps(STRUCTURED_OUTPUTS_CONFIG)]
     return ServeArgs(budget, config.agent.strategy, length, context, tuple(args))
+
+
+def widest_serve_args(configs: Sequence[Config], model: str | None = None) -> ServeArgs:
+    """The flags of one server that takes every call of every configuration in ``configs`` (at least one)."""
+    results = [serve_args(config, model) for config in configs]
+    budget = results[0].budget
+    for result in results[1:]:
+        budget = budget.widest(result.budget)
+    widest = max(results, key=lambda r: r.max_model_len)
+    limits = json.dumps({"image": budget.images, "video": budget.videos})
+    args = ["--limit-mm-per-prompt", limits, "--max-model-len", str(widest.max_model_len)]
+    structured = next((r.args[-2:] for r in results if "--structured-outputs-config" in r.args), ())
+    return ServeArgs(
+        budget,
+        "+".join(dict.fromkeys(r.strategy for r in results)),
+        widest.max_model_len,
+        widest.model_context,
+        (*args, *structured),
+    )
 
 
 def model_context(folder: Path) -> int | None:

@@ -64,11 +64,14 @@ serve() {
     fi
     [ "${1:-}" = "--" ] && shift
     local flags
-    flags="$($PLUGNAV vlm serve-args --model "$checkpoint" "$@")"
+    flags="$($PLUGNAV vlm serve-args "$@")"
     eval "set -- $flags" # the printed line is shell-quoted (JSON values)
     # The CPU backend needs VLLM_TARGET_DEVICE (the package name does not say it); eager mode skips minutes of
-    # torch.compile.
-    VLLM_TARGET_DEVICE=cpu VLLM_CPU_KVCACHE_SPACE="${VLLM_CPU_KVCACHE_SPACE:-2}" HF_HUB_OFFLINE=1 \
+    # torch.compile. The tiny checkpoints say 4096 positions, fewer than the budget's bound for a 12-view
+    # panorama; their rotary embeddings take longer prompts, so vLLM is allowed the bound (the budget is not
+    # capped at the checkpoint's context as `serve-args --model` would for a real model).
+    VLLM_ALLOW_LONG_MAX_MODEL_LEN=1 VLLM_TARGET_DEVICE=cpu VLLM_CPU_KVCACHE_SPACE="${VLLM_CPU_KVCACHE_SPACE:-2}" \
+        HF_HUB_OFFLINE=1 \
         exec "$VENV/bin/python" -m vllm.entrypoints.openai.api_server \
         --model "$checkpoint" --host 127.0.0.1 --port "$port" \
         --dtype float32 --enforce-eager "$@"
