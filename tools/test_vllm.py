@@ -87,8 +87,9 @@ def _key_paths(value: Any, prefix: str = "") -> set[str]:
 def _record_keys(folder: Path) -> set[str]:
     lines = (folder / "episodes.jsonl").read_text(encoding="utf-8").splitlines()
     keys = set().union(*(_key_paths(json.loads(line)) for line in lines))
-    # What differs by backend on purpose: nothing but values; drop per-model free-form extras keyed by text.
-    return {k for k in keys if ".extras.look_around_views" not in k}
+    # A strategy's extras hold what was chosen (a vetoed stop, a plan's remaining moves), so their keys follow the
+    # replies, not the backend: the shape compared is every key outside a decision's extras.
+    return {k for k in keys if ".extras." not in k}
 
 
 def _wait_for(url: str, process: subprocess.Popen, log: Path) -> float:
