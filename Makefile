@@ -6,7 +6,7 @@ EXTRAS ?= hf,serve,ray,video,train,dev
 APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 chromium
 DEMO_OUT ?= runs/demo
 
-.PHONY: setup system-packages demo test lint bench mutation learn-check learn-check-steps learn-check-waypoints \
+.PHONY: setup system-packages demo test lint bench gpu-wheels mutation learn-check learn-check-steps learn-check-waypoints \
   learn-check-waypoints-steps clean
 
 setup: system-packages $(VENV)/.installed
@@ -42,6 +42,12 @@ test: lint
 
 bench: setup
 	$(BIN)/plugnav bench
+
+# The GPU check's carried files (docs/gpu-check.md): the cp312 wheels of tools/gpu_wheels.txt and the EGL/GL
+# loader Debian packages, into .whl/ (ignored by git, carried to the GPU machine); fails above 60 MiB with the tree.
+GPU_PYTHON ?= $(if $(wildcard $(BIN)/python),$(BIN)/python,$(PYTHON))
+gpu-wheels:
+	$(GPU_PYTHON) tools/gpu_wheels.py
 
 # Mutation testing of the modules that decide results ([tool.mutmut] in pyproject.toml; docs/testing.md).
 # Not part of `make test`: about 10 minutes on 2 cores with one worker. Always from scratch, so the scores

@@ -341,8 +341,12 @@ def _add_vlm(sub: argparse._SubParsersAction) -> None:
     tiny.add_argument("--seed", type=bounded(0, None), default=0, help="weight initialisation seed (default: 0)")
     tiny.add_argument("--force", action="store_true", help="overwrite a checkpoint already in --out")
     tiny.add_argument(
-        "--size", choices=("tiny", "small", "base"), default="tiny", help="0.3 M, 1.1 M or 6.2 M parameters"
+        "--size",
+        choices=("tiny", "small", "base", "7b-shape"),
+        default="tiny",
+        help="0.3 M, 1.1 M or 6.2 M parameters; 7b-shape: Qwen2.5-VL-7B's shape, random weights built on the GPU",
     )
+    tiny.add_argument("--allow-cpu", action="store_true", help="write a 7b-shape folder where no CUDA device is seen")
     tiny.set_defaults(handler=_cmd_vlm_make_tiny)
     check = cmds.add_parser("check", help="one step of the VLM agent on two frames; print reply, tokens, latency")
     check.add_argument("--vlm", choices=names(VLM_BACKENDS), default=None, help="backend (default: vlm.backend)")
@@ -364,7 +368,8 @@ def _add_vlm(sub: argparse._SubParsersAction) -> None:
 def _cmd_vlm_make_tiny(args: argparse.Namespace) -> int:
     from plugnav.vlm.tiny import make_tiny_checkpoint
 
-    print(make_tiny_checkpoint(output_folder(args.out, force=args.force), seed=args.seed, size=args.size))
+    out = output_folder(args.out, force=args.force)
+    print(make_tiny_checkpoint(out, seed=args.seed, size=args.size, allow_cpu=args.allow_cpu))
     return 0
 
 

@@ -144,6 +144,9 @@ class HFConfig(_Validated):
     # Penalises tokens already in the sequence; >= 0.001 (1.0 = off). Set explicitly: the 7B's generation_config
     # has 1.05.
     repetition_penalty: float = 1.0
+    # Generated tokens before an end of sequence is allowed, in calls without a JSON schema; >= 0, 0 = off.
+    # For timing a fixed reply length (the GPU check); xgrammar's processor fails when it equals the budget.
+    min_new_tokens: int = 0
 
 
 @dataclass(frozen=True)
@@ -456,6 +459,7 @@ RANGES: dict[str, tuple[float | None, float | None]] = {
     "hf.max_pixels": (1, None),
     "hf.cpu_threads": (0, None),
     "hf.repetition_penalty": (1e-3, None),
+    "hf.min_new_tokens": (0, None),
     "openai.timeout_s": (1e-3, None),
     "openai.max_retries": (0, None),
     "openai.concurrency": (1, None),

@@ -135,7 +135,7 @@ def train_sft(settings: SFTSettings, *, log: Any = print) -> Path:
     torch = require("torch", feature=FEATURE, hint=HINT)
     transformers = require("transformers", feature=FEATURE, hint=HINT)
     trl = require("trl", feature=FEATURE, hint=HINT)
-    from plugnav.vlm.checkpoints import checkpoint_kind
+    from plugnav.vlm.checkpoints import build_random_model, checkpoint_kind, has_random_weights
 
     if checkpoint_kind(settings.model, key="--model") == "adapter":
         raise ConfigError(f"--model: {settings.model} is a LoRA adapter; train from its base or a merged checkpoint")
@@ -144,9 +144,14 @@ def train_sft(settings: SFTSettings, *, log: Any = print) -> Path:
     model_class = getattr(transformers, "AutoModelForImageTextToText", None) or (
         transformers.Qwen2_5_VLForConditionalGeneration
     )
+    if has_random_weights(base) and not cuda:
+        raise ConfigError(f"--model: {settings.model} is the 7B-shaped random model; it trains on a CUDA device only")
     try:
         processor = transformers.AutoProcessor.from_pretrained(base)
-        model = model_class.from_pretrained(base, dtype=torch.bfloat16 if cuda else torch.float32)
+        if has_random_weights(base):  # built on the GPU in bf16, as the Trainer would move it there
+            model = build_random_model(base, model_class, dtype=torch.bfloat16, device="cuda")
+        else:
+            model = model_class.from_pretrained(base, dtype=torch.bfloat16 if cuda else torch.float32)
     except OSError as exc:
         raise ConfigError(f"--model: cannot load '{settings.model}' ({type(exc).__name__}: {exc})") from None
     if not settings.train_vision:

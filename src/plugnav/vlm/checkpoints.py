@@ -13,6 +13,7 @@ from typing import Any, Literal
 
 from plugnav._optional import require
 from plugnav.errors import ConfigError
+from plugnav.vlm.seven_b import RANDOM_WEIGHTS_MARKER
 
 ADAPTER_CONFIG = "adapter_config.json"
 MODEL_CONFIG = "config.json"
@@ -66,10 +67,48 @@ def processor_source(model: str) -> str:
     return model
 
 
+def has_random_weights(model: str) -> bool:
+    """Whether ``model`` is a folder whose weights are drawn at load (``vlm make-tiny --size 7b-shape``)."""
+    return (Path(model).expanduser() / RANDOM_WEIGHTS_MARKER).is_file()
+
+
+def build_random_model(folder: str, model_class: Any, *, dtype: Any, device: str) -> Any:
+    """The folder's architecture with random weights, allocated and initialised directly on ``device``.
+
+    Args:
+        folder: a folder holding ``config.json``, ``generation_config.json`` and the random-weights marker.
+        model_class: the transformers class to build.
+        dtype: a torch dtype, or ``"auto"`` for the marker's (bfloat16).
+        device: ``cuda``, ``cuda:N`` or ``cpu``.
+    """
+    torch = require("torch", feature="a random-weights model")
+    transformers = require("transformers", feature="a random-weights model")
+    path = Path(folder).expanduser()
+    try:
+        marker = json.loads((path / RANDOM_WEIGHTS_MARKER).read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"{path / RANDOM_WEIGHTS_MARKER}: cannot read the random-weights marker ({exc})") from None
+    if dtype == "auto":
+        dtype = getattr(torch, str(marker.get("dtype", "bfloat16")))
+    config = transformers.AutoConfig.from_pretrained(str(path))
+    on_cuda = device.startswith("cuda")
+    with torch.random.fork_rng(devices=[torch.device(device)] if on_cuda else []), torch.device(device):
+        torch.manual_seed(int(marker.get("seed", 0)))
+        built = model_class._from_config(config, dtype=dtype)
+    built.generation_config = transformers.GenerationConfig.from_pretrained(str(path))
+    return built
+
+
 def load_model(
     model: str, model_class: Any, *, dtype: Any, device_map: Any, merge: bool = True, local_files_only: bool = False
 ) -> Any:
-    """``model_class.from_pretrained`` of a checkpoint or hub id; an adapter is loaded on its base (and merged)."""
+    """``model_class.from_pretrained`` of a checkpoint or hub id; an adapter is loaded on its base (and merged).
+
+    A random-weights folder is built on ``device_map`` (``auto``: the first GPU; ``None``: the CPU).
+    """
+    if has_random_weights(model):
+        device = "cuda" if device_map == "auto" else (device_map or "cpu")
+        return build_random_model(model, model_class, dtype=dtype, device=str(device))
     if checkpoint_kind(model) != "adapter":
         return model_class.from_pretrained(model, dtype=dtype, device_map=device_map, local_files_only=local_files_only)
     peft = require("peft", feature="LoRA adapters", hint="pip install 'plugnav[train]'")

@@ -24,7 +24,7 @@ from plugnav._optional import require
 from plugnav.config import Config, HFConfig, VLMConfig
 from plugnav.core import Completion, GenerationSettings, ImagePart, Message, VideoPart
 from plugnav.errors import ConfigError
-from plugnav.vlm.checkpoints import load_model, processor_source
+from plugnav.vlm.checkpoints import has_random_weights, load_model, processor_source
 from plugnav.vlm.model_source import resolve_model_source
 from plugnav.vlm.triton_guard import block_triton_if_mesa_llvm_loaded
 
@@ -97,6 +97,7 @@ class HFVisionLanguageModel:
                 pad_token_id=self._pad_id,
                 eos_token_id=list(self._eos_ids),
                 **self._sampling_kwargs(settings.temperature),
+                **self._length_kwargs(settings),
             )
         new_tokens = output[:, inputs["input_ids"].shape[1] :].cpu().numpy()
         prompt_tokens = inputs["attention_mask"].sum(dim=1).tolist()
@@ -147,6 +148,12 @@ class HFVisionLanguageModel:
             "repetition_penalty": self.hf.repetition_penalty,
         }
 
+    def _length_kwargs(self, settings: GenerationSettings) -> dict[str, Any]:
+        """A minimum reply length (``hf.min_new_tokens``), for unconstrained calls only."""
+        if self.hf.min_new_tokens <= 0 or settings.json_schema is not None:
+            return {}
+        return {"min_new_tokens": min(self.hf.min_new_tokens, settings.max_new_tokens)}
+
     def _compiled_grammar(self, schema: dict) -> Any:
         key = json.dumps(schema, sort_keys=True)
         if key not in self._grammars:
@@ -195,6 +202,11 @@ def _load(model_name: str, hf: HFConfig, torch: Any, transformers: Any) -> tuple
     model_class = getattr(transformers, "AutoModelForImageTextToText", None) or (
         transformers.Qwen2_5_VLForConditionalGeneration
     )
+    if has_random_weights(model_name) and not cuda and hf.device == "auto":
+        raise ConfigError(
+            f"vlm.model: {model_name} is the 7B-shaped random model (8.3 B parameters built at load) and no CUDA "
+            "device is visible; set hf.device=cpu to build it on the CPU anyway (about 33 GB in float32)"
+        )
     local_only = resolve_model_source(model_name)
     try:
         processor = transformers.AutoProcessor.from_pretrained(

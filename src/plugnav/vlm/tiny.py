@@ -17,6 +17,8 @@ from pathlib import Path
 from typing import Any
 
 from plugnav._optional import require
+from plugnav.errors import ConfigError
+from plugnav.vlm.seven_b import RANDOM_WEIGHTS_MARKER, SOURCE, seven_b_config
 from plugnav.vlm.tiny_corpus import CORPUS
 from plugnav.vlm.triton_guard import block_triton_if_mesa_llvm_loaded
 
@@ -104,11 +106,14 @@ SIZES: dict[str, tuple[dict[str, Any], dict[str, Any]]] = {
         {"depth": 4, "hidden_size": 128, "intermediate_size": 256, "num_heads": 4, "out_hidden_size": 256},
     ),
 }
+# The 7B's architecture (plugnav.vlm.seven_b) with the tiny tokenizer: a config and processors, no weights file.
+SEVEN_B_SHAPE = "7b-shape"
+ALL_SIZES: tuple[str, ...] = (*SIZES, SEVEN_B_SHAPE)
 PROCESSOR_MIN_PIXELS = 256 * 28 * 28
 PROCESSOR_MAX_PIXELS = 640 * 28 * 28
 
 
-def make_tiny_checkpoint(out_dir: str | Path, *, seed: int = 0, size: str = "tiny") -> Path:
+def make_tiny_checkpoint(out_dir: str | Path, *, seed: int = 0, size: str = "tiny", allow_cpu: bool = False) -> Path:
     """Write a tiny random Qwen2.5-VL checkpoint (model, tokenizer, processors) to ``out_dir``.
 
     The same ``seed`` and ``size`` give the same files. Takes about a second on a CPU.
@@ -116,25 +121,38 @@ def make_tiny_checkpoint(out_dir: str | Path, *, seed: int = 0, size: str = "tin
     Args:
         out_dir: the folder to write.
         seed: weight initialisation seed.
-        size: a key of ``SIZES``: ``tiny`` (0.3 M parameters), ``small`` (1.1 M), ``base`` (6.2 M).
+        size: a key of ``SIZES``: ``tiny`` (0.3 M parameters), ``small`` (1.1 M), ``base`` (6.2 M); or
+            ``7b-shape``: Qwen2.5-VL-7B's architecture (8.3 B parameters), written as its config and a
+            marker, its random bf16 weights built on the device each time it is loaded.
+        allow_cpu: write a ``7b-shape`` folder where no CUDA device is visible (loading it on the CPU needs
+            ``hf.device = cpu`` and about 33 GB of memory).
 
     Raises:
         ValueError: an unknown size.
+        ConfigError: ``7b-shape`` without a CUDA device and without ``allow_cpu``.
 
     Returns:
-        The checkpoint folder, ready for ``from_pretrained``.
+        The checkpoint folder, ready for ``from_pretrained`` (``7b-shape``: for ``checkpoints.load_model``).
     """
-    if size not in SIZES:
-        raise ValueError(f"unknown tiny checkpoint size {size!r}; expected one of {', '.join(SIZES)}")
-    text_dims, vision_dims = ({**TEXT_DIMS, **SIZES[size][0]}, {**VISION_DIMS, **SIZES[size][1]})
+    if size not in ALL_SIZES:
+        raise ValueError(f"unknown tiny checkpoint size {size!r}; expected one of {', '.join(ALL_SIZES)}")
     block_triton_if_mesa_llvm_loaded()  # before transformers imports torch._dynamo (and with it triton)
     torch = require("torch", feature=FEATURE)
     transformers = require("transformers", feature=FEATURE)
+    if size == SEVEN_B_SHAPE and not allow_cpu and not torch.cuda.is_available():
+        raise ConfigError(
+            "vlm make-tiny --size 7b-shape: no CUDA device here, and its 8.3 B random weights are built on the "
+            "device at every load; pass --allow-cpu to write the folder anyway"
+        )
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
 
     tokenizer = _train_tokenizer(transformers)
     ids = {token: tokenizer.convert_tokens_to_ids(token) for token in SPECIAL_TOKENS}
+    if size == SEVEN_B_SHAPE:
+        _write_seven_b_shape(out, transformers, tokenizer, ids, seed)
+        return out
+    text_dims, vision_dims = ({**TEXT_DIMS, **SIZES[size][0]}, {**VISION_DIMS, **SIZES[size][1]})
     config = transformers.Qwen2_5_VLConfig(
         text_config={
             **text_dims,
@@ -152,23 +170,41 @@ def make_tiny_checkpoint(out_dir: str | Path, *, seed: int = 0, size: str = "tin
     with torch.random.fork_rng(devices=[]):  # seed the initialisation without touching the caller's RNG
         torch.manual_seed(seed)
         model = transformers.Qwen2_5_VLForConditionalGeneration(config).eval()
-    model.generation_config = transformers.GenerationConfig(
+    model.generation_config = _generation_config(transformers, ids)
+    with _no_progress_bars(transformers):  # one shard of a few hundred kB: a bar is only noise
+        model.save_pretrained(out)
+    _processor(transformers, tokenizer).save_pretrained(out)
+    return out
+
+
+def _write_seven_b_shape(out: Path, transformers: Any, tokenizer: Any, ids: dict[str, int], seed: int) -> None:
+    """The 7B-shaped folder: config, generation config, processors and the random-weights marker."""
+    config = seven_b_config(transformers, ids)
+    config.architectures = ["Qwen2_5_VLForConditionalGeneration"]
+    config.save_pretrained(out)
+    _generation_config(transformers, ids).save_pretrained(out)
+    _processor(transformers, tokenizer).save_pretrained(out)
+    marker = {"format": 1, "architecture": SOURCE, "seed": seed, "dtype": "bfloat16"}
+    (out / RANDOM_WEIGHTS_MARKER).write_text(json.dumps(marker, indent=2) + "\n", encoding="utf-8")
+
+
+def _generation_config(transformers: Any, ids: dict[str, int]) -> Any:
+    return transformers.GenerationConfig(
         bos_token_id=ids["<|endoftext|>"],
         eos_token_id=[ids["<|im_end|>"], ids["<|endoftext|>"]],
         pad_token_id=ids["<|endoftext|>"],
     )
-    with _no_progress_bars(transformers):  # one shard of a few hundred kB: a bar is only noise
-        model.save_pretrained(out)
 
+
+def _processor(transformers: Any, tokenizer: Any) -> Any:
+    """Qwen2.5-VL's processor with the 7B's pixel bounds around ``tokenizer``."""
     pixels = {"shortest_edge": PROCESSOR_MIN_PIXELS, "longest_edge": PROCESSOR_MAX_PIXELS}
-    processor = transformers.Qwen2_5_VLProcessor(
+    return transformers.Qwen2_5_VLProcessor(
         image_processor=transformers.Qwen2VLImageProcessor(size=pixels),
         tokenizer=tokenizer,
         video_processor=transformers.Qwen2VLVideoProcessor(size=pixels, cap_pixels_per_frame=False),
         chat_template=CHAT_TEMPLATE,
     )
-    processor.save_pretrained(out)
-    return out
 
 
 def _train_tokenizer(transformers: Any) -> Any:
