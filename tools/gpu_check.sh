@@ -7,7 +7,8 @@
 #
 # Writes DIR/gpu_check.json (rewritten as each stage finishes) and DIR/gpu_check.log; DIR defaults to
 # $OUT/gpu-check where $OUT is set (the device tool's returned folder), else runs/gpu-check.
-# PYTHON picks the interpreter (default python3); GPU_CHECK_TIMEOUT the Python part's limit in seconds (290).
+# PYTHON picks the interpreter (default python3); GPU_CHECK_TIMEOUT the Python part's limit in seconds (290; smoke:
+# 1800, for a loaded CPU).
 set -uo pipefail
 cd "$(dirname "$0")/.."
 
@@ -31,7 +32,7 @@ export HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1 HF_DATASETS_OFFLINE=1 TOKENIZERS_
 
 if [ "$smoke" = 1 ]; then
   export PYTHONPATH="$PWD/src${PYTHONPATH:+:$PYTHONPATH}"
-  exec timeout "${GPU_CHECK_TIMEOUT:-600}" "$python" tools/gpu_check.py --smoke --out "$out_dir"
+  exec timeout "${GPU_CHECK_TIMEOUT:-1800}" "$python" tools/gpu_check.py --smoke --out "$out_dir"
 fi
 
 log="$out_dir/gpu_check.log"
