@@ -13,7 +13,9 @@ from plugnav.config import Config, HFConfig, VLMConfig
 from plugnav.core import GenerationSettings, ImagePart, Message
 from plugnav.errors import ConfigError
 from plugnav.vlm import make_vlm
+from plugnav.vlm.checkpoints import load_model
 from plugnav.vlm.seven_b import PARAMETERS, RANDOM_WEIGHTS_MARKER, TEXT, VISION, seven_b_config
+from plugnav.vlm.tiny import make_tiny_checkpoint
 
 torch = pytest.importorskip("torch")
 transformers = pytest.importorskip("transformers")
@@ -41,6 +43,19 @@ def test_a_meta_device_build_of_the_architecture_has_about_8_3_billion_parameter
     assert len(model.model.visual.blocks) == VISION["depth"]
     attention = model.model.language_model.layers[0].self_attn
     assert attention.k_proj.out_features == 4 * 128  # 4 key-value heads of dimension 128
+
+
+def test_loading_a_7b_shape_folder_builds_the_architecture_on_the_device_it_names(tmp_path):
+    folder = make_tiny_checkpoint(tmp_path / "seven-b", size="7b-shape", allow_cpu=True)
+    # The meta device: the whole load path (marker, config, dtype from the marker) without 16 GB of memory.
+    model = load_model(str(folder), transformers.Qwen2_5_VLForConditionalGeneration, dtype="auto", device_map="meta")
+    parameters = list(model.parameters())
+    assert sum(p.numel() for p in parameters) == PARAMETERS
+    assert {p.dtype for p in parameters} == {torch.bfloat16} and {p.device.type for p in parameters} == {"meta"}
+    assert (
+        model.generation_config.eos_token_id
+        == json.loads((folder / "generation_config.json").read_text())["eos_token_id"]
+    )
 
 
 @no_cuda
