@@ -23,6 +23,7 @@ HERE_ONLY = {
     "httpx2": "huggingface-hub 2.x; 1.33 uses httpx",
     "httpcore2": "httpx2's transport",
     "truststore": "httpx2's certificates",
+    "sniffio": "httpcore2's event-loop detection (a smoke run with the GPU machine's versions does not import it)",
     "plugnav": "the working tree itself (PYTHONPATH=src)",
 }
 
