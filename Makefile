@@ -7,7 +7,7 @@ APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 chromium
 DEMO_OUT ?= runs/demo
 
 .PHONY: setup system-packages demo test test-unit test-thorough lint bench mutation learn-check learn-check-steps learn-check-waypoints \
-  learn-check-waypoints-steps clean config-doc test-vllm
+  learn-check-waypoints-steps clean config-doc test-vllm gpu-wheels
 
 setup: system-packages $(VENV)/.installed
 
@@ -70,6 +70,12 @@ VLLM_OUT ?= $(PLUGNAV_CACHE)/test-vllm
 test-vllm: setup
 	VLLM_VENV=$(VLLM_VENV) PYTHON=$(PYTHON) bash src/plugnav/bench/vllm_cpu.sh setup
 	nice -n 10 $(BIN)/python tools/test_vllm.py --vllm-python $(VLLM_VENV)/bin/python --out $(VLLM_OUT)
+
+# The GPU check's carried files (docs/gpu-check.md): the cp312 wheels of tools/gpu_wheels.txt and the EGL/GL
+# loader Debian packages, into .whl/ (ignored by git, carried to the GPU machine); fails above 60 MiB with the tree.
+GPU_PYTHON ?= $(if $(wildcard $(BIN)/python),$(BIN)/python,$(PYTHON))
+gpu-wheels:
+	$(GPU_PYTHON) tools/gpu_wheels.py
 
 # Mutation testing of the modules that decide results ([tool.mutmut] in pyproject.toml; docs/testing.md).
 # Not part of `make test`: about 10 minutes on 2 cores with one worker. Always from scratch, so the scores

@@ -219,6 +219,12 @@ class HFConfig(_Validated):
         "penalises tokens already in the sequence; 1.0 = off. Set explicitly: the 7B's generation_config has 1.05",
         range=(1e-3, None),
     )
+    # For timing a fixed reply length (the GPU check); xgrammar's processor fails when it equals the budget.
+    min_new_tokens: int = knob(
+        0,
+        "generated tokens before an end of sequence is allowed, in calls without a JSON schema; 0 = off",
+        range=AT_LEAST_0,
+    )
 
 
 @dataclass(frozen=True)
