@@ -53,6 +53,8 @@ CELLS = (
         "waypoints plain frame, stop votes 2, no look-around",
         ("agent.strategy=waypoints", "waypoints.plain_frame=true", "agent.stop_votes=2", "agent.look_around=never"),
     ),
+    Cell("graph", ("agent.strategy=graph",)),
+    Cell("graph, stop votes 2, no picture", ("agent.strategy=graph", "agent.stop_votes=2", "graph.picture=false")),
 )
 
 

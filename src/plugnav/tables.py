@@ -59,7 +59,8 @@ AGENTS: Mapping[str, Entry] = {
         "plugnav.agent.waypoints:WaypointsOracleAgent", "the waypoint proposals, nearest the goal chosen (upper bound)"
     ),
     "graph-oracle": Entry(
-        "plugnav.agent.graph:GraphOracleAgent", "the graph's choices: waypoints oracle, plus walking back (upper bound)"
+        "plugnav.agent.graph_oracle:GraphOracleAgent",
+        "the graph's choices: waypoints oracle, plus walking back (upper bound)",
     ),
 }
 

@@ -52,6 +52,8 @@ def test_check_of_waypoints_defaults_against_a_two_image_server_fails_in_one_lin
     "sets",
     [
         ("agent.strategy=waypoints",),
+        ("agent.strategy=graph",),
+        ("agent.strategy=graph", "agent.stop_votes=2"),
         ("agent.strategy=waypoints", "agent.stop_votes=2", "waypoints.plain_frame=true"),
         ("agent.strategy=waypoints", "spec.panorama_views=12", "agent.look_around_views=12"),
         ("agent.strategy=seed", "agent.look_around=start", "agent.stop_votes=2"),

@@ -10,8 +10,10 @@ from tests.unit.test_prompt import _check_golden
 from tests.unit.wall_world import DEAD_END_BOUNDS, DEAD_END_WALLS, WallWorld, yaw_rotation
 
 from plugnav.agent.controller import primitives
-from plugnav.agent.graph import BACKTRACK, IN_VIEW, PICTURE, GraphAgent, GraphOracleAgent
+from plugnav.agent.graph import PICTURE, GraphAgent
 from plugnav.agent.graph_memory import GraphMemory
+from plugnav.agent.graph_offer import BACKTRACK, IN_VIEW
+from plugnav.agent.graph_oracle import GraphOracleAgent
 from plugnav.agent.proposals import WALK, propose
 from plugnav.agent.waypoints import OVERLAY, observation_views
 from plugnav.config import AgentConfig, GraphConfig, RunConfig, WaypointsConfig

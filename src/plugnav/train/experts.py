@@ -22,7 +22,8 @@ from typing import Protocol
 from plugnav.agent.baselines import OracleAgent
 from plugnav.agent.choice import STOP, parse_choice
 from plugnav.agent.controller import primitives
-from plugnav.agent.graph import GraphOracleAgent, Offer, Walker
+from plugnav.agent.graph_offer import Offer, Walker
+from plugnav.agent.graph_oracle import GraphOracleAgent
 from plugnav.agent.parsing import parse_reply
 from plugnav.agent.proposals import TURN_AROUND_RAD, WALK, Proposal, propose
 from plugnav.agent.vlm_agent import VERIFY_ALTERNATIVES
