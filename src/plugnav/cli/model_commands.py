@@ -1,0 +1,131 @@
+"""``plugnav vlm`` and ``plugnav train``: check a backend, build tiny checkpoints, fine-tune and merge."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from plugnav.cli.flags import bounded, key_range
+from plugnav.cli.paths import output_folder
+from plugnav.tables import VLM_BACKENDS, names
+
+
+def add_vlm(sub: argparse._SubParsersAction) -> None:
+    group = sub.add_parser("vlm", help="check a vision-language model backend; build the tiny offline checkpoint")
+    cmds = group.add_subparsers(title="vlm commands", metavar="COMMAND")
+    tiny = cmds.add_parser("make-tiny", help="write a tiny random Qwen2.5-VL checkpoint (a pipeline check, no skill)")
+    tiny.add_argument("--out", required=True, help="folder to write the checkpoint to")
+    tiny.add_argument("--seed", type=bounded(0, None), default=0, help="weight initialisation seed (default: 0)")
+    tiny.add_argument("--force", action="store_true", help="overwrite a checkpoint already in --out")
+    tiny.add_argument(
+        "--size", choices=("tiny", "small", "base"), default="tiny", help="0.3 M, 1.1 M or 6.2 M parameters"
+    )
+    tiny.set_defaults(handler=_cmd_vlm_make_tiny)
+    check = cmds.add_parser("check", help="one step of the VLM agent on two frames; print reply, tokens, latency")
+    check.add_argument("--vlm", choices=names(VLM_BACKENDS), default=None, help="backend (default: vlm.backend)")
+    check.add_argument("--model", default=None, help="hub id, local folder, or the server's model name")
+    check.add_argument("--base-url", default=None, help="OpenAI-compatible endpoint(s), comma-separated")
+    check.add_argument("--image", action="append", default=[], help="a frame file; give it twice (default: synthetic)")
+    check.add_argument("--visual-input", choices=("auto", "video", "images"), default="auto", help="how frames go")
+    check.add_argument("--no-structured", action="store_true", help="do not send the reply JSON schema")
+    check.add_argument(
+        "--max-new-tokens",
+        type=key_range("agent.max_new_tokens"),
+        default=None,
+        help="completion budget (default: 128)",
+    )
+    check.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="config override (any key)")
+    check.set_defaults(handler=_cmd_vlm_check)
+
+
+def _cmd_vlm_make_tiny(args: argparse.Namespace) -> int:
+    from plugnav.vlm.tiny import make_tiny_checkpoint
+
+    print(make_tiny_checkpoint(output_folder(args.out, force=args.force), seed=args.seed, size=args.size))
+    return 0
+
+
+def _cmd_vlm_check(args: argparse.Namespace) -> int:
+    from plugnav.bench.vlm_check import check_vlm, format_check, load_frame
+    from plugnav.config import build_config, command_overrides
+    from plugnav.errors import ConfigError
+
+    flags = {"vlm.backend": args.vlm, "vlm.model": args.model, "openai.base_url": args.base_url}
+    cfg = build_config(overrides=command_overrides(args.set, flags))
+    if args.image and len(args.image) != 2:
+        raise ConfigError(f"--image: give exactly two frames (before the last action, now); got {len(args.image)}")
+    frames = (load_frame(args.image[0]), load_frame(args.image[1])) if args.image else None
+    result = check_vlm(
+        cfg,
+        frames=frames,
+        visual_input=args.visual_input,
+        structured=not args.no_structured,
+        max_new_tokens=args.max_new_tokens,
+    )
+    print(format_check(result))
+    return 0
+
+
+def add_train(sub: argparse._SubParsersAction) -> None:
+    from plugnav.train.sft import SFTSettings
+
+    d = SFTSettings(data="", model="", out="")
+    group = sub.add_parser("train", help="fine-tune a VLM on exported expert data; merge a LoRA adapter")
+    cmds = group.add_subparsers(title="train commands", metavar="COMMAND")
+    sft = cmds.add_parser("sft", help="supervised fine-tuning with TRL (LoRA, or full with --lora-rank 0); resumable")
+    sft.add_argument("--data", required=True, help="an export folder (plugnav data export --out)")
+    sft.add_argument("--model", required=True, help="the base model: hub id or local checkpoint folder")
+    sft.add_argument("--out", required=True, help="the checkpoint folder to write")
+    sft.add_argument("--lora-rank", type=int, default=d.lora_rank, help=f"0 = full fine-tuning ({d.lora_rank})")
+    sft.add_argument("--lora-alpha", type=float, default=d.lora_alpha, help="0 = twice the rank (default: 0)")
+    sft.add_argument("--epochs", type=float, default=d.epochs, help=f"passes over the data ({d.epochs:g})")
+    sft.add_argument("--max-steps", type=int, default=d.max_steps, help="optimizer steps; 0 = from --epochs")
+    sft.add_argument("--batch-size", type=int, default=d.batch_size, help=f"examples per step ({d.batch_size})")
+    sft.add_argument("--grad-accum", type=int, default=d.grad_accum, help=f"gradient accumulation ({d.grad_accum})")
+    sft.add_argument("--lr", type=float, default=d.learning_rate, help=f"peak learning rate ({d.learning_rate:g})")
+    sft.add_argument("--val-fraction", type=float, default=d.val_fraction, help="episodes held out for val loss")
+    sft.add_argument("--train-vision", action="store_true", help="also train the vision tower (frozen by default)")
+    sft.add_argument("--logging-steps", type=int, default=d.logging_steps, help="train loss every N steps")
+    sft.add_argument("--eval-steps", type=int, default=d.eval_steps, help="validation loss every N steps")
+    sft.add_argument("--save-steps", type=int, default=d.save_steps, help="checkpoint every N steps")
+    sft.add_argument("--seed", type=int, default=d.seed, help="data order, split, adapter init (default: 0)")
+    sft.set_defaults(handler=_cmd_train_sft)
+    merge = cmds.add_parser("merge", help="write a LoRA adapter merged into its base model (for vLLM)")
+    merge.add_argument("--adapter", required=True, help="the adapter folder (plugnav train sft --out)")
+    merge.add_argument("--out", required=True, help="the merged checkpoint folder to write")
+    merge.set_defaults(handler=_cmd_train_merge)
+
+
+def _cmd_train_sft(args: argparse.Namespace) -> int:
+    if os.path.isdir(args.model):
+        os.environ.setdefault("HF_HUB_OFFLINE", "1")  # a local base needs nothing from the hub
+    from plugnav.train.sft import SFTSettings, train_sft
+
+    settings = SFTSettings(
+        data=args.data,
+        model=args.model,
+        out=args.out,
+        lora_rank=args.lora_rank,
+        lora_alpha=args.lora_alpha,
+        epochs=args.epochs,
+        max_steps=args.max_steps,
+        batch_size=args.batch_size,
+        grad_accum=args.grad_accum,
+        learning_rate=args.lr,
+        val_fraction=args.val_fraction,
+        train_vision=args.train_vision,
+        logging_steps=args.logging_steps,
+        eval_steps=args.eval_steps,
+        save_steps=args.save_steps,
+        seed=args.seed,
+    )
+    print(train_sft(settings, log=lambda line: print(line, file=sys.stderr)))
+    return 0
+
+
+def _cmd_train_merge(args: argparse.Namespace) -> int:
+    from plugnav.train.merge import merge_checkpoint
+
+    print(merge_checkpoint(args.adapter, args.out))
+    return 0
