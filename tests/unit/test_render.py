@@ -10,7 +10,7 @@ import sys
 import pytest
 
 from plugnav.errors import MissingDependency
-from plugnav.sim.house import render
+from plugnav.sim.house import render, world
 
 
 def test_missing_egl_names_the_debian_packages(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -20,15 +20,15 @@ def test_missing_egl_names_the_debian_packages(monkeypatch: pytest.MonkeyPatch) 
 
 
 def test_vertical_fov_gives_the_horizontal_fov() -> None:
-    assert render.vertical_fov_deg(90.0, 256, 256) == pytest.approx(90.0)
-    vfov = render.vertical_fov_deg(120.0, 320, 180)
+    assert world.vertical_fov_deg(90.0, 256, 256) == pytest.approx(90.0)
+    vfov = world.vertical_fov_deg(120.0, 320, 180)
     assert math.tan(math.radians(vfov) / 2) * 320 / 180 == pytest.approx(math.tan(math.radians(60.0)))
 
 
 def test_miniworld_heading_of_habitat_yaw() -> None:
     # MiniWorld dir pi/2 faces -z, as Habitat yaw 0 does; dir 0 faces +x, as yaw -pi/2 does.
-    assert render.miniworld_dir(0.0) == pytest.approx(math.pi / 2)
-    assert render.miniworld_dir(-math.pi / 2) == pytest.approx(0.0)
+    assert world.miniworld_dir(0.0) == pytest.approx(math.pi / 2)
+    assert world.miniworld_dir(-math.pi / 2) == pytest.approx(0.0)
 
 
 def test_importing_render_loads_no_gl() -> None:

@@ -8,9 +8,8 @@ different houses, as the slots of a lockstep batch do, switch between them witho
 The renderer only draws a given pose; motion and collisions are plugnav's own (``motion.py`` on the
 nav grid).
 
-Conventions converted here and nowhere else: MiniWorld's heading ``dir = 0`` faces +x and
-``dir = pi/2`` faces -z, so ``dir = habitat_yaw + pi/2``; positions ``(x, y, z)`` are shared.
-MiniWorld's ``cam_fov_y`` is the vertical field of view; the spec gives the horizontal one.
+The world itself (rooms, doorways, landmarks, drawn room by room) and the conversions of heading and field of
+view are ``world.py``'s.
 
 Importing this module is cheap: pyglet and miniworld are imported on first use, after
 ``pyglet.options["headless"] = True``, because rendering through EGL needs that option set before
@@ -23,7 +22,6 @@ import contextlib
 import ctypes
 import ctypes.util
 import io
-import math
 import os
 from collections import OrderedDict
 from collections.abc import Iterator
@@ -36,36 +34,29 @@ import numpy as np
 
 from plugnav.core import AgentSpec, Point
 from plugnav.errors import MissingDependency, PlugnavError
+from plugnav.sim.house.framebuffer import FrameBuffer
 from plugnav.sim.house.objfile import read_obj
-from plugnav.sim.house.plan import HousePlan, Landmark
-from plugnav.sim.house.visibility import visible_rooms
+from plugnav.sim.house.plan import HousePlan
+from plugnav.sim.house.world import (
+    WINDOW_PX,
+    World,
+    make_env_class,
+    make_static_box_class,
+    miniworld_dir,
+    vertical_fov_deg,
+)
 
 EGL_PACKAGES = "libegl1 libegl-mesa0 libgl1-mesa-dri libgles2"
 """Debian packages that provide headless OpenGL (EGL + Mesa's llvmpipe)."""
 
 FRAMEBUFFER_SAMPLES = 4  # MSAA samples per observation frame buffer; Mesa's llvmpipe offers at most 4
-WINDOW_PX = 16  # MiniWorld's human-view frame buffer; unused here, and its default 800x600 costs 34 MB
 Z_NEAR_M = 0.04  # MiniWorld's clipping planes (render_obs' gluPerspective), needed to decode depth
 Z_FAR_M = 100.0
 WORLD_CACHE_SIZE = 16  # compiled houses kept per process (a lockstep batch of K slots in K houses needs K)
-BALL_KIND = "ball"  # Landmark.kind values that are MiniWorld primitives rather than mesh names
-BOX_KIND = "box"
 
 _miniworld: dict[str, Any] = {}  # the lazily imported modules and the environment class
 _decoder: ThreadPoolExecutor | None = None  # decodes PNGs ahead of their upload (created on first load)
 _decoding: dict[str, Future[np.ndarray]] = {}  # PNG path -> texels being decoded, taken by _load_texture
-
-
-@dataclass(frozen=True)
-class _World:
-    """What rendering a plan needs of a MiniWorld env after ``reset()``: swapped back in to revisit the plan."""
-
-    rooms: list[Any]
-    entities: list[Any]  # the static landmarks and the agent
-    agent: Any
-    wall_segs: Any
-    extents: tuple[float, float, float, float]  # min_x, max_x, min_z, max_z
-    room_lists: tuple[int, int]  # first display list and count (one list per room)
 
 
 @dataclass(frozen=True)
@@ -113,8 +104,8 @@ def _modules() -> dict[str, Any]:
         original_texture_load=opengl.Texture.__dict__["load"].__func__,
         original_mesh_init=objmesh.ObjMesh.__init__,
     )
-    _miniworld["env_class"] = _make_env_class(miniworld.MiniWorldEnv)
-    _miniworld["static_box"] = _make_static_box_class(entity.Box)
+    _miniworld["env_class"] = make_env_class(miniworld.MiniWorldEnv, _miniworld)
+    _miniworld["static_box"] = make_static_box_class(entity.Box)
     return _miniworld
 
 
@@ -277,249 +268,6 @@ def load_texture_with_pil(path: str) -> _GLTexture:
     return _load_texture(_modules()["gl"], path)
 
 
-def vertical_fov_deg(hfov_deg: float, width: int, height: int) -> float:
-    """Vertical FOV giving ``hfov_deg`` horizontally on a ``width`` x ``height`` image."""
-    half = math.radians(hfov_deg) / 2.0
-    return math.degrees(2.0 * math.atan(math.tan(half) * height / width))
-
-
-def miniworld_dir(habitat_yaw_rad: float) -> float:
-    """MiniWorld's heading for a Habitat yaw (MiniWorld dir 0 faces +x; Habitat yaw 0 faces -z)."""
-    return habitat_yaw_rad + math.pi / 2.0
-
-
-def _register_texture(opengl: ModuleType, name: str) -> None:
-    # Names without the _1.._9 variants (e.g. floor_tiles_white) load only from Texture.tex_paths.
-    from miniworld.utils import get_file_path
-
-    if name in opengl.Texture.tex_paths or os.path.exists(get_file_path("textures", f"{name}_1", "png")):
-        return
-    plain = get_file_path("textures", name, "png")
-    if not os.path.exists(plain):
-        raise PlugnavError(f"house plan: unknown MiniWorld texture {name!r} (no textures/{name}_1.png or {name}.png)")
-    opengl.Texture.tex_paths[name] = [plain]
-
-
-def _landmark_entity(mods: dict[str, Any], landmark: Landmark) -> Any:
-    # Every landmark is static, so it is drawn from the display list compiled at load: MiniWorld
-    # redraws boxes and balls (which agents may carry there) through Python at every frame.
-    if landmark.kind == BOX_KIND:
-        side = 2.0 * landmark.half_extent
-        return mods["static_box"](color=landmark.color, size=[side, landmark.height, side])
-    mesh = f"ball_{landmark.color}" if landmark.kind == BALL_KIND else landmark.kind
-    return mods["entity"].MeshEnt(mesh_name=mesh, height=landmark.height, static=True)
-
-
-def _make_static_box_class(base: type) -> type:
-    class StaticBox(base):  # type: ignore[misc, valid-type]
-        @property
-        def is_static(self) -> bool:
-            return True
-
-    return StaticBox
-
-
-def _make_env_class(base: type) -> type:
-    class HouseEnv(base):  # type: ignore[misc, valid-type]
-        """A MiniWorld environment whose world is the current ``HousePlan``."""
-
-        def __init__(self, plan: HousePlan, params: Any, width: int, height: int) -> None:
-            self.plan = plan
-            super().__init__(
-                obs_width=width,
-                obs_height=height,
-                window_width=WINDOW_PX,
-                window_height=WINDOW_PX,
-                params=params,
-                domain_rand=False,
-            )
-
-        def _gen_world(self) -> None:
-            mods = _modules()
-            for room in self.plan.rooms:
-                for name in (room.wall_texture, room.floor_texture, room.ceil_texture):
-                    _register_texture(mods["opengl"], name)
-                self.add_rect_room(
-                    room.min_x,
-                    room.max_x,
-                    room.min_z,
-                    room.max_z,
-                    wall_tex=room.wall_texture,
-                    floor_tex=room.floor_texture,
-                    ceil_tex=room.ceil_texture,
-                    wall_height=self.plan.wall_height,
-                )
-            for door in self.plan.doorways:
-                a, b = self.rooms[door.room_a], self.rooms[door.room_b]
-                if door.axis == "x":  # wall at constant x: the opening runs along z
-                    self.connect_rooms(a, b, min_z=door.lo, max_z=door.hi, max_y=door.height)
-                else:
-                    self.connect_rooms(a, b, min_x=door.lo, max_x=door.hi, max_y=door.height)
-            for landmark in self.plan.landmarks:
-                ent = _landmark_entity(mods, landmark)
-                self.place_entity(ent, pos=np.array([landmark.x, 0.0, landmark.z]), dir=miniworld_dir(landmark.yaw_rad))
-            first = self.plan.rooms[0]
-            centre = np.array([(first.min_x + first.max_x) / 2, 0.0, (first.min_z + first.max_z) / 2])
-            self.place_agent(pos=centre, dir=0.0)
-
-        def _render_static(self) -> None:
-            """Compile MiniWorld's light state into list 1 and each room (with its objects) into its own list.
-
-            Drawing only the rooms the camera can see (``visibility.py``) instead of MiniWorld's one
-            list of the whole house keeps the frame rate of a 9-room house near that of one room.
-            """
-            gl = _modules()["gl"]
-            rooms, entities = self.rooms, self.entities
-            self.rooms, self.entities = [], []
-            try:
-                super()._render_static()  # list 1 now holds the light and material state only
-            finally:
-                self.rooms, self.entities = rooms, entities
-            base = gl.glGenLists(len(self.rooms))  # freed by the renderer when it drops this world
-            self._room_lists = (base, len(self.rooms))
-            # Entities were placed in plan.landmarks order; the agent (not static) comes last.
-            room_of = {id(ent): mark.room for ent, mark in zip(self.entities, self.plan.landmarks, strict=False)}
-            for index, room in enumerate(self.rooms):
-                gl.glNewList(base + index, gl.GL_COMPILE)
-                gl.glEnable(gl.GL_TEXTURE_2D)  # a previous list's meshes or boxes may have disabled it
-                room._render()
-                for ent in self.entities:
-                    if ent.is_static and room_of.get(id(ent)) == index:
-                        ent.render()
-                gl.glEndList()
-
-        def _rooms_to_draw(self, frame_buffer: Any) -> list[int]:
-            if not self.cull_rooms:
-                return list(range(len(self.rooms)))
-            aspect = frame_buffer.width / frame_buffer.height
-            half_fov = math.atan(math.tan(math.radians(self.agent.cam_fov_y) / 2) * aspect)
-            x, _, z = self.agent.cam_pos
-            seen = visible_rooms(self.plan, float(x), float(z), self.agent.dir - math.pi / 2, half_fov)
-            # Rooms MiniWorld added itself (corridors between walls that do not touch) are always drawn.
-            return seen + list(range(len(self.plan.rooms), len(self.rooms)))
-
-        def _render_world(self, frame_buffer: Any, render_agent: bool) -> np.ndarray:
-            gl = _modules()["gl"]
-            gl.glCallList(1)
-            base = self._room_lists[0]
-            for index in self._rooms_to_draw(frame_buffer):
-                gl.glCallList(base + index)
-            for ent in self.entities:
-                if not ent.is_static and ent is not self.agent:
-                    ent.render()
-            if render_agent:
-                self.agent.render()
-            return frame_buffer.resolve()
-
-        def snapshot(self) -> _World:
-            """The world built by the last ``reset()``."""
-            return _World(
-                rooms=self.rooms,
-                entities=self.entities,
-                agent=self.agent,
-                wall_segs=self.wall_segs,
-                extents=(self.min_x, self.max_x, self.min_z, self.max_z),
-                room_lists=self._room_lists,
-            )
-
-        def restore(self, plan: HousePlan, world: _World) -> None:
-            """Make a world built earlier for ``plan`` current again, as if ``reset()`` had just built it."""
-            self.plan = plan
-            self.rooms, self.entities, self.agent = world.rooms, world.entities, world.agent
-            self.wall_segs = world.wall_segs
-            self.min_x, self.max_x, self.min_z, self.max_z = world.extents
-            self._room_lists = world.room_lists
-
-        def render_top_view(self, *args: Any, **kwargs: Any) -> Any:
-            self.cull_rooms = False  # seen from above, every room is visible
-            try:
-                return super().render_top_view(*args, **kwargs)
-            finally:
-                self.cull_rooms = True
-
-    HouseEnv.cull_rooms = True  # draw only the rooms the camera can see (False: the whole house)
-    return HouseEnv
-
-
-class _FrameBuffer:
-    """An off-screen target with 8-bit colour: what ``render_obs`` needs (``bind``, ``resolve``, size).
-
-    MiniWorld's own ``FrameBuffer`` renders into RGBA32F textures and converts floats on every read,
-    ~2 ms of llvmpipe CPU per frame at 256 x 256 before anything is drawn. This one keeps RGBA8 colour
-    and a 24-bit depth buffer (MiniWorld's is 16-bit), both multisampled, resolved into plain
-    renderbuffers; depth is resolved only when asked for.
-    """
-
-    def __init__(self, gl: ModuleType, width: int, height: int, samples: int) -> None:
-        self.width, self.height = width, height
-        self._gl = gl
-        most = gl.GLint(0)
-        gl.glGetIntegerv(gl.GL_MAX_SAMPLES, ctypes.byref(most))
-        samples = max(1, min(samples, most.value))
-        self.multi_fbo = self._target(samples)
-        self.final_fbo = self._target(0)
-        self._rgb = np.empty((height, width, 3), dtype=np.uint8)
-        self._depth = np.empty((height, width), dtype=np.float32)
-
-    def _target(self, samples: int) -> Any:
-        gl = self._gl
-        fbo = gl.GLuint(0)
-        gl.glGenFramebuffers(1, ctypes.byref(fbo))
-        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, fbo)
-        for attachment, fmt in (
-            (gl.GL_COLOR_ATTACHMENT0, gl.GL_RGBA8),
-            (gl.GL_DEPTH_ATTACHMENT, gl.GL_DEPTH_COMPONENT24),
-        ):
-            buffer = gl.GLuint(0)
-            gl.glGenRenderbuffers(1, ctypes.byref(buffer))
-            gl.glBindRenderbuffer(gl.GL_RENDERBUFFER, buffer)
-            if samples:
-                gl.glRenderbufferStorageMultisample(gl.GL_RENDERBUFFER, samples, fmt, self.width, self.height)
-            else:
-                gl.glRenderbufferStorage(gl.GL_RENDERBUFFER, fmt, self.width, self.height)
-            gl.glFramebufferRenderbuffer(gl.GL_FRAMEBUFFER, attachment, gl.GL_RENDERBUFFER, buffer)
-        status = gl.glCheckFramebufferStatus(gl.GL_FRAMEBUFFER)
-        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, 0)
-        if status != gl.GL_FRAMEBUFFER_COMPLETE:
-            raise PlugnavError(f"OpenGL frame buffer {self.width}x{self.height} incomplete (status {status:#x})")
-        return fbo
-
-    def bind(self) -> None:
-        gl = self._gl
-        gl.glEnable(gl.GL_MULTISAMPLE)
-        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, self.multi_fbo)
-        gl.glViewport(0, 0, self.width, self.height)
-
-    def _blit(self, mask: int) -> None:
-        gl = self._gl
-        gl.glBindFramebuffer(gl.GL_READ_FRAMEBUFFER, self.multi_fbo)
-        gl.glBindFramebuffer(gl.GL_DRAW_FRAMEBUFFER, self.final_fbo)
-        w, h = self.width, self.height
-        gl.glBlitFramebuffer(0, 0, w, h, 0, 0, w, h, mask, gl.GL_NEAREST)
-        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, self.final_fbo)
-        gl.glPixelStorei(gl.GL_PACK_ALIGNMENT, 1)
-
-    def resolve(self) -> np.ndarray:
-        """The rendered RGB image, ``(H, W, 3)`` uint8, top row first (a fresh array)."""
-        gl = self._gl
-        self._blit(gl.GL_COLOR_BUFFER_BIT)
-        data = self._rgb.ctypes.data_as(ctypes.POINTER(gl.GLubyte))
-        gl.glReadPixels(0, 0, self.width, self.height, gl.GL_RGB, gl.GL_UNSIGNED_BYTE, data)
-        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, 0)
-        return self._rgb[::-1].copy()  # OpenGL's rows run bottom-up
-
-    def depth_metres(self, z_near: float, z_far: float) -> np.ndarray:
-        """Planar z-distance in metres of the last frame, ``(H, W)`` float32, top row first."""
-        gl = self._gl
-        self._blit(gl.GL_DEPTH_BUFFER_BIT)
-        data = self._depth.ctypes.data_as(ctypes.POINTER(gl.GLfloat))
-        gl.glReadPixels(0, 0, self.width, self.height, gl.GL_DEPTH_COMPONENT, gl.GL_FLOAT, data)
-        gl.glBindFramebuffer(gl.GL_FRAMEBUFFER, 0)
-        clip = self._depth[::-1].astype(np.float64) * 2.0 - 1.0  # window depth [0, 1] -> NDC [-1, 1]
-        metres = 2.0 * z_far * z_near / ((z_far + z_near) - clip * (z_far - z_near))
-        return metres.astype(np.float32)
-
-
 def _render_params(modules: dict[str, Any]) -> Any:
     # A copy without randomness; DEFAULT_PARAMS itself is shared by every MiniWorld user.
     params = modules["params"].DEFAULT_PARAMS.no_random()
@@ -537,7 +285,7 @@ class HouseRenderer:
         self._modules = _modules()
         self._env: Any = None
         self._plan: HousePlan | None = None
-        self._worlds: OrderedDict[HousePlan, _World] = OrderedDict()  # least recently drawn first
+        self._worlds: OrderedDict[HousePlan, World] = OrderedDict()  # least recently drawn first
         self._framebuffers: dict[tuple[int, int], Any] = {}
         self.cull_rooms = True  # draw only the rooms the camera can see (visibility.py); False: the whole house
 
@@ -601,7 +349,7 @@ class HouseRenderer:
     def _framebuffer(self, width: int, height: int) -> Any:
         key = (width, height)
         if key not in self._framebuffers:
-            self._framebuffers[key] = _FrameBuffer(self._modules["gl"], width, height, FRAMEBUFFER_SAMPLES)
+            self._framebuffers[key] = FrameBuffer(self._modules["gl"], width, height, FRAMEBUFFER_SAMPLES)
         return self._framebuffers[key]
 
     def render(
