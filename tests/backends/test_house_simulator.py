@@ -288,8 +288,8 @@ def test_check_simulator_passes_on_generated_episodes() -> None:
 
 def test_drawing_only_visible_rooms_changes_no_visible_content() -> None:
     """Portal culling against drawing the whole house: only sub-pixel seams may differ."""
+    from plugnav.sim.house.layout import make_plan
     from plugnav.sim.house.navgrid import NavGrid
-    from plugnav.sim.house.plan import make_plan
     from plugnav.sim.house.render import HouseRenderer
 
     renderer = HouseRenderer.shared()

@@ -22,8 +22,8 @@ from plugnav.sim.house.episodes import (
     make_episodes,
     resample,
 )
+from plugnav.sim.house.layout import plan_from_scene_id
 from plugnav.sim.house.navgrid import NavGrid
-from plugnav.sim.house.plan import plan_from_scene_id
 
 
 @pytest.fixture(scope="module")

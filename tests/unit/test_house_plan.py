@@ -9,16 +9,16 @@ import math
 import pytest
 
 from plugnav.errors import PlugnavError
-from plugnav.sim.house.navgrid import NavGrid
-from plugnav.sim.house.plan import (
+from plugnav.sim.house.layout import (
     CEILING_TEXTURES,
     DOOR_CLEARANCE_M,
     FLOOR_TEXTURES,
     WALL_TEXTURES,
-    HousePlan,
     make_plan,
     plan_from_scene_id,
 )
+from plugnav.sim.house.navgrid import NavGrid
+from plugnav.sim.house.plan import HousePlan
 
 SEEDS = range(60)
 

@@ -16,8 +16,9 @@ from plugnav.sim.house.instructions import (
     terse_room_name,
     turn_between,
 )
+from plugnav.sim.house.layout import make_plan
 from plugnav.sim.house.navgrid import NavGrid
-from plugnav.sim.house.plan import Doorway, HousePlan, Landmark, Room, make_plan
+from plugnav.sim.house.plan import Doorway, HousePlan, Landmark, Room
 
 MENTION_LIMIT_M = 1.5  # every landmark named (other than the goal) is this close to the path
 

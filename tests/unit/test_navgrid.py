@@ -8,8 +8,9 @@ from itertools import pairwise
 import numpy as np
 import pytest
 
+from plugnav.sim.house.layout import make_plan
 from plugnav.sim.house.navgrid import NavGrid
-from plugnav.sim.house.plan import Doorway, HousePlan, Landmark, Room, make_plan
+from plugnav.sim.house.plan import Doorway, HousePlan, Landmark, Room
 
 R = 0.1  # the default agent radius
 

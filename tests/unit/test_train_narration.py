@@ -7,7 +7,7 @@ import dataclasses
 from plugnav.core import Action
 from plugnav.sim.house.episodes import HOUSES, make_episodes
 from plugnav.sim.house.instructions import door_crossings
-from plugnav.sim.house.plan import plan_from_scene_id
+from plugnav.sim.house.layout import plan_from_scene_id
 from plugnav.train.narration import narrate
 
 

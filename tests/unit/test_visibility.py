@@ -5,7 +5,8 @@ from __future__ import annotations
 import math
 import random
 
-from plugnav.sim.house.plan import Doorway, HousePlan, Room, make_plan
+from plugnav.sim.house.layout import make_plan
+from plugnav.sim.house.plan import Doorway, HousePlan, Room
 from plugnav.sim.house.visibility import visible_rooms
 
 HALF_90 = math.radians(45.0)

@@ -13,7 +13,8 @@ import statistics
 import time
 
 from plugnav.core import Action, AgentSpec, Episode, yaw_to_quaternion
-from plugnav.sim.house.plan import HousePlan, make_plan
+from plugnav.sim.house.layout import make_plan
+from plugnav.sim.house.plan import HousePlan
 
 FIRST_SEED = 0  # the house of the first reset
 OTHER_SEEDS = (1, 2, 3, 4, 5)  # houses reset into afterwards, each new to the process

@@ -15,7 +15,8 @@ from functools import lru_cache
 from plugnav.core import Action, Episode, Point
 from plugnav.errors import PlugnavError
 from plugnav.sim.house.instructions import door_crossings, room_of
-from plugnav.sim.house.plan import SCENE_PREFIX, HousePlan, plan_from_scene_id
+from plugnav.sim.house.layout import plan_from_scene_id
+from plugnav.sim.house.plan import SCENE_PREFIX, HousePlan
 
 _MOVES = {
     Action.MOVE_FORWARD: "I walk forward",

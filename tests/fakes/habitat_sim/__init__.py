@@ -429,8 +429,8 @@ class PathFinder:
         return self._grid is not None
 
     def load_nav_mesh(self, path: str) -> bool:
+        from plugnav.sim.house.layout import plan_from_scene_id
         from plugnav.sim.house.navgrid import NavGrid
-        from plugnav.sim.house.plan import plan_from_scene_id
 
         data = _read_json(_as_str("PathFinder", "load_nav_mesh", path))
         if not isinstance(data, dict) or NAVMESH_KEY not in data:
@@ -639,7 +639,7 @@ class Simulator:
             self._place_randomly(agent_id)
 
     def _load_scene(self, sim_cfg: SimulatorConfiguration) -> None:
-        from plugnav.sim.house.plan import plan_from_scene_id
+        from plugnav.sim.house.layout import plan_from_scene_id
 
         scene = Path(sim_cfg.scene_id)
         data = _read_json(str(scene)) if scene.is_file() else None

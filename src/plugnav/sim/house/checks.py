@@ -6,8 +6,8 @@ from collections.abc import Sequence
 
 from plugnav.core import AgentSpec, Episode, Point
 from plugnav.errors import ConfigError, PlugnavError
+from plugnav.sim.house.layout import plan_from_scene_id
 from plugnav.sim.house.navgrid import NavGrid
-from plugnav.sim.house.plan import plan_from_scene_id
 from plugnav.sim.off_map import off_map_line, report_off_map
 
 

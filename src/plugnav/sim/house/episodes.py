@@ -22,8 +22,9 @@ import numpy as np
 from plugnav.core import AgentSpec, Episode, Point, yaw_to_quaternion
 from plugnav.errors import ConfigError
 from plugnav.sim.house.instructions import WORDS, door_crossings, make_instruction
+from plugnav.sim.house.layout import make_plan
 from plugnav.sim.house.navgrid import NavGrid
-from plugnav.sim.house.plan import HousePlan, make_plan
+from plugnav.sim.house.plan import HousePlan
 
 # House seeds per split: seen houses (train, val_seen) and unseen houses never overlap.
 SEEN_HOUSES = range(0, 60)  # R2R train has 61 scans

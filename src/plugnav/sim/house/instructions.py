@@ -248,7 +248,7 @@ def make_instruction(
 
 def terse_room_name(plan: HousePlan, room: int) -> str:
     """The room by its walls, else its floor, where no other room of the house shares that look; else in full."""
-    from plugnav.sim.house.plan import FLOOR_TEXTURES, WALL_TEXTURES
+    from plugnav.sim.house.layout import FLOOR_TEXTURES, WALL_TEXTURES
 
     r = plan.rooms[room]
     if sum(other.wall_texture == r.wall_texture for other in plan.rooms) == 1:

@@ -7,7 +7,8 @@ from PIL import Image
 from plugnav.core import AgentSpec, Episode
 from plugnav.errors import PlugnavError
 from plugnav.sim.house.drawing import draw_map
-from plugnav.sim.house.plan import SCENE_PREFIX, plan_from_scene_id
+from plugnav.sim.house.layout import plan_from_scene_id
+from plugnav.sim.house.plan import SCENE_PREFIX
 
 MAP_SIZE_PX = 768  # longer side of a map saved by `plugnav scenes show`
 

@@ -26,9 +26,10 @@ from plugnav.core import (
     wrap_angle,
 )
 from plugnav.errors import PlugnavError
+from plugnav.sim.house.layout import plan_from_scene_id
 from plugnav.sim.house.motion import Heading, forward_delta, slide_move
 from plugnav.sim.house.navgrid import NavGrid
-from plugnav.sim.house.plan import HousePlan, plan_from_scene_id
+from plugnav.sim.house.plan import HousePlan
 
 NAVGRID_CACHE_SIZE = 8  # nav grids kept per simulator (one per recently visited house)
 FLOOR_Y = 0.0  # every house floor lies at y = 0
