@@ -13,15 +13,8 @@ import pytest
 from tests.shared_files import shared_file
 
 from plugnav.core import Episode
-from plugnav.data.r2r import (
-    default_gt_path,
-    find_gt_path,
-    format_summary,
-    load_episodes,
-    save_episodes,
-    save_gt,
-    summarize_episodes,
-)
+from plugnav.data.episode_stats import format_summary, summarize_episodes
+from plugnav.data.r2r import default_gt_path, find_gt_path, load_episodes, save_episodes, save_gt
 from plugnav.errors import EpisodeFormatError
 
 # The keys habitat-lab's VLNEpisode / InstructionData / NavigationGoal accept (attrs classes reject others).

@@ -84,7 +84,7 @@ def _cmd_episodes_build(args: argparse.Namespace) -> int:
 
 
 def _cmd_episodes_info(args: argparse.Namespace) -> int:
-    from plugnav.data.r2r import format_summary, summarize_episodes
+    from plugnav.data.episode_stats import format_summary, summarize_episodes
     from plugnav.eval.sources import load_episode_source
 
     episodes = load_episode_source(args.file, gt_path=args.gt)

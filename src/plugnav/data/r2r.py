@@ -20,10 +20,7 @@ import gzip
 import json
 import math
 import os
-import re
-import statistics
 import zlib
-from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from itertools import pairwise
@@ -31,14 +28,13 @@ from pathlib import Path
 from typing import Any
 
 from plugnav.core import Episode, Point, Quaternion
+from plugnav.data.vocab import vocab_of
 from plugnav.errors import EpisodeFormatError
 
 DEFAULT_SUCCESS_DISTANCE = 3.0  # metres; VLN-CE's goal radius, used when a goal gives none
 ROTATION_NORM_TOLERANCE = 1e-3  # |‖q‖ - 1| allowed for start_rotation (files store float32-rounded values)
 GT_SUFFIX = "_gt"  # VLN-CE names the ground truth of split.json.gz split_gt.json.gz
-VOCAB_SPECIALS = ("<pad>", "<unk>")  # first entries of a written word_list, as in VLN-CE's vocabulary
 _GZIP_MAGIC = b"\x1f\x8b"
-_WORD = re.compile(r"[\w']+|[^\w\s]")  # words and single punctuation marks, for the word_list
 _REPR_CHARS = 80  # how much of a bad value an error message quotes
 
 PathLike = str | os.PathLike[str]
@@ -436,46 +432,6 @@ def _forward_steps(episode: Episode, actions: Sequence[int] | None) -> int:
     return sum(1 for a, b in pairwise(episode.gt_locations) if a != b)
 
 
-INSTRUCTION_TOKENS = 200  # length of instruction_tokens in VLN-CE's R2R files (padded with PAD_INDEX)
-
-
-def vocab_of(episodes: Sequence[Episode]) -> dict[str, Any]:
-    """The ``instruction_vocab`` :func:`save_episodes` writes for ``episodes``."""
-    return instruction_vocab(_word_list(episode.instruction_text for episode in episodes))
-
-
-def with_tokens(episodes: Sequence[Episode]) -> list[Episode]:
-    """``episodes`` with their instructions indexed in the vocabulary of the file they will be saved in."""
-    vocab = vocab_of(episodes)
-    return [replace(e, instruction_tokens=tokens(e.instruction_text, vocab)) for e in episodes]
-
-
-def instruction_vocab(word_list: Sequence[str]) -> dict[str, Any]:
-    """VLN-CE's ``instruction_vocab`` for ``word_list`` (whose first two entries are ``<pad>`` and ``<unk>``)."""
-    index = {word: i for i, word in enumerate(word_list)}
-    return {
-        "word_list": list(word_list),
-        "word2idx_dict": index,
-        "itos": list(word_list),
-        "stoi": index,
-        "num_vocab": len(word_list),
-        "UNK_INDEX": index[VOCAB_SPECIALS[1]],
-        "PAD_INDEX": index[VOCAB_SPECIALS[0]],
-    }
-
-
-def tokens(text: str, vocab: Mapping[str, Any]) -> tuple[int, ...]:
-    """``text``'s words indexed in ``vocab`` (unknown ones as ``UNK_INDEX``), padded to ``INSTRUCTION_TOKENS``."""
-    index, unk, pad = vocab["word2idx_dict"], vocab["UNK_INDEX"], vocab["PAD_INDEX"]
-    ids = [index.get(word, unk) for word in _WORD.findall(text.lower())][:INSTRUCTION_TOKENS]
-    return tuple(ids + [pad] * (INSTRUCTION_TOKENS - len(ids)))
-
-
-def _word_list(texts: Iterable[str]) -> list[str]:
-    words = {word for text in texts for word in _WORD.findall(text.lower())}
-    return list(VOCAB_SPECIALS) + sorted(words - set(VOCAB_SPECIALS))
-
-
 def _write_json(document: Any, path: Path) -> None:
     """Write atomically (temp file + rename), gzip when the name ends ``.gz`` (mtime 0: reproducible bytes)."""
     data = json.dumps(document, allow_nan=False).encode("utf-8")
@@ -485,78 +441,3 @@ def _write_json(document: Any, path: Path) -> None:
     partial = path.with_name(path.name + ".partial")
     partial.write_bytes(data)
     os.replace(partial, path)
-
-
-# --- summary --------------------------------------------------------------------------------------
-
-
-def summarize_episodes(episodes: Sequence[Episode]) -> dict[str, Any]:
-    """Count, scenes and the spread of geodesic distance and instruction length.
-
-    Returns:
-        ``{"count": int, "scenes": {scene_id: count} (sorted by scene_id),
-        "geodesic_distance": {"count", "mean", "min", "max"} or None (from ``info.geodesic_distance``,
-        episodes without it skipped), "instruction_words": {"mean", "min", "max"} or None}``.
-    """
-    scenes = Counter(episode.scene_id for episode in episodes)
-    geodesic = [e.geodesic_distance for e in episodes if e.geodesic_distance is not None]
-    words = [len(e.instruction_text.split()) for e in episodes]
-    languages = Counter(e.language for e in episodes if e.language is not None)
-    return {
-        "count": len(episodes),
-        "scenes": dict(sorted(scenes.items())),
-        "geodesic_distance": _spread(geodesic) | {"count": len(geodesic)} if geodesic else None,
-        "instruction_words": _spread(words) | _percentiles(words) if words else None,
-        "languages": dict(sorted(languages.items())),
-        "without_goal": sum(1 for e in episodes if not e.has_goal),
-    }
-
-
-R2R_INSTRUCTION_WORDS = {"mean": 26.1, "median": 24, "p10": 14, "p90": 41}
-"""R2R val_unseen's instruction lengths, counted by whitespace (2,349 instructions), for comparison."""
-
-
-def _spread(values: Sequence[float]) -> dict[str, float]:
-    return {"mean": statistics.fmean(values), "min": min(values), "max": max(values)}
-
-
-def _percentiles(values: Sequence[float]) -> dict[str, float]:
-    ordered = sorted(values)
-
-    def at(q: float) -> float:
-        return ordered[min(len(ordered) - 1, round(q * (len(ordered) - 1)))]
-
-    return {"median": statistics.median(ordered), "p10": at(0.1), "p90": at(0.9)}
-
-
-def format_summary(path: PathLike, summary: Mapping[str, Any]) -> str:
-    """The text ``plugnav episodes info`` prints for a ``summarize_episodes`` result."""
-    lines = [f"file: {path}", f"episodes: {summary['count']}", f"scenes: {len(summary['scenes'])}"]
-    width = max((len(scene) for scene in summary["scenes"]), default=0)
-    lines += [f"  {scene:<{width}}  {count}" for scene, count in summary["scenes"].items()]
-    geodesic = summary["geodesic_distance"]
-    if geodesic is None:
-        lines.append("geodesic distance (m): not in the file")
-    else:
-        lines.append(
-            f"geodesic distance (m): mean {geodesic['mean']:.2f}, range {geodesic['min']:.2f} - {geodesic['max']:.2f}"
-            f" ({geodesic['count']} episodes)"
-        )
-    words = summary["instruction_words"]
-    if words is None:
-        lines.append("instruction length (words): no episodes")
-    else:
-        lines.append(
-            f"instruction length (words): mean {words['mean']:.1f}, median {words['median']:g}, "
-            f"10th-90th percentile {words['p10']:g} - {words['p90']:g}, range {words['min']} - {words['max']}"
-        )
-        r2r = R2R_INSTRUCTION_WORDS
-        lines.append(
-            f"  R2R val_unseen for comparison: mean {r2r['mean']}, median {r2r['median']}, "
-            f"10th-90th percentile {r2r['p10']} - {r2r['p90']}"
-        )
-    if summary.get("languages"):
-        lines.append("languages: " + ", ".join(f"{k} {v}" for k, v in summary["languages"].items()))
-    if summary.get("without_goal"):
-        lines.append(f"episodes without a goal (test split): {summary['without_goal']}")
-    return "\n".join(lines)

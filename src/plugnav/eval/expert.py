@@ -8,7 +8,8 @@ from pathlib import Path
 from plugnav.agent.baselines import OracleAgent
 from plugnav.config import RunConfig
 from plugnav.core import Action, AgentSpec, Episode
-from plugnav.data.r2r import save_episodes, with_tokens
+from plugnav.data.r2r import save_episodes
+from plugnav.data.vocab import with_tokens
 from plugnav.errors import PlugnavError
 from plugnav.eval.runner import run_episode
 from plugnav.sim.house.simulator import HouseSimulator
