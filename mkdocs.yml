@@ -1,0 +1,65 @@
+site_name: plugnav
+site_description: Plug-and-play vision-and-language navigation in continuous environments with a frozen VLM
+repo_name: plugnav
+docs_dir: docs
+strict: true
+theme:
+  name: material
+  features:
+    - navigation.sections
+    - content.code.copy
+markdown_extensions:
+  - admonition
+  - tables
+  - toc:
+      permalink: true
+  - pymdownx.superfences
+plugins:
+  - search
+  - mkdocstrings:
+      handlers:
+        python:
+          paths: [src]
+          options:
+            docstring_style: google
+            show_source: false
+            members_order: source
+validation:
+  nav:
+    omitted_files: warn
+    not_found: warn
+  links:
+    not_found: warn
+    anchors: warn
+    absolute_links: warn
+    unrecognized_links: warn
+nav:
+  - Home: index.md
+  - Getting started: getting-started.md
+  - Commands: commands.md
+  - Configuration:
+      - How configuration works: configuration-guide.md
+  - Agents and strategies: strategies.md
+  - Evaluation: evaluation.md
+  - The embedded simulator: simulator.md
+  - Habitat and Matterport3D: habitat.md
+  - Scaling out: scaling.md
+  - Fine-tuning: fine-tuning.md
+  - Benchmark: benchmark.md
+  - Testing: testing.md
+  - Architecture: architecture.md
+  - API:
+      - plugnav.core: api/core.md
+      - plugnav.testing: api/testing.md
+      - plugnav.tables: api/tables.md
+  - Results:
+      - Overview: results/index.md
+      - The demo: results/demo.md
+      - Waypoints oracle: results/waypoints-oracle.md
+      - Strategies: results/strategies.md
+      - Throughput: results/throughput.md
+      - Profiling: results/profiling.md
+      - Paired comparisons and sweeps: results/evaluation.md
+      - Learning checks: results/learning-checks.md
+      - Mutation scores: results/mutation.md
+      - Test suite and CI: results/ci.md
