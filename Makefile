@@ -2,11 +2,11 @@
 VENV ?= .venv
 PYTHON ?= python3
 BIN := $(VENV)/bin
-EXTRAS ?= hf,serve,ray,video,train,dev
+EXTRAS ?= hf,serve,ray,video,train,docs,dev
 APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 chromium
 DEMO_OUT ?= runs/demo
 
-.PHONY: setup system-packages demo test lint bench mutation learn-check learn-check-steps learn-check-waypoints \
+.PHONY: setup system-packages demo test lint docs bench mutation learn-check learn-check-steps learn-check-waypoints \
   learn-check-waypoints-steps clean
 
 setup: system-packages $(VENV)/.installed
@@ -39,6 +39,10 @@ lint: setup
 
 test: lint
 	$(BIN)/python -m pytest
+
+# The documentation site, built strictly (a broken link, anchor or page outside the nav fails) into site/.
+docs: setup
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --site-dir site
 
 bench: setup
 	$(BIN)/plugnav bench

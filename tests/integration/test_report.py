@@ -148,3 +148,95 @@ def test_privileged_runs_say_so(tmp_path: Path) -> None:
         writer.append(_record(0, raw="{}", reflection="ok"))
     page = write_report(tmp_path).read_text(encoding="utf-8")
     assert 'id="privileged"' in page and "stop_on_success" in page
+
+
+def _long_record(steps: int, reply: str) -> EpisodeRecord:
+    """An episode of ``steps`` steps: every third one a decision with a long reply, the others planned."""
+    positions = [(0.0, 0.0, -0.05 * k) for k in range(steps + 1)]
+    decisions = []
+    for k in range(steps):
+        if k % 3 == 0:
+            call = CallTrace("decide", "=== user ===\n" + "Walk past the desk. " * 40, reply, 1200, 128, 0.4, None)
+            decisions.append(StepDecision("move_forward", reflection=reply[:300], calls=(call,)))
+        else:
+            decisions.append(StepDecision("move_forward", reflection="", extras={"decision": False}))
+    record = EpisodeRecord(
+        episode_id="long",
+        scene_id="mp3d/test/test.glb",
+        instruction="Walk ahead " * 30,
+        goal_position=(0.0, 0.0, -4.0),
+        end_reason="max_steps",
+        stop_called=False,
+        steps=steps,
+        positions=tuple(positions),
+        headings=tuple(0.0 for _ in positions),
+        distances=tuple(abs(4.0 + p[2]) for p in positions),
+        decisions=tuple(decisions),
+        shortest_distance=4.0,
+        reference_path=((0.0, 0.0, 0.0), (0.0, 0.0, -4.0)),
+        index=0,
+        started_at=1000.0,
+        wall_time_s=30.0,
+    )
+    return EpisodeRecord.from_dict({**record.to_dict(), "metrics": compute_metrics(record)})
+
+
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="Debian chromium is not installed at /usr/bin/chromium")
+def test_a_long_episode_reads_without_horizontal_scrolling(tmp_path_factory: pytest.TempPathFactory) -> None:
+    run_dir = tmp_path_factory.mktemp("long-run")
+    prepare_run_folder(run_dir, Config(run=RunConfig(max_steps=60)), ["plugnav", "eval", "--out", str(run_dir)])
+    reply = '{"action": "move_forward", "reflection": "' + "x" * 1900 + " the door is ahead on the left" * 3 + '"}'
+    assert len(reply) >= 2000
+    with RecordWriter(run_dir) as writer:
+        writer.append(_long_record(60, reply))
+    folder = frames_dir(run_dir, "long")
+    folder.mkdir(parents=True)
+    for step in range(61):
+        Image.fromarray(np.full((64, 64, 3), 4 * step, dtype=np.uint8)).save(folder / f"{step}.jpg")
+    report = write_report(run_dir)
+    # Open every reply and prompt, then record the page's width, and how many boxes scroll sideways, in the DOM.
+    probe = report.with_name("probe.html")
+    probe.write_text(
+        report.read_text(encoding="utf-8").replace(
+            "</body>",
+            "<script>document.querySelectorAll('details').forEach(d => d.open = true);"
+            "document.body.dataset.scrollWidth = document.documentElement.scrollWidth;"
+            "document.body.dataset.sideways = [...document.querySelectorAll('body *')]"
+            ".filter(e => e.scrollWidth > e.clientWidth + 1 && e.clientWidth > 0).length;</script></body>",
+        ),
+        encoding="utf-8",
+    )
+    profile = tmp_path_factory.mktemp("chromium-profile-long")
+    flags = [
+        str(CHROMIUM),
+        "--headless",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--no-first-run",
+        f"--user-data-dir={profile}",
+        "--window-size=1400,1000",
+        "--hide-scrollbars",
+    ]
+    dom = subprocess.run(
+        [*flags, "--dump-dom", probe.as_uri()], capture_output=True, text=True, timeout=120, check=True
+    ).stdout
+    width = int(dom.split('data-scroll-width="')[1].split('"')[0])
+    assert width <= 1400, f"the report is {width} px wide at a 1400 px window"
+    sideways = int(dom.split('data-sideways="')[1].split('"')[0])
+    assert sideways == 0, f"{sideways} element(s) scroll sideways: a reply, prompt or step strip wider than its box"
+    assert dom.count('class="step decision"') == 20 and dom.count('class="step planned"') == 40
+    assert "planned step, no model call" in dom
+    # The docs' picture of a step list: the episode's section alone, its frames loaded at once.
+    steps_only = report.with_name("steps.html")
+    steps_only.write_text(
+        report.read_text(encoding="utf-8")
+        .replace(' loading="lazy"', "")
+        .replace("</head>", "<style>body > :not(section.episode), .episode .figures { display: none; }</style></head>"),
+        encoding="utf-8",
+    )
+    shot = tmp_path_factory.mktemp("shot-long") / "report-long.png"
+    subprocess.run([*flags, f"--screenshot={shot}", steps_only.as_uri()], capture_output=True, timeout=120, check=True)
+    image = Image.open(shot)
+    assert image.size == (1400, 1000) and len(np.unique(np.asarray(image.convert("L")))) > 16
+    if os.environ.get("PLUGNAV_DOCS_SCREENSHOT") == "1":
+        shutil.copyfile(shot, SCREENSHOT.with_name("report-steps.png"))
