@@ -59,7 +59,7 @@ class AgentSpec:
 
     forward_step_m: float = 0.25  # VLN-CE's MOVE_FORWARD
     turn_deg: float = 15.0  # VLN-CE's TURN_LEFT / TURN_RIGHT
-    hfov_deg: float = 90.0  # VLN-CE's RGB sensor; the seed paper used 120
+    hfov_deg: float = 90.0  # VLN-CE's RGB sensor; Duan and Tang used 120
     width: int = 256  # RGB width in pixels
     height: int = 256  # RGB height in pixels
     radius_m: float = 0.1  # VLN-CE agent radius, used for collisions

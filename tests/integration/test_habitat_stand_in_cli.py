@@ -19,7 +19,7 @@ from plugnav.sim.house.episodes import make_episodes
 
 pytestmark = pytest.mark.miniworld
 
-EPISODES = 10  # the comparison: 10 embedded episodes
+EPISODES = 10  # the cross-check's size: 10 embedded episodes
 HOUSES = 11  # embedded val_unseen episode i lives in house i % 11
 METRIC_TOL = 1e-4  # float32 positions (habitat-sim) against float64 (house): agreement to ~1e-5 m per step
 COMMON = ["--set", "spec.width=48", "--set", "spec.height=48", "--set", "run.save_frames=off"]

@@ -10,7 +10,7 @@ from plugnav.core import Action, Observation, Point, wrap_angle
 from plugnav.sim.house.episodes import make_episodes
 from plugnav.sim.house.simulator import HouseSimulator
 
-REACHED_M = 0.5  # the bar: within 0.5 m of the goal
+REACHED_M = 0.5  # the bar for a simulator that follows paths: within 0.5 m
 WAYPOINT_REACHED_M = 0.1  # a waypoint this close is passed; steer to the next one
 MAX_STEPS = 500  # VLN-CE's step limit
 

@@ -22,7 +22,7 @@ from plugnav.errors import ConfigError
 
 GOLDEN_DIR = Path(__file__).parent / "golden"
 UPDATE_ENV = "PLUGNAV_UPDATE_GOLDEN"
-SPEC = AgentSpec(hfov_deg=120.0)  # the seed paper's camera
+SPEC = AgentSpec(hfov_deg=120.0)  # Duan and Tang's camera
 INSTRUCTION = (
     "Walk out of the bedroom and turn left. Go down the hallway past the red chair "
     "and stop in front of the kitchen table."

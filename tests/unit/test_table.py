@@ -39,7 +39,7 @@ def test_published_rows_hold_the_cited_numbers() -> None:
     assert rows["ETPNav"].values["success"] == 0.57 and rows["ETPNav"].values["distance_to_goal"] == 4.71
     assert rows["BEVBert (continuous)"].values["spl"] == 0.50
     assert rows["NaVid"].values["spl"] == pytest.approx(0.359)
-    seed = rows["Seed paper (frozen VLM)"]
+    seed = rows["Duan and Tang 2025 (frozen VLM)"]
     assert seed.values["distance_to_goal"] == 7.748 and seed.protocol.episodes == 20 and seed.protocol.max_steps == 50
     assert all(r.published and r.source for r in rows.values())
 

@@ -1,6 +1,6 @@
 """Baseline agents: zero movement, random, always-forward, and the shortest-path oracle.
 
-They need no model. ``zero`` is the seed paper's "Zero movement" row; ``oracle`` is an upper
+They need no model. ``zero`` is the "Zero movement" row of Duan and Tang (arXiv:2506.10172); ``oracle`` is an upper
 bound and a check of the simulator and the metrics (it must reach SR >= 95 % on the embedded
 houses).
 """

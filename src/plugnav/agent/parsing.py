@@ -4,7 +4,7 @@ What is accepted, in the order it is tried:
 
 1. A JSON object anywhere in the text (also inside code fences, after chatty prose), parsed
    strictly, then with trailing commas removed, then as a Python dict literal (single quotes,
-   ``True``/``None``: the seed paper's prompt showed a Python-dict example, so models answer that
+   ``True``/``None``: Duan and Tang's prompt showed a Python-dict example, so models answer that
    way). Keys match in any letter case; extra keys are ignored; an object nested in another one
    is found. When several objects carry an action, the last one wins (models that think aloud or
    echo the example give their answer last).

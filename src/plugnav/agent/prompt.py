@@ -17,8 +17,8 @@ most static to the most dynamic:
 The four labelled parts stay together in the system prompt, as the paper's design has them, and
 the instruction sits between the static parts and the history: that keeps everything static
 (run and episode) in one prefix that is computed once per episode and reused at every step after,
-while the history and the frames, which change every step, close the prompt. (The issue's user
-prompt "gives the instruction"; it moved to the end of the static prefix for caching, and the user
+while the history and the frames, which change every step, close the prompt. (In Duan and Tang's design
+the user prompt "gives the instruction"; it moved to the end of the static prefix for caching, and the user
 prompt refers to it.)
 
 Templates are package data under ``agent/prompts/<variant>/`` (``system.j2``, ``user.j2`` and

@@ -3,7 +3,7 @@
 Runs the oracle choosers (``oracle``: one primitive per decision; ``waypoints-oracle``: the waypoint proposals,
 the one nearest the goal chosen), the blind chooser in each strategy's action space (``--vlm random``: a
 random answer the reply schema allows) and the VLM strategies with the tiny checkpoint on the first episodes of
-``embedded:val_unseen``, at the seed paper's 50 steps and VLN-CE's 500, and keeps from each run's summary the
+``embedded:val_unseen``, at Duan and Tang's 50 steps and VLN-CE's 500, and keeps from each run's summary the
 success rate, decisions per episode and model calls per metre travelled. The tiny model's success says
 nothing about navigation (its weights are random); its decisions and calls per metre show what each strategy
 costs in model calls.

@@ -37,7 +37,7 @@ FASTDTW_RADIUS = 1  # fastdtw's default, which VLN-CE's NDTW measure keeps (it p
 DTW_METHODS = ("exact", "fastdtw")  # metrics.dtw
 
 DtwMethod = Literal["exact", "fastdtw"]
-DEFAULT_SUCCESS_DISTANCE = 3.0  # metres; VLN-CE and the seed paper (habitat-lab's own default is 0.2)
+DEFAULT_SUCCESS_DISTANCE = 3.0  # metres; VLN-CE and Duan and Tang (habitat-lab's own default is 0.2)
 WILSON_Z = 1.959963984540054  # standard normal quantile for a two-sided 95% interval
 
 METRIC_KEYS: tuple[str, ...] = (

@@ -1,4 +1,4 @@
-"""``plugnav demo`` (``make demo``): the seed paper's protocol offline, three agents, tables and reports.
+"""``plugnav demo`` (``make demo``): Duan and Tang's protocol offline, three agents, tables and reports.
 
 It runs the first 20 episodes of ``embedded:val_unseen`` with 50 steps (``--preset paper``) for the
 zero-movement baseline, the oracle (an upper bound that checks the simulator and the metrics) and

@@ -1,6 +1,6 @@
 """The results table: one row per run (and per published peer), the paper's columns first.
 
-Columns: DTG (m), SR (%), SPL (%) — the seed paper's — then TL, NE, OS, nDTW, sDTW, mean steps,
+Columns: DTG (m), SR (%), SPL (%) — Duan and Tang's — then TL, NE, OS, nDTW, sDTW, mean steps,
 decisions and model calls per episode (``summary.json``'s ``decisions`` and ``model_calls``), the SR 95%
 interval, the share of steps with a parse error, tokens per step, seconds per step and episodes per hour.
 DTG and NE are the same quantity (the final geodesic distance to the goal); the paper calls it DTG and
