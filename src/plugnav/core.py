@@ -63,7 +63,7 @@ class AgentSpec:
     turn_deg: float = knob(15.0, "degrees per TURN_LEFT / TURN_RIGHT (VLN-CE's)", range=(1e-3, 180.0))
     hfov_deg: float = knob(
         90.0,
-        "horizontal field of view of the RGB sensor, degrees (VLN-CE's; the seed paper used 120)",
+        "horizontal field of view of the RGB sensor, degrees (VLN-CE's; Duan and Tang used 120)",
         range=(1.0, 179.0),
     )
     width: int = knob(256, "RGB width in pixels", range=(1, None))
