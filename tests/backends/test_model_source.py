@@ -49,7 +49,7 @@ def test_an_unreachable_hub_is_one_line_not_minutes_of_retries(monkeypatch: pyte
 
     monkeypatch.setattr(constants, "HF_HUB_OFFLINE", False)
     monkeypatch.setattr(HfApi, "model_info", refused)
-    with pytest.raises(ConfigError, match="the hub cannot be reached within 5 s"):
+    with pytest.raises(ConfigError, match="the hub cannot be reached within 4 s"):
         resolve_model_source("Qwen/Qwen2.5-VL-7B-Instruct")
 
 

@@ -135,8 +135,8 @@ def train_sft(settings: SFTSettings, *, log: Any = print, force: bool = False) -
         PlugnavError: the export is missing, empty, half-written or of another format version.
         ConfigError: bad settings, or a base model that cannot be loaded.
     """
+    local_only = _check_model(settings.model)  # first: a model that is not here is said within seconds
     manifest, rows = load_export(settings.data)
-    local_only = _check_model(settings.model)
     vlm_cfg = _pixel_section(manifest["config"])
     dims = read_model_dims(settings.model)
     if settings.lora_rank > 0:

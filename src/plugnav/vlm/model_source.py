@@ -12,7 +12,7 @@ from plugnav.errors import ConfigError, PlugnavError
 from plugnav.folders import CHECKPOINT, MODEL, check_input
 from plugnav.vlm.checkpoints import check_loadable, checkpoint_kind
 
-HUB_PROBE_TIMEOUT_S = 5.0  # how long to wait for the hub before saying it cannot be reached (a decision within 10 s)
+HUB_PROBE_TIMEOUT_S = 4.0  # how long to wait for the hub before saying it cannot be reached (a decision within 10 s)
 
 
 def looks_like_path(name: str) -> bool:
