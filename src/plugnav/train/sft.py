@@ -117,7 +117,9 @@ class ReplyOnlyCollator:
 def load_export(data: str | Path) -> tuple[dict[str, Any], Any]:
     """The export's manifest (checked) and its rows as one ``datasets.Dataset``."""
     check_input(data, (EXPORT,), flag="--data")
-    shards = check_shards(data, read_manifest(data, require_complete=False))
+    manifest = read_manifest(data, require_complete=False)
+    # A complete export's missing shard is named before "empty export" is said; a half-written one says so.
+    shards = check_shards(data, manifest) if manifest.get("complete") else []
     manifest = read_manifest(data)
     datasets = require("datasets", feature=FEATURE, hint=HINT)
     datasets.disable_progress_bars()
