@@ -117,7 +117,9 @@ class ReplyOnlyCollator:
 def load_export(data: str | Path) -> tuple[dict[str, Any], Any]:
     """The export's manifest (checked) and its rows as one ``datasets.Dataset``."""
     check_input(data, (EXPORT,), flag="--data")
-    shards = check_shards(data, read_manifest(data, require_complete=False))
+    manifest = read_manifest(data, require_complete=False)
+    # A complete export's missing shard is named before "empty export" is said; a half-written one says so.
+    shards = check_shards(data, manifest) if manifest.get("complete") else []
     manifest = read_manifest(data)
     datasets = require("datasets", feature=FEATURE, hint=HINT)
     datasets.disable_progress_bars()
@@ -135,8 +137,8 @@ def train_sft(settings: SFTSettings, *, log: Any = print, force: bool = False) -
         PlugnavError: the export is missing, empty, half-written or of another format version.
         ConfigError: bad settings, or a base model that cannot be loaded.
     """
+    local_only = _check_model(settings.model)  # first: a model that is not here is said within seconds
     manifest, rows = load_export(settings.data)
-    local_only = _check_model(settings.model)
     vlm_cfg = _pixel_section(manifest["config"])
     dims = read_model_dims(settings.model)
     if settings.lora_rank > 0:
