@@ -39,13 +39,21 @@ nav:
   - Commands: commands.md
   - Configuration:
       - How configuration works: configuration-guide.md
-  - Agents and strategies: strategies.md
+      - Every key: configuration.md
+  - Agents and strategies:
+      - The agent and its strategies: strategies.md
+      - The graph strategy: strategy-graph.md
   - Evaluation: evaluation.md
+  - When things fail: failures.md
   - The embedded simulator: simulator.md
   - Habitat and Matterport3D: habitat.md
-  - Scaling out: scaling.md
+  - Scaling out:
+      - Ray and SLURM: scaling.md
+      - Serving with vLLM: vllm.md
   - Fine-tuning: fine-tuning.md
-  - Benchmark: benchmark.md
+  - Benchmark:
+      - plugnav bench: benchmark.md
+      - The GPU check: gpu-check.md
   - Testing: testing.md
   - Architecture: architecture.md
   - API:
@@ -57,6 +65,9 @@ nav:
       - The demo: results/demo.md
       - Waypoints oracle: results/waypoints-oracle.md
       - Strategies: results/strategies.md
+      - The graph strategy: results/graph.md
+      - vLLM: results/vllm.md
+      - The GPU check: results/gpu.md
       - Throughput: results/throughput.md
       - Profiling: results/profiling.md
       - Paired comparisons and sweeps: results/evaluation.md
