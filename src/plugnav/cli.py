@@ -461,6 +461,14 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
         "--allow-off-map", action="store_true", help="run episodes whose start or goal is off the navigable floor"
     )
     ev.add_argument("--label", default="", help="the run's name in tables and reports (default: the folder name)")
+    ev.add_argument(
+        "--ablate",
+        action="append",
+        default=[],
+        metavar="PART=MODE",
+        help="show the model ablated input: vision=blank|shuffle|noise, language=empty|shuffle (repeatable; "
+        "keys ablate.*; default: none)",
+    )
     ev.add_argument("--out", required=True, help="the run folder, e.g. runs/NAME")
     ev.set_defaults(handler=_cmd_eval)
 
@@ -483,6 +491,7 @@ def _add_evaluation(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
+    from plugnav.agent.ablation import ablate_overrides
     from plugnav.config import command_overrides
     from plugnav.eval.evaluation import resolve_run_config, resume_hint
     from plugnav.eval.executors import evaluate_with_executor
@@ -511,6 +520,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         "run.episode_ids": args.episode_ids,
     }
     overrides = command_overrides(args.set, flags)
+    overrides.update(ablate_overrides(args.ablate))
     cfg = resolve_run_config(
         args.out,
         preset=args.preset,
@@ -647,11 +657,19 @@ def _add_sweep(sub: argparse._SubParsersAction) -> None:
     sweep.add_argument("--executor", choices=("local", "ray"), help="where each cell's episodes run")
     sweep.add_argument("--ray-address", help="Ray: auto, or HOST:PORT (default: a private Ray)")
     sweep.add_argument("--workers", type=bounded(0, None), help="worker processes per cell, as for eval")
+    sweep.add_argument(
+        "--ablate",
+        action="append",
+        default=[],
+        metavar="PART=MODE",
+        help="as for eval; comma-separated modes are one more grid axis (vision=none,shuffle)",
+    )
     sweep.add_argument("--out", required=True, help="the sweep folder, e.g. runs/sweep-NAME")
     sweep.set_defaults(handler=_cmd_sweep)
 
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
+    from plugnav.agent.ablation import ablate_overrides
     from plugnav.config import parse_set_args
     from plugnav.eval.sweep import CellResult, parse_axis, plan_sweep, run_sweep
     from plugnav.report.html import write_report
@@ -667,6 +685,11 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             axes.append(parse_axis(f"{key}={value}"))
         else:
             overrides[key] = str(value)
+    for key, value in ablate_overrides(args.ablate).items():
+        if "," in value:
+            axes.append(parse_axis(f"{key}={value}"))
+        else:
+            overrides[key] = value
     swept = {axis.key for axis in axes}
     overrides = {k: v for k, v in overrides.items() if k not in swept}
     plan = plan_sweep(

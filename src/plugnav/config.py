@@ -217,6 +217,26 @@ class MetricsConfig(_Validated):
 
 
 @dataclass(frozen=True)
+class AblationConfig(_Validated):
+    """Unimodal ablations: what the model is shown instead of the real frames or instruction.
+
+    The simulator, the waypoints drawn from the real depth, the metrics, the records and the frames on disk are
+    unchanged; only the view and the instruction handed to a model-driven agent change. Agents that call no model
+    (baselines, oracles) accept it and record it as not applying.
+    """
+
+    # none; blank (every pixel 0); shuffle (a view of another episode of the same episode file, drawn per step from
+    # (episode id, step, seed)); noise (uniform random pixels, drawn per step from (episode id, step, seed)).
+    vision: Literal["none", "blank", "shuffle", "noise"] = "none"
+    # none; empty (""); shuffle (the instruction's words in an order drawn from (episode id, seed)).
+    language: Literal["none", "empty", "shuffle"] = "none"
+    seed: int = 0  # seeds every draw above; >= 0
+    # vision = shuffle: donor episodes whose views are rendered once per process at start (4 headings each, from
+    # each donor's start); 2-1000. Each costs one simulator reset (~0.45 s for an embedded house).
+    pool: int = 16
+
+
+@dataclass(frozen=True)
 class Config:
     spec: AgentSpec = field(default_factory=AgentSpec)
     sim: SimConfig = field(default_factory=SimConfig)
@@ -228,6 +248,7 @@ class Config:
     run: RunConfig = field(default_factory=RunConfig)
     ray: RayConfig = field(default_factory=RayConfig)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
+    ablate: AblationConfig = field(default_factory=AblationConfig)  # unimodal ablations of what the model is shown
 
 
 PRESETS: dict[str, dict[str, Any]] = {
@@ -285,6 +306,7 @@ SECTIONS: dict[str, str] = {
 }
 """The ``--set`` section of each validated config class."""
 SECTIONS["WaypointsConfig"] = "waypoints"
+SECTIONS["AblationConfig"] = "ablate"
 
 CHOICES: dict[str, Mapping[str, Entry]] = {
     "sim.backend": SIMULATORS,
@@ -470,6 +492,8 @@ RANGES: dict[str, tuple[float | None, float | None]] = {
     "ray.actor_cpus": (0.0, None),
     "ray.actor_gpus": (0.0, None),
     "ray.episode_retries": (0, None),
+    "ablate.seed": (0, None),
+    "ablate.pool": (2, 1000),
 }
 
 

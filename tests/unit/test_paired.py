@@ -11,14 +11,25 @@ from plugnav.config import Config, RunConfig, SimConfig
 from plugnav.core import Action
 from plugnav.eval.evaluation import Components, evaluate
 from plugnav.report.paired import compare_pairs, format_paired, paired_comparison
-from plugnav.report.stats import mcnemar_exact, paired_bootstrap
+from plugnav.report.stats import BCA, CONSTANT, EXACT, mcnemar_exact, mean_interval, paired_bootstrap
 from plugnav.testing import PLANE_BACKEND
 
 
-def test_bootstrap_of_identical_runs_is_a_point_at_zero() -> None:
+def test_identical_binary_runs_get_the_exact_interval_of_no_discordant_episode() -> None:
     d = paired_bootstrap([0.0, 1.0, 1.0, 0.0], [0.0, 1.0, 1.0, 0.0])
-    assert (d.mean, d.low, d.high, d.pairs) == (0.0, 0.0, 0.0, 4)
+    bound = 1.0 - 0.025 ** (1 / 4)  # Clopper-Pearson upper bound of 0 discordant of 4
+    assert (d.mean, d.pairs, d.method) == (0.0, 4, EXACT)
+    assert (d.low, d.high) == pytest.approx((-bound, bound))
     assert not d.excludes_zero
+    constant = paired_bootstrap([1.5, 2.5], [2.0, 3.0])  # not binary: the value itself
+    assert (constant.low, constant.high, constant.method) == (0.5, 0.5, CONSTANT)
+
+
+def test_a_sample_without_variation_gets_an_exact_interval_where_bca_gives_nan() -> None:
+    assert mean_interval([1.0] * 20) == pytest.approx((0.025 ** (1 / 20), 1.0, EXACT))
+    low, high, method = mean_interval([0.0] * 20)
+    assert (low, method) == (0.0, EXACT) and high == pytest.approx(1 - 0.025 ** (1 / 20))
+    assert mean_interval([0.0, 1.0] * 10)[2] == BCA
 
 
 def test_bootstrap_interval_contains_the_mean_and_shrinks_with_more_episodes() -> None:
@@ -65,7 +76,8 @@ def test_goal_seeker_against_a_stopper_excludes_zero_on_sr(tmp_path) -> None:
     assert comparison.differences["success"].mean == 1.0 and comparison.differences["success"].excludes_zero
     assert comparison.mcnemar is not None and comparison.mcnemar.p_value < 0.05
     text = format_paired(comparison)
-    assert "| SR (%) | +100.00 | [+100.00, +100.00] | yes |" in text
+    low = 100 * 0.025 ** (1 / 8)  # Clopper-Pearson lower bound of 8 of 8: every episode went B's way
+    assert f"| SR (%) | +100.00 | [+{low:.2f}, +100.00] | {EXACT} | yes |" in text
     assert "episode sets differ" not in text
 
 

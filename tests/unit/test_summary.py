@@ -81,7 +81,7 @@ def test_metrics_counts_and_protocol() -> None:
     timing = {"mean_steps", "total_steps", "parse_error_share", "prompt_tokens_per_step"}
     timing |= {"completion_tokens_per_step", "tokens_per_step", "model_s_per_step", "wall_time_s", "s_per_step"}
     expected = {*METRIC_KEYS, "episodes", "sr_ci95", "end_reasons", "stop_on_success", "protocol", "episodes_per_hour"}
-    expected |= {"errors", "scored_episodes", "score_errors", "breakdowns"}
+    expected |= {"errors", "scored_episodes", "score_errors", "breakdowns", "ablation"}
     expected |= {"decisions", "model_calls", "model_calls_per_m", "vetoed_stops"}
     assert set(summary) == expected | timing
 

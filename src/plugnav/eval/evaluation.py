@@ -84,7 +84,39 @@ def _make_agent(config: Config, simulator: Simulator, model: VisionLanguageModel
     fallback = "video" if config.vlm.backend == "hf" else "images"
     preferred = model.prefers_visual_input if isinstance(model, PrefersVisualInput) else fallback
     visual_input = resolve_visual_input(config.agent.visual_input, preferred)
-    return agent_class(config).from_config(config, AgentContext(model, simulator, visual_input))
+    agent = agent_class(config).from_config(config, AgentContext(model, simulator, visual_input))
+    return ablated(config, agent, simulator)
+
+
+def ablated(config: Config, agent: Agent, simulator: Simulator) -> Agent:
+    """``agent`` behind ``config.ablate`` where it applies (an agent that calls a model), else ``agent`` itself."""
+    from plugnav.agent.ablation import AblatedAgent
+
+    if not ablation_applies(config):
+        return agent
+    bank = _frame_bank(config, simulator) if config.ablate.vision == "shuffle" else None
+    return AblatedAgent(agent, config.ablate, bank)
+
+
+def ablation_applies(config: Config) -> bool:
+    """Whether ``config.ablate`` changes what is shown: it ablates something and the agent calls a model."""
+    from plugnav.agent.ablation import ablation_active
+
+    return ablation_active(config.ablate) and config.agent.kind == "vlm"
+
+
+_BANKS: dict[tuple[object, ...], Any] = {}  # one bank per process and protocol: the lockstep slots share it
+
+
+def _frame_bank(config: Config, simulator: Simulator) -> Any:
+    from plugnav.agent.ablation import choose_donors, render_bank
+
+    key = (config.run.episodes, config.run.gt_path, config.ablate.seed, config.ablate.pool, config.spec)
+    if key not in _BANKS:
+        # Donors come from the whole file (not the run's limit or shard), so every shard shows the same views.
+        donors = choose_donors(load_episode_source(config.run.episodes), config.ablate.pool, config.ablate.seed)
+        _BANKS[key] = render_bank(simulator, donors, config.spec)
+    return _BANKS[key]
 
 
 def with_agent_requirements(config: Config) -> Config:

@@ -71,8 +71,25 @@ def summarize(records: Sequence[EpisodeRecord], config: Mapping[str, Any] | None
         "order": run.get("order", "file"),
         "dtw": dtw,  # nDTW/sDTW above: "exact", or "fastdtw" as VLN-CE (never above the exact values)
     }
+    summary["ablation"] = ablation_summary(config or {})
     summary.update(call_efficiency(ordered))
     return summary
+
+
+def ablation_summary(config: Mapping[str, Any]) -> dict[str, Any]:
+    """The run's ``ablate`` section and whether it applied (only an agent that calls a model is shown anything)."""
+    ablate = dict(config.get("ablate", {}))
+    out: dict[str, Any] = {
+        "vision": ablate.get("vision", "none"),
+        "language": ablate.get("language", "none"),
+        "seed": ablate.get("seed", 0),
+    }
+    active = out["vision"] != "none" or out["language"] != "none"
+    kind = dict(config.get("agent", {})).get("kind", "vlm")
+    out["applies"] = active and kind == "vlm"
+    if active and not out["applies"]:
+        out["note"] = f"agent.kind = {kind} calls no model: the ablation does not apply and changed nothing"
+    return out
 
 
 def _timing(records: Sequence[EpisodeRecord]) -> dict[str, float | None]:

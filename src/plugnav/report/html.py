@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
@@ -24,7 +25,7 @@ from plugnav.eval.run_folder import frames_dir, load_episode_map, read_config_do
 from plugnav.eval.summary import write_summary
 from plugnav.eval.video import video_path
 from plugnav.report.plots import DistanceCharts, histogram_chart, path_plot
-from plugnav.report.table import columns_for, run_row
+from plugnav.report.table import ablation_flags, columns_for, run_row
 
 REPORT_FILE = "report.html"
 ASSETS_DIR = "report_files"  # maps drawn for the report, inside the run folder
@@ -70,6 +71,7 @@ def write_report(run_dir: str | Path) -> Path:
             cells=row.cells(columns),
             protocol=row.protocol.describe(),
             privileged=bool(summary.get("stop_on_success")),
+            ablation=ablation_text(summary.get("ablation") or {}),
             end_reasons=sorted(summary.get("end_reasons", {}).items()),
             histogram=histogram.relative_to(run_dir).as_posix() if scored else None,
             unscored=summary.get("unscored"),
@@ -163,3 +165,16 @@ def episode_map(run_dir: Path, record: EpisodeRecord) -> Image.Image:
         width = max(2, round(0.06 * top_down.scale))
         ImageDraw.Draw(image).line(points, fill=top_down.path_color, width=width, joint="curve")
     return image
+
+
+def ablation_text(ablation: Mapping[str, Any]) -> str:
+    """The report's line on the run's ablation; ``""`` when nothing was ablated."""
+    flags = ablation_flags(ablation)
+    if not flags:
+        return ""
+    if not ablation.get("applies"):
+        return f"{flags[0]}. {ablation.get('note', '')}".strip()
+    return (
+        f"{flags[0]} (seed {ablation.get('seed', 0)}): the model was shown ablated input; the simulator, the "
+        "metrics and the saved frames are the real ones (each step's shown view is frames/EPISODE/STEP_shown.jpg)."
+    )

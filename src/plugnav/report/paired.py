@@ -1,5 +1,6 @@
-"""Paired comparison of two runs: per metric, the difference over shared episodes with a 95% bootstrap interval,
-and McNemar's exact test on success.
+"""Paired comparison of two runs: per metric, the difference over shared episodes with a 95% interval (BCa
+bootstrap, exact where the sample does not vary), McNemar's exact test on success, and for a run's ablated twin
+the reliance on what the ablation took away.
 
 Episodes are paired by ``episode_id``; when the two runs hold different episode sets only the shared ones are
 compared, and the text says so.
@@ -11,6 +12,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from plugnav.config import flatten
 from plugnav.errors import PlugnavError
 from plugnav.eval.records import EpisodeRecord
 from plugnav.eval.run_folder import read_config_document, read_records
@@ -90,13 +92,14 @@ def format_paired(comparison: PairedComparison) -> str:
     if not c.shared:
         lines.append("No episode is in both runs: nothing to pair.")
         return "\n".join(lines)
-    lines += ["", "| metric | difference | 95% bootstrap CI | CI excludes 0 |", "|---|---|---|---|"]
+    lines += ["", "| metric | difference | 95% CI | CI method | CI excludes 0 |", "|---|---|---|---|---|"]
     for key, header, scale in PAIRED_METRICS:
         d = c.differences.get(key)
         if d is None:
             continue
         mark = "yes" if d.excludes_zero else "no"
-        lines.append(f"| {header} | {scale * d.mean:+.2f} | [{scale * d.low:+.2f}, {scale * d.high:+.2f}] | {mark} |")
+        interval = f"[{scale * d.low:+.2f}, {scale * d.high:+.2f}]"
+        lines.append(f"| {header} | {scale * d.mean:+.2f} | {interval} | {d.method} | {mark} |")
     if c.mcnemar is not None:
         m = c.mcnemar
         lines.append("")
@@ -108,6 +111,61 @@ def format_paired(comparison: PairedComparison) -> str:
 
 
 def compare_pairs(run_dirs: Sequence[str | Path]) -> str:
-    """Every run after the first compared, paired, against the first (``plugnav compare A B ...``)."""
+    """Every run after the first compared, paired, against the first (``plugnav compare A B ...``).
+
+    A run that is the first's ablated twin (the same configuration but for ``ablate.*``) also gets the reliance
+    line: how much SR the ablation cost, with its interval and McNemar's p.
+    """
     base = run_dirs[0]
-    return "\n\n".join(format_paired(paired_comparison(base, other)) for other in run_dirs[1:])
+    parts = []
+    for other in run_dirs[1:]:
+        comparison = paired_comparison(base, other)
+        text = format_paired(comparison)
+        ablated = ablated_twin(base, other)
+        if ablated is not None:
+            text += "\n\n" + format_reliance(comparison, ablated)
+        parts.append(text)
+    return "\n\n".join(parts)
+
+
+def _config(run_dir: str | Path) -> dict[str, object]:
+    try:
+        return flatten(read_config_document(Path(run_dir))["config"])
+    except (PlugnavError, KeyError):
+        return {}
+
+
+def ablated_twin(run_a: str | Path, run_b: str | Path) -> str | None:
+    """``"vision=shuffle"`` when run B is run A with only ``ablate.*`` changed (A ablating nothing), else ``None``.
+
+    Runs whose ablation did not apply (an agent that calls no model) are no twins: nothing was taken away.
+    """
+    a, b = _config(run_a), _config(run_b)
+    if not a or not b or a.get("agent.kind", "vlm") != "vlm":
+        return None
+    differing = {k for k in set(a) | set(b) if a.get(k) != b.get(k)}
+    ablation = ("ablate.vision", "ablate.language")
+    if not differing or any(not k.startswith("ablate.") for k in differing):
+        return None
+    if any(a.get(k, "none") != "none" for k in ablation):
+        return None
+    parts = [f"{k.split('.')[1]}={b.get(k)}" for k in ablation if b.get(k, "none") != "none"]
+    return ", ".join(parts) or None
+
+
+def format_reliance(comparison: PairedComparison, ablation: str) -> str:
+    """The reliance line: SR of A minus SR of its ablated twin B, with the interval and McNemar's p."""
+    c = comparison
+    part = (
+        "vision"
+        if ablation.startswith("vision") and "language" not in ablation
+        else ("language" if ablation.startswith("language") else "vision and language")
+    )
+    d = c.differences.get("success")
+    if d is None or c.mcnemar is None:
+        return f"{part.capitalize()} reliance ({ablation}): no shared scored episode."
+    return (
+        f"{part.capitalize()} reliance ({c.name_a} minus its {ablation} twin {c.name_b}): SR "
+        f"{-100 * d.mean:+.1f} points, 95% CI [{-100 * d.high:+.1f}, {-100 * d.low:+.1f}] ({d.method}), "
+        f"McNemar p = {c.mcnemar.p_value:.4g} over {c.shared} episode(s)."
+    )

@@ -1,34 +1,89 @@
-"""Paired statistics for two runs over the same episodes: a bootstrap interval and McNemar's exact test.
+"""Paired statistics for two runs over the same episodes, from ``scipy.stats``: BCa bootstrap intervals and
+McNemar's exact test.
 
 With 20-100 episodes most differences between two agents are noise; pairing by episode removes the
 episode-difficulty variance both runs share, so these numbers are much tighter than two separate intervals.
+A sample with no variation (every episode 0, or every episode 1) has no BCa interval (its acceleration is
+0/0): a binary one then gets the exact Clopper-Pearson interval (``scipy.stats.binomtest``), named as such.
 """
 
 from __future__ import annotations
 
-import math
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import stats
 
 BOOTSTRAP_SAMPLES = 10_000  # resamples of the episode set; the interval's ends move by < 0.5 points between seeds
 BOOTSTRAP_SEED = 0  # fixed, so one pair of runs always prints the same interval
 CONFIDENCE = 0.95
 
+BCA = "BCa bootstrap"
+PERCENTILE = "percentile bootstrap"  # where BCa is undefined for a sample that still varies
+EXACT = "exact (Clopper-Pearson)"  # a binary sample with no variation
+CONSTANT = "constant"  # a non-binary sample with no variation: the interval is the value itself
+
 
 @dataclass(frozen=True)
 class PairedDifference:
-    """``mean(b - a)`` over paired episodes with a percentile bootstrap interval."""
+    """``mean(b - a)`` over paired episodes with its interval and how the interval was made (``method``)."""
 
     mean: float
     low: float
     high: float
     pairs: int
+    method: str = BCA
 
     @property
     def excludes_zero(self) -> bool:
         return self.low > 0.0 or self.high < 0.0
+
+
+def exact_proportion_interval(successes: int, n: int, confidence: float = CONFIDENCE) -> tuple[float, float]:
+    """The exact (Clopper-Pearson) interval of a proportion, ``successes`` of ``n`` (``n`` >= 1)."""
+    ci = stats.binomtest(successes, n).proportion_ci(confidence_level=confidence, method="exact")
+    return (float(ci.low), float(ci.high))
+
+
+def _bootstrap(values: np.ndarray, samples: int, seed: int, confidence: float, method: str) -> tuple[float, float]:
+    with warnings.catch_warnings():  # a degenerate sample warns and returns NaN: the caller falls back
+        warnings.simplefilter("ignore")
+        result = stats.bootstrap(
+            (values,),
+            np.mean,
+            n_resamples=samples,
+            confidence_level=confidence,
+            method=method,
+            rng=np.random.default_rng(seed),
+        )
+    return (float(result.confidence_interval.low), float(result.confidence_interval.high))
+
+
+def _binary(values: np.ndarray) -> bool:
+    return bool(np.all((values == 0.0) | (values == 1.0)))
+
+
+def _interval(
+    values: np.ndarray, samples: int, seed: int, confidence: float, *, paired_binary: bool
+) -> tuple[float, float, str]:
+    """(low, high, method) of the mean of ``values``; ``paired_binary``: values are differences of 0/1 outcomes."""
+    if np.all(values == values[0]):
+        value, n = float(values[0]), len(values)
+        if paired_binary and value == 0.0:
+            # No discordant episode: |difference| <= the discordant share, whose exact upper bound is this.
+            bound = exact_proportion_interval(0, n, confidence)[1]
+            return (-bound, bound, EXACT)
+        if paired_binary or _binary(values):
+            low, high = exact_proportion_interval(n if abs(value) == 1.0 else 0, n, confidence)
+            return ((low, high) if value >= 0.0 else (-high, -low)) + (EXACT,)
+        return (value, value, CONSTANT)
+    low, high = _bootstrap(values, samples, seed, confidence, "BCa")
+    if np.isfinite(low) and np.isfinite(high):
+        return (low, high, BCA)
+    low, high = _bootstrap(values, samples, seed, confidence, "percentile")
+    return (low, high, PERCENTILE)
 
 
 def paired_bootstrap(
@@ -39,7 +94,9 @@ def paired_bootstrap(
     seed: int = BOOTSTRAP_SEED,
     confidence: float = CONFIDENCE,
 ) -> PairedDifference:
-    """The mean paired difference ``b - a`` and its percentile bootstrap interval (episodes resampled).
+    """The mean paired difference ``b - a`` and its BCa bootstrap interval (episodes resampled).
+
+    Where every difference is the same, the interval is exact for binary outcomes (see the module docstring).
 
     Raises:
         ValueError: the sequences differ in length or are empty.
@@ -48,13 +105,11 @@ def paired_bootstrap(
         raise ValueError(f"paired values need equal lengths; got {len(a)} and {len(b)}")
     if not a:
         raise ValueError("paired values need at least one episode")
-    diff = np.asarray(b, dtype=np.float64) - np.asarray(a, dtype=np.float64)
-    rng = np.random.default_rng(seed)
-    picks = rng.integers(0, len(diff), size=(samples, len(diff)))
-    means = diff[picks].mean(axis=1)
-    tail = (1.0 - confidence) / 2.0
-    low, high = np.quantile(means, [tail, 1.0 - tail])
-    return PairedDifference(float(diff.mean()), float(low), float(high), len(diff))
+    first, second = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    diff = second - first
+    binary = _binary(first) and _binary(second)
+    low, high, method = _interval(diff, samples, seed, confidence, paired_binary=binary)
+    return PairedDifference(float(diff.mean()), low, high, len(diff), method)
 
 
 @dataclass(frozen=True)
@@ -67,7 +122,7 @@ class McNemar:
 
 
 def mcnemar_exact(a: Sequence[bool], b: Sequence[bool]) -> McNemar:
-    """Two-sided exact McNemar test: the discordant pairs against Binomial(n, 1/2).
+    """Two-sided exact McNemar test: the discordant pairs against Binomial(n, 1/2) (``scipy.stats.binomtest``).
 
     Raises:
         ValueError: the sequences differ in length.
@@ -79,9 +134,20 @@ def mcnemar_exact(a: Sequence[bool], b: Sequence[bool]) -> McNemar:
     n = only_a + only_b
     if n == 0:
         return McNemar(0, 0, 1.0)
-    k = min(only_a, only_b)
-    tail = math.fsum(math.comb(n, i) for i in range(k + 1)) / 2.0**n
-    return McNemar(only_a, only_b, min(1.0, 2.0 * tail))
+    return McNemar(only_a, only_b, float(stats.binomtest(only_b, n, 0.5).pvalue))
+
+
+def mean_interval(
+    values: Sequence[float],
+    *,
+    samples: int = BOOTSTRAP_SAMPLES,
+    seed: int = BOOTSTRAP_SEED,
+    confidence: float = CONFIDENCE,
+) -> tuple[float, float, str] | None:
+    """(low, high, method) of the mean of ``values``: BCa bootstrap, exact for a binary sample with no variation."""
+    if not values:
+        return None
+    return _interval(np.asarray(values, dtype=np.float64), samples, seed, confidence, paired_binary=False)
 
 
 def bootstrap_mean_interval(
@@ -91,12 +157,6 @@ def bootstrap_mean_interval(
     seed: int = BOOTSTRAP_SEED,
     confidence: float = CONFIDENCE,
 ) -> tuple[float, float] | None:
-    """Percentile bootstrap interval of the mean of ``values`` (episodes resampled); ``None`` without values."""
-    if not values:
-        return None
-    data = np.asarray(values, dtype=np.float64)
-    rng = np.random.default_rng(seed)
-    means = data[rng.integers(0, len(data), size=(samples, len(data)))].mean(axis=1)
-    tail = (1.0 - confidence) / 2.0
-    low, high = np.quantile(means, [tail, 1.0 - tail])
-    return (float(low), float(high))
+    """The interval of :func:`mean_interval` without its method; ``None`` without values."""
+    found = mean_interval(values, samples=samples, seed=seed, confidence=confidence)
+    return None if found is None else (found[0], found[1])

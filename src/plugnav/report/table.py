@@ -135,12 +135,21 @@ def run_row(run_dir: str | Path) -> Row:
     document = read_config_document(run_dir)
     summary = current_summary(run_dir, document["config"])
     flags = ("privileged: stop_on_success",) if summary.get("stop_on_success") else ()
+    flags += ablation_flags(summary.get("ablation") or {})
     return Row(
         name=str(document.get("label") or run_dir.name),
         values=summary,
         protocol=run_protocol(document["config"], int(summary.get("episodes", 0))),
         flags=flags,
     )
+
+
+def ablation_flags(ablation: Mapping[str, Any]) -> tuple[str, ...]:
+    """The row's note on its ablation: ``ablated: vision=shuffle``, or that it did not apply; none without one."""
+    parts = [f"{k}={ablation.get(k)}" for k in ("vision", "language") if ablation.get(k, "none") != "none"]
+    if not parts:
+        return ()
+    return (("ablated: " if ablation.get("applies") else "ablation not applying: ") + ", ".join(parts),)
 
 
 def current_summary(run_dir: Path, config: Mapping[str, Any]) -> dict[str, Any]:
