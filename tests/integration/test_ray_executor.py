@@ -255,3 +255,28 @@ def test_a_strategy_with_two_calls_or_none_per_step_runs_alike_everywhere(local_
     planned = [d for d in decisions if d.extras.get("planned")]
     assert planned and all(d.calls == () for d in planned)  # a committed move costs no call
     assert all(c.reply and c.prompt for d in decisions for c in d.calls)
+
+
+def test_an_ablated_run_shows_the_same_views_everywhere(local_ray: None, tmp_path: Path) -> None:
+    """vision = shuffle and language = shuffle: single, lockstep, worker processes and Ray send the same prompts.
+
+    ``PromptEcho`` digests every frame's pixels, so equal replies mean equal views were shown.
+    """
+    ablate = {"ablate.vision": "shuffle", "ablate.language": "shuffle", "ablate.pool": "3", "run.max_steps": "6"}
+    runs = {"single": {}, "workers": {"run.batch": "2", "sim.workers": "2"}, "ray": RAY_SETTINGS}
+    views = {}
+    for name, settings in runs.items():
+        config = build_config(overrides={**TWO_CALLS, **ablate, **settings})
+        if name == "ray":
+            evaluate_ray(config, tmp_path / name, command=["test"], progress=False)
+        else:
+            evaluate(config, tmp_path / name, command=["test"], progress=False)
+        views[name] = _agent_view(tmp_path / name)
+    assert all(view == views["single"] for view in views.values()), "ablated views differ between executors"
+    plain = tmp_path / "plain"
+    evaluate(build_config(overrides={**TWO_CALLS, "run.max_steps": "6"}), plain, command=["test"], progress=False)
+    shown = [d for r in read_records(tmp_path / "single") for d in r.decisions]
+    assert all(d.extras["ablation"]["vision"] == "shuffle" for d in shown)
+    assert [c.reply for d in shown for c in d.calls] != [
+        c.reply for r in read_records(plain) for d in r.decisions for c in d.calls
+    ]
