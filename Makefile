@@ -7,7 +7,7 @@ APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 chromium
 DEMO_OUT ?= runs/demo
 
 .PHONY: setup system-packages demo test lint bench mutation learn-check learn-check-steps learn-check-waypoints \
-  learn-check-waypoints-steps clean
+  learn-check-waypoints-steps learn-check-waypoints-report clean
 
 setup: system-packages $(VENV)/.installed
 
@@ -100,8 +100,10 @@ learn-check-steps:
 # untrained model and the oracle chooser itself.
 LEARN_WP_OUT ?= runs/learn-check-waypoints
 LEARN_WP_TRAIN_EPISODES ?= 200
-LEARN_WP_EPISODES ?= 20
-LEARN_WP_BASE_EPISODES ?= 5
+# 100 unseen episodes: with 20, no SR difference under ~30 points could be told apart (McNemar).
+LEARN_WP_EPISODES ?= 100
+# train sft --decision-weight: the loss weight of the reply's decision tokens (the waypoint number).
+LEARN_DECISION_WEIGHT ?= 5
 LEARN_WP_PROTOCOL ?= --preset paper --max-steps 500
 LEARN_WP_SET ?= --set hf.min_pixels=28224 --set hf.max_pixels=28224
 
@@ -114,24 +116,33 @@ learn-check-waypoints-steps:
 	  --out $(LEARN_WP_OUT)/data $(LEARN_WP_PROTOCOL) $(LEARN_WP_SET) --dagger-rate $(LEARN_DAGGER)
 	HF_HUB_OFFLINE=1 $(PLUGNAV) train sft --data $(LEARN_WP_OUT)/data --model $(LEARN_WP_OUT)/base \
 	  --out $(LEARN_WP_OUT)/ckpt --lora-rank 0 --epochs $(LEARN_EPOCHS) --batch-size 8 --lr 1e-3 --eval-steps 25 \
-	  --save-steps 50
-	for agent in zero random forward waypoints-oracle; do \
+	  --save-steps 50 --decision-weight $(LEARN_DECISION_WEIGHT)
+	HF_HUB_OFFLINE=1 $(PLUGNAV) eval $(LEARN_WP_PROTOCOL) $(LEARN_WP_SET) --limit $(LEARN_WP_EPISODES) --batch 4 \
+	  --episodes embedded:val_unseen --agent vlm --strategy waypoints --vlm hf --model $(LEARN_WP_OUT)/ckpt \
+	  --label fine-tuned --out $(LEARN_WP_OUT)/eval/ckpt
+	HF_HUB_OFFLINE=1 $(PLUGNAV) eval $(LEARN_WP_PROTOCOL) $(LEARN_WP_SET) --limit $(LEARN_WP_EPISODES) --batch 4 \
+	  --episodes embedded:val_unseen --agent vlm --strategy waypoints --vlm hf --model $(LEARN_WP_OUT)/ckpt \
+	  --ablate vision=shuffle --label "fine-tuned, vision shuffled" --out $(LEARN_WP_OUT)/eval/ckpt-shuffle
+	$(PLUGNAV) eval $(LEARN_WP_PROTOCOL) --limit $(LEARN_WP_EPISODES) --episodes embedded:val_unseen \
+	  --agent vlm --strategy waypoints --vlm random --label "blind chooser" --out $(LEARN_WP_OUT)/eval/blind
+	for agent in waypoints-oracle zero random forward; do \
 	  $(PLUGNAV) eval $(LEARN_WP_PROTOCOL) --limit $(LEARN_WP_EPISODES) --episodes embedded:val_unseen \
 	    --agent $$agent --out $(LEARN_WP_OUT)/eval/$$agent; \
 	done
-	$(PLUGNAV) eval $(LEARN_WP_PROTOCOL) --limit $(LEARN_WP_EPISODES) --episodes embedded:val_unseen \
-	  --agent vlm --strategy waypoints --vlm random --out $(LEARN_WP_OUT)/eval/blind
-	HF_HUB_OFFLINE=1 $(PLUGNAV) eval $(LEARN_WP_PROTOCOL) $(LEARN_WP_SET) --limit $(LEARN_WP_EPISODES) --batch 4 \
-	  --episodes embedded:val_unseen --agent vlm --strategy waypoints --vlm hf --model $(LEARN_WP_OUT)/ckpt \
-	  --out $(LEARN_WP_OUT)/eval/ckpt
-	HF_HUB_OFFLINE=1 $(PLUGNAV) eval $(LEARN_WP_PROTOCOL) $(LEARN_WP_SET) --limit $(LEARN_WP_BASE_EPISODES) --batch 5 \
-	  --episodes embedded:val_unseen --agent vlm --strategy waypoints --vlm hf --model $(LEARN_WP_OUT)/base \
-	  --out $(LEARN_WP_OUT)/eval/base
-	$(PLUGNAV) compare $(foreach r,zero random forward waypoints-oracle blind base ckpt,$(LEARN_WP_OUT)/eval/$(r)) \
-	  > $(LEARN_WP_OUT)/table.md
-	$(LEARN_PYTHON) -m plugnav.train.learn_check $(LEARN_WP_OUT)/eval/ckpt \
-	  $(foreach r,blind base zero random forward waypoints-oracle,$(LEARN_WP_OUT)/eval/$(r)) > $(LEARN_WP_OUT)/paired.md
-	cat $(LEARN_WP_OUT)/table.md $(LEARN_WP_OUT)/paired.md
+	$(LEARN_WP_REPORT)
+
+# The tables of the waypoints check: every row, each row paired against the fine-tuned one (BCa intervals,
+# McNemar's p, the vision reliance against its shuffled twin), and the behaviour table.
+LEARN_WP_ROWS ?= ckpt ckpt-shuffle blind zero random forward waypoints-oracle
+define LEARN_WP_REPORT
+$(PLUGNAV) compare $(foreach r,$(LEARN_WP_ROWS),$(LEARN_WP_OUT)/eval/$(r)) > $(LEARN_WP_OUT)/table.md
+$(LEARN_PYTHON) -m plugnav.train.learn_check $(foreach r,$(LEARN_WP_ROWS),$(LEARN_WP_OUT)/eval/$(r)) \
+  > $(LEARN_WP_OUT)/paired.md
+cat $(LEARN_WP_OUT)/table.md $(LEARN_WP_OUT)/paired.md
+endef
+
+learn-check-waypoints-report:
+	$(LEARN_WP_REPORT)
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache .hypothesis .import_linter_cache mutants

@@ -878,6 +878,13 @@ def _add_train(sub: argparse._SubParsersAction) -> None:
     sft.add_argument("--eval-steps", type=int, default=d.eval_steps, help="validation loss every N steps")
     sft.add_argument("--save-steps", type=int, default=d.save_steps, help="checkpoint every N steps")
     sft.add_argument("--seed", type=int, default=d.seed, help="data order, split, adapter init (default: 0)")
+    sft.add_argument(
+        "--decision-weight",
+        type=float,
+        default=d.decision_weight,
+        help="loss weight of the reply's decision tokens (action, waypoint, stop verdict) vs 1 for the rest "
+        f"(default: {d.decision_weight:g}, all alike)",
+    )
     sft.set_defaults(handler=_cmd_train_sft)
     merge = cmds.add_parser("merge", help="write a LoRA adapter merged into its base model (for vLLM)")
     merge.add_argument("--adapter", required=True, help="the adapter folder (plugnav train sft --out)")
@@ -907,6 +914,7 @@ def _cmd_train_sft(args: argparse.Namespace) -> int:
         eval_steps=args.eval_steps,
         save_steps=args.save_steps,
         seed=args.seed,
+        decision_weight=args.decision_weight,
     )
     print(train_sft(settings, log=lambda line: print(line, file=sys.stderr)))
     return 0

@@ -99,3 +99,68 @@ def test_an_images_export_is_trls_own_vision_format(tiny_checkpoint: Path, tmp_p
     collator = DataCollatorForVisionLanguageModeling(processor=_processor(tiny_checkpoint))
     batch = collator([{"messages": r["messages"], "images": r["images"]} for r in rows.select(range(2))])
     assert batch["input_ids"].shape[0] == 2 and "pixel_values" in batch
+
+
+DECISIONS = [  # (reply, its decision's text)
+    (REPLIES[0], "move_forward"),
+    (REPLIES[1], "stop"),
+    (json.dumps({"choice": 3, "reflection": "The third waypoint is the door."}), "3"),
+    (json.dumps({"reached": False, "alternative": "turn_left", "reflection": "No box here."}), "false"),
+]
+
+
+def test_the_decision_span_is_the_value_of_the_first_decision_key() -> None:
+    from plugnav.train.decision import decision_span
+
+    for reply, decision in DECISIONS:
+        start, end = decision_span(reply)
+        assert reply[start:end] == decision
+    assert decision_span('{"reflection": "no decision"}') is None
+
+
+def test_the_decision_weight_hits_exactly_the_decision_tokens(tiny_checkpoint: Path) -> None:
+    from plugnav.train.decision import decision_span
+    from plugnav.vlm.hf_train import IGNORE_INDEX, encode_for_training
+
+    processor = _processor(tiny_checkpoint)
+    replies = [reply for reply, _ in DECISIONS]
+    conversations = [_conversation(k, k % 2 == 0) for k in range(len(replies))]
+    spans = [decision_span(reply) for reply in replies]
+    batch = encode_for_training(
+        processor, conversations, replies, min_pixels=PIXELS, max_pixels=PIXELS, decision_spans=spans, decision_weight=4
+    )
+    tokenizer = processor.tokenizer
+    for row, (reply, decision) in enumerate(DECISIONS):
+        weights, labels, ids = batch["loss_weights"][row], batch["labels"][row], batch["input_ids"][row]
+        assert bool(((weights > 0) == (labels != IGNORE_INDEX)).all())  # weighted = learned, nothing else
+        heavy = (weights == 4).nonzero().flatten().tolist()
+        assert heavy == list(range(heavy[0], heavy[-1] + 1))  # one run of tokens
+        text = tokenizer.decode(ids[heavy].tolist())
+        assert decision in text and len(text.strip(' "')) <= len(decision) + 1, (text, decision)
+        assert int((weights == 1).sum()) == int((labels != IGNORE_INDEX).sum()) - len(heavy)  # the rest weigh 1
+    plain = encode_for_training(processor, conversations, replies, min_pixels=PIXELS, max_pixels=PIXELS)
+    assert "loss_weights" not in plain  # weight 1: the stock loss
+
+
+def test_the_weighted_loss_is_the_plain_loss_at_weight_one_and_leans_on_the_decision_above(tiny_checkpoint) -> None:
+    import torch
+    import transformers
+
+    from plugnav.train.decision import decision_span
+    from plugnav.vlm.hf_train import encode_for_training, weighted_token_loss
+
+    processor = _processor(tiny_checkpoint)
+    model = transformers.Qwen2_5_VLForConditionalGeneration.from_pretrained(tiny_checkpoint, dtype=torch.float32)
+    conversations, spans = [_conversation(0, True), _conversation(1, False)], [decision_span(r) for r in REPLIES]
+    batch = encode_for_training(
+        processor, conversations, REPLIES, min_pixels=PIXELS, max_pixels=PIXELS, decision_spans=spans, decision_weight=8
+    )
+    weights, labels = batch.pop("loss_weights"), batch["labels"]
+    with torch.no_grad():
+        outputs = model(**batch)
+    ones = (labels != -100).float()
+    assert float(weighted_token_loss(outputs.logits, labels, ones)) == pytest.approx(float(outputs.loss), rel=1e-5)
+    decision_only = (weights == 8).float()
+    heavy = float(weighted_token_loss(outputs.logits, labels, weights))
+    plain, decision = float(outputs.loss), float(weighted_token_loss(outputs.logits, labels, decision_only))
+    assert min(plain, decision) <= heavy <= max(plain, decision)  # pulled from the plain mean towards the decision's

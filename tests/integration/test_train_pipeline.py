@@ -47,7 +47,8 @@ def trained(tmp_path_factory: pytest.TempPathFactory) -> Path:
         "0.34",
     ]
     _run("train", "sft", *common, "--out", str(root / "lora"), "--lora-rank", "4", "--max-steps", "3")
-    _run("train", "sft", *common, "--out", str(root / "full"), "--lora-rank", "0", "--max-steps", "2")
+    full = ("--lora-rank", "0", "--max-steps", "2", "--decision-weight", "3")  # the weighted loss, end to end
+    _run("train", "sft", *common, "--out", str(root / "full"), *full)
     _run("train", "merge", "--adapter", str(root / "lora"), "--out", str(root / "merged"))
     return root
 

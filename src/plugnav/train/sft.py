@@ -1,7 +1,8 @@
 """``plugnav train sft``: supervised fine-tuning on an export with TRL's ``SFTTrainer`` and peft LoRA.
 
-The loss is on the assistant reply only (:func:`plugnav.vlm.hf_train.encode_for_training` masks every prompt
-token), the prompts are tokenised with the processor settings the export's configuration evaluates with, and
+The loss is on the assistant reply only, its decision tokens weighted by ``--decision-weight``
+(:func:`plugnav.vlm.hf_train.encode_for_training` masks every prompt token), the prompts are tokenised with
+the processor settings the export's configuration evaluates with, and
 the vision tower stays frozen unless asked. LoRA (rank > 0) trains adapters on the language model's linear
 layers; rank 0 trains every weight of the language model. On a GPU: bf16 and gradient checkpointing.
 
@@ -24,6 +25,7 @@ from typing import Any
 from plugnav._optional import require
 from plugnav.errors import ConfigError
 from plugnav.eval.checkpoint_note import write_note
+from plugnav.train.decision import decision_span
 from plugnav.train.export import read_manifest, shard_paths
 from plugnav.train.rows import row_conversation
 
@@ -56,6 +58,10 @@ class SFTSettings:
     eval_steps: int = 25  # validation loss every N optimizer steps
     save_steps: int = 50  # checkpoint every N optimizer steps (resumable)
     seed: int = 0  # data order, split and initialisation of the adapters
+    # Loss weight of the reply's decision tokens (the action, the waypoint number, the stop verdict: see
+    # train/decision.py) against 1 for the reply's other tokens; > 0. 1 = every reply token alike (the default):
+    # the action is 1-2 of ~60 reply tokens, so without it the loss mostly teaches the reflection's wording.
+    decision_weight: float = 1.0
 
     def __post_init__(self) -> None:
         checks = (
@@ -70,6 +76,7 @@ class SFTSettings:
             ("logging_steps", self.logging_steps >= 1, ">= 1"),
             ("eval_steps", self.eval_steps >= 1, ">= 1"),
             ("save_steps", self.save_steps >= 1, ">= 1"),
+            ("decision_weight", self.decision_weight > 0 and math.isfinite(self.decision_weight), "> 0"),
         )
         for name, ok, expected in checks:
             if not ok:
@@ -91,21 +98,25 @@ def split_episodes(episode_ids: Sequence[str], val_fraction: float, seed: int) -
 class ReplyOnlyCollator:
     """Rows of an export -> padded model inputs whose labels keep only the replies (see ``encode_for_training``)."""
 
-    def __init__(self, processor: Any, *, min_pixels: int, max_pixels: int) -> None:
+    def __init__(self, processor: Any, *, min_pixels: int, max_pixels: int, decision_weight: float = 1.0) -> None:
         self.processor = processor
         self.min_pixels = min_pixels
         self.max_pixels = max_pixels
+        self.decision_weight = decision_weight
 
     def __call__(self, rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
         from plugnav.vlm.hf_train import encode_for_training
 
         pairs = [row_conversation(row) for row in rows]
+        replies = [reply for _, reply in pairs]
         return encode_for_training(
             self.processor,
             [messages for messages, _ in pairs],
-            [reply for _, reply in pairs],
+            replies,
             min_pixels=self.min_pixels,
             max_pixels=self.max_pixels,
+            decision_spans=[decision_span(reply) for reply in replies],
+            decision_weight=self.decision_weight,
         )
 
 
@@ -193,12 +204,17 @@ def train_sft(settings: SFTSettings, *, log: Any = print) -> Path:
         dataloader_num_workers=0,
         disable_tqdm=False,
     )
-    trainer = trl.SFTTrainer(
+    trainer = _weighted_trainer(trl)(
         model=model,
         args=args,
         train_dataset=train_rows,
         eval_dataset=val_rows,
-        data_collator=ReplyOnlyCollator(processor, min_pixels=vlm_cfg["min_pixels"], max_pixels=vlm_cfg["max_pixels"]),
+        data_collator=ReplyOnlyCollator(
+            processor,
+            min_pixels=vlm_cfg["min_pixels"],
+            max_pixels=vlm_cfg["max_pixels"],
+            decision_weight=settings.decision_weight,
+        ),
         processing_class=processor,
         peft_config=peft_config,
     )
@@ -211,7 +227,8 @@ def train_sft(settings: SFTSettings, *, log: Any = print) -> Path:
         f"training on {len(train_rows)} examples ({len(train_ids)} episodes), validating on "
         f"{len(val_rows) if val_rows is not None else 0} ({len(val_ids)} episodes); "
         f"{'LoRA rank ' + str(settings.lora_rank) if peft_config else 'full fine-tuning'}, "
-        f"vision tower {'trained' if settings.train_vision else 'frozen'}, {'cuda bf16' if cuda else 'cpu fp32'}"
+        f"vision tower {'trained' if settings.train_vision else 'frozen'}, {'cuda bf16' if cuda else 'cpu fp32'}, "
+        f"decision weight {settings.decision_weight:g}"
     )
     trainer.train(resume_from_checkpoint=last)
     if val_rows is not None:
@@ -260,6 +277,32 @@ def _vision_tower(model: Any) -> Any:
     if tower is None:
         raise ConfigError(f"{type(model).__name__} has no vision tower (.visual) to freeze; pass --train-vision")
     return tower
+
+
+def _weighted_trainer(trl: Any) -> Any:
+    """``SFTTrainer`` whose training loss weights each token by the batch's ``loss_weights`` where it has them.
+
+    Validation loss stays the plain mean over reply tokens, so runs with different decision weights compare.
+    """
+
+    class WeightedSFTTrainer(trl.SFTTrainer):
+        def compute_loss(
+            self, model: Any, inputs: Any, return_outputs: bool = False, num_items_in_batch: Any = None
+        ) -> Any:
+            weights = inputs.pop("loss_weights", None)
+            if weights is None or not model.training:
+                return super().compute_loss(model, inputs, return_outputs, num_items_in_batch)
+            from plugnav.vlm.hf_train import weighted_token_loss
+
+            labels = inputs.pop("labels")
+            outputs = model(**inputs)
+            loss = weighted_token_loss(outputs.logits, labels, weights)
+            if num_items_in_batch is not None and self.model_accepts_loss_kwargs:
+                # The Trainer skips its own division by the accumulation steps when the model takes loss kwargs.
+                loss = loss / self.current_gradient_accumulation_steps
+            return (loss, outputs) if return_outputs else loss
+
+    return WeightedSFTTrainer
 
 
 def _loss_bar(transformers: Any) -> Any:

@@ -37,6 +37,8 @@ def encode_for_training(
     *,
     min_pixels: int,
     max_pixels: int,
+    decision_spans: Sequence[tuple[int, int] | None] | None = None,
+    decision_weight: float = 1.0,
 ) -> dict[str, Any]:
     """Padded inputs (right-padded) with ``labels`` that keep only each reply and its end-of-turn token.
 
@@ -46,6 +48,10 @@ def encode_for_training(
         replies: the target reply of each conversation.
         min_pixels: per image or video frame, as ``vlm.min_pixels`` at test time.
         max_pixels: as ``vlm.max_pixels``.
+        decision_spans: per reply, the character span ``[start, end)`` of its decision (``None``: none); with
+            ``decision_weight`` != 1 the inputs get ``loss_weights``: ``decision_weight`` on every learned token
+            that overlaps the span, 1 on the other learned tokens, 0 elsewhere (see :func:`weighted_token_loss`).
+        decision_weight: the loss weight of the decision's tokens.
     """
     block_triton_if_mesa_llvm_loaded()
     torch = require("torch", feature=FEATURE)
@@ -80,9 +86,41 @@ def encode_for_training(
         tokenizer.padding_side = side
     inputs.pop("video_metadata", None)
     labels = torch.full_like(inputs["input_ids"], IGNORE_INDEX)
+    weighted = decision_spans is not None and decision_weight != 1.0
+    weights = torch.zeros(inputs["input_ids"].shape, dtype=torch.float32)
     for row, reply in enumerate(replies):
-        learned = len(tokenizer(reply + end, add_special_tokens=False)["input_ids"])
+        encoded = tokenizer(reply + end, add_special_tokens=False, return_offsets_mapping=weighted)
+        learned = len(encoded["input_ids"])
         length = int(inputs["attention_mask"][row].sum())
         labels[row, length - learned : length] = inputs["input_ids"][row, length - learned : length]
+        weights[row, length - learned : length] = 1.0
+        span = decision_spans[row] if weighted and decision_spans is not None else None
+        if span is not None:
+            for k, (start, stop) in enumerate(encoded["offset_mapping"]):
+                if start < span[1] and stop > span[0]:  # the token overlaps the decision's characters
+                    weights[row, length - learned + k] = decision_weight
     inputs["labels"] = labels
+    if weighted:
+        inputs["loss_weights"] = weights
     return dict(inputs)
+
+
+def weighted_token_loss(logits: Any, labels: Any, weights: Any) -> Any:
+    """Next-token cross-entropy, each learned token weighted: ``sum(w * ce) / sum(w)`` over the batch.
+
+    Args:
+        logits: (batch, length, vocab) float.
+        labels: (batch, length) int, ``IGNORE_INDEX`` where nothing is learned.
+        weights: (batch, length) float, aligned with ``labels`` (token t's weight scores predicting token t).
+    """
+    torch = require("torch", feature=FEATURE)
+    shifted_logits = logits[:, :-1, :].float()
+    shifted_labels, shifted_weights = labels[:, 1:], weights[:, 1:].to(shifted_logits.device)
+    losses = torch.nn.functional.cross_entropy(
+        shifted_logits.reshape(-1, shifted_logits.shape[-1]),
+        shifted_labels.reshape(-1),
+        ignore_index=IGNORE_INDEX,
+        reduction="none",
+    ).reshape(shifted_labels.shape)
+    w = shifted_weights * (shifted_labels != IGNORE_INDEX)
+    return (losses * w).sum() / w.sum().clamp_min(1e-12)
