@@ -130,7 +130,7 @@ def test_the_decision_weight_hits_exactly_the_decision_tokens(tiny_checkpoint: P
         processor, conversations, replies, min_pixels=PIXELS, max_pixels=PIXELS, decision_spans=spans, decision_weight=4
     )
     tokenizer = processor.tokenizer
-    for row, (reply, decision) in enumerate(DECISIONS):
+    for row, (_, decision) in enumerate(DECISIONS):
         weights, labels, ids = batch["loss_weights"][row], batch["labels"][row], batch["input_ids"][row]
         assert bool(((weights > 0) == (labels != IGNORE_INDEX)).all())  # weighted = learned, nothing else
         heavy = (weights == 4).nonzero().flatten().tolist()
