@@ -7,7 +7,6 @@ McNemar's exact test on success; and for every run, its action shares, collision
 
 from __future__ import annotations
 
-import math
 import sys
 from collections import Counter
 from collections.abc import Sequence
@@ -32,11 +31,12 @@ class Paired:
 
 
 def binomial_two_sided(k: int, n: int) -> float:
-    """Two-sided exact p-value of ``k`` successes in ``n`` fair coin flips (1.0 when ``n`` is 0)."""
+    """Two-sided exact p-value of ``k`` successes in ``n`` fair coin flips (``scipy.stats.binomtest``; 1.0 at n = 0)."""
     if n == 0:
         return 1.0
-    tail = sum(math.comb(n, i) for i in range(min(k, n - k) + 1)) / 2**n
-    return min(1.0, 2.0 * tail)
+    from scipy.stats import binomtest
+
+    return float(binomtest(k, n, 0.5).pvalue)
 
 
 def paired(a: Sequence[EpisodeRecord], b: Sequence[EpisodeRecord]) -> Paired:
