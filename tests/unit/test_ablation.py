@@ -225,3 +225,12 @@ def test_episodes_of_one_scene_only_fall_back_to_other_episodes() -> None:
         tuple(np.zeros((1, 1, 3), np.uint8) for _ in episodes), tuple((e.episode_id, "one", 0) for e in episodes)
     )
     assert all(bank.pick(episodes[0], s, 0, 0)[1].split("/")[0] != "e0" for s in range(10))
+
+
+def test_a_sweep_takes_the_ablation_as_a_grid_axis(tmp_path: Path, capsys) -> None:
+    out = tmp_path / "sweep"
+    args = ["sweep", "--agent", "zero", "--episodes", "embedded:val_unseen:1", "--set", f"sim.backend={PLANE_BACKEND}"]
+    assert main([*args, "--ablate", "vision=none,blank", "--out", str(out)]) == 0
+    cells = json.loads((out / "sweep.json").read_text())["cells"]
+    assert sorted(c["settings"]["ablate.vision"] for c in cells) == ["blank", "none"]
+    assert "ablate.vision" in capsys.readouterr().out
