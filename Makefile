@@ -61,7 +61,11 @@ LEARN_SIZE ?= small
 LEARN_TRAIN_EPISODES ?= 60
 LEARN_DAGGER ?= 0.1
 LEARN_EPOCHS ?= 1
-LEARN_LONG_EPISODES ?= 10
+# train sft --decision-weight: the loss weight of the reply's decision tokens (the action, the waypoint number).
+LEARN_DECISION_WEIGHT ?= 5
+# Unseen episodes evaluated per row (the paper's 50 steps each); with 20, no SR difference under ~30 points shows.
+LEARN_EPISODES ?= 100
+LEARN_ROWS ?= ckpt ckpt-shuffle blind zero random forward oracle
 # The prompt and pixels both export and eval use (short prompt, 168x168 frames: a CPU-sized model).
 LEARN_SET ?= --set agent.prompt=compact --set hf.min_pixels=28224 --set hf.max_pixels=28224
 PLUGNAV ?= $(BIN)/plugnav
@@ -75,25 +79,24 @@ learn-check-steps:
 	$(PLUGNAV) data export --episodes embedded:train:$(LEARN_TRAIN_EPISODES) --out $(LEARN_OUT)/data \
 	  --preset paper $(LEARN_SET) --dagger-rate $(LEARN_DAGGER)
 	HF_HUB_OFFLINE=1 $(PLUGNAV) train sft --data $(LEARN_OUT)/data --model $(LEARN_OUT)/base --out $(LEARN_OUT)/ckpt \
-	  --lora-rank 0 --epochs $(LEARN_EPOCHS) --batch-size 8 --lr 1e-3 --eval-steps 25 --save-steps 50
-	for agent in zero random forward; do \
-	  $(PLUGNAV) eval --preset paper --episodes embedded:val_unseen --agent $$agent --out $(LEARN_OUT)/paper/$$agent; \
-	  $(PLUGNAV) eval --preset paper --max-steps 500 --limit $(LEARN_LONG_EPISODES) --episodes embedded:val_unseen \
-	    --agent $$agent --out $(LEARN_OUT)/long/$$agent; \
+	  --lora-rank 0 --epochs $(LEARN_EPOCHS) --batch-size 8 --lr 1e-3 --eval-steps 25 --save-steps 50 \
+	  --decision-weight $(LEARN_DECISION_WEIGHT)
+	HF_HUB_OFFLINE=1 $(PLUGNAV) eval --preset paper $(LEARN_SET) --limit $(LEARN_EPISODES) --batch 4 \
+	  --episodes embedded:val_unseen --agent vlm --vlm hf --model $(LEARN_OUT)/ckpt --label fine-tuned \
+	  --out $(LEARN_OUT)/paper/ckpt
+	HF_HUB_OFFLINE=1 $(PLUGNAV) eval --preset paper $(LEARN_SET) --limit $(LEARN_EPISODES) --batch 4 \
+	  --episodes embedded:val_unseen --agent vlm --vlm hf --model $(LEARN_OUT)/ckpt --ablate vision=shuffle \
+	  --label "fine-tuned, vision shuffled" --out $(LEARN_OUT)/paper/ckpt-shuffle
+	$(PLUGNAV) eval --preset paper $(LEARN_SET) --limit $(LEARN_EPISODES) --episodes embedded:val_unseen --agent vlm --vlm random \
+	  --label "blind chooser" --out $(LEARN_OUT)/paper/blind
+	for agent in zero random forward oracle; do \
+	  $(PLUGNAV) eval --preset paper --limit $(LEARN_EPISODES) --episodes embedded:val_unseen --agent $$agent \
+	    --out $(LEARN_OUT)/paper/$$agent; \
 	done
-	for model in ckpt base; do \
-	  HF_HUB_OFFLINE=1 $(PLUGNAV) eval --preset paper $(LEARN_SET) --batch 4 --episodes embedded:val_unseen --agent vlm --vlm hf \
-	    --model $(LEARN_OUT)/$$model --out $(LEARN_OUT)/paper/$$model; \
-	  HF_HUB_OFFLINE=1 $(PLUGNAV) eval --preset paper --max-steps 500 --limit $(LEARN_LONG_EPISODES) $(LEARN_SET) --batch 5 \
-	    --episodes embedded:val_unseen --agent vlm --vlm hf --model $(LEARN_OUT)/$$model --out $(LEARN_OUT)/long/$$model; \
-	done
-	$(PLUGNAV) compare $(LEARN_OUT)/paper/zero $(LEARN_OUT)/paper/random $(LEARN_OUT)/paper/forward \
-	  $(LEARN_OUT)/paper/base $(LEARN_OUT)/paper/ckpt > $(LEARN_OUT)/paper.md
-	$(PLUGNAV) compare $(LEARN_OUT)/long/zero $(LEARN_OUT)/long/random $(LEARN_OUT)/long/forward \
-	  $(LEARN_OUT)/long/base $(LEARN_OUT)/long/ckpt > $(LEARN_OUT)/long.md
-	$(LEARN_PYTHON) -m plugnav.train.learn_check $(LEARN_OUT)/paper/ckpt $(LEARN_OUT)/paper/base \
-	  $(LEARN_OUT)/paper/zero $(LEARN_OUT)/paper/random $(LEARN_OUT)/paper/forward > $(LEARN_OUT)/paper-paired.md
-	cat $(LEARN_OUT)/paper.md $(LEARN_OUT)/paper-paired.md $(LEARN_OUT)/long.md
+	$(PLUGNAV) compare $(foreach r,$(LEARN_ROWS),$(LEARN_OUT)/paper/$(r)) > $(LEARN_OUT)/paper.md
+	$(LEARN_PYTHON) -m plugnav.train.learn_check $(foreach r,$(LEARN_ROWS),$(LEARN_OUT)/paper/$(r)) \
+	  > $(LEARN_OUT)/paper-paired.md
+	cat $(LEARN_OUT)/paper.md $(LEARN_OUT)/paper-paired.md
 
 # The same check for the waypoints strategy: the waypoints oracle labels the choices, 500 steps (a choice
 # walks up to 1.5 m), against the blind baselines (a random chooser among the same waypoints too), the
@@ -102,8 +105,6 @@ LEARN_WP_OUT ?= runs/learn-check-waypoints
 LEARN_WP_TRAIN_EPISODES ?= 200
 # 100 unseen episodes: with 20, no SR difference under ~30 points could be told apart (McNemar).
 LEARN_WP_EPISODES ?= 100
-# train sft --decision-weight: the loss weight of the reply's decision tokens (the waypoint number).
-LEARN_DECISION_WEIGHT ?= 5
 LEARN_WP_PROTOCOL ?= --preset paper --max-steps 500
 LEARN_WP_SET ?= --set hf.min_pixels=28224 --set hf.max_pixels=28224
 

@@ -192,3 +192,28 @@ def test_a_waypoints_export_trains_a_checkpoint_that_chooses_waypoints(trained: 
     assert summary["episodes"] == 1 and "warnings" not in summary
     result = _run(*evaluate, "--model", str(lora), *SETS, "--out", str(tmp_path / "seed-run"))
     assert "trained for strategy 'waypoints', evaluated with 'seed'" in result.stderr
+
+
+def test_a_ci_sized_learning_check_pairs_the_model_with_its_shuffled_twin_and_the_blind_rows(trained: Path) -> None:
+    """The learning check's rows and tables at 2 episodes: fine-tuned, its vision-shuffled twin, blind, zero."""
+    common = ["--episodes", "embedded:val_unseen:2", "--max-steps", "3", *SETS]
+    model = ["--agent", "vlm", "--vlm", "hf", "--model", str(trained / "full")]
+    rows = {
+        "ckpt": model,
+        "ckpt-shuffle": [*model, "--ablate", "vision=shuffle", "--set", "ablate.pool=2"],
+        "blind": ["--agent", "vlm", "--vlm", "random"],
+        "zero": ["--agent", "zero"],
+    }
+    for name, args in rows.items():
+        _run("eval", *common, *args, "--out", str(trained / "lc" / name))
+    runs = [str(trained / "lc" / name) for name in rows]
+    table = _run("compare", *runs).stdout
+    assert "ckpt-shuffle (ablated: vision=shuffle)" in table and "zero" in table
+    assert "Vision reliance (ckpt minus its vision=shuffle twin ckpt-shuffle): SR" in table
+    assert table.count("McNemar exact test on SR") == 3
+    shown = json.loads((trained / "lc" / "ckpt-shuffle" / "episodes.jsonl").read_text().splitlines()[0])
+    assert all(d["extras"]["ablation"]["vision"] == "shuffle" for d in shown["decisions"])
+    paired = subprocess.run(
+        [sys.executable, "-m", "plugnav.train.learn_check", *runs], capture_output=True, text=True, env=ENV, check=True
+    ).stdout
+    assert "| ckpt-shuffle | 2 |" in paired and "| blind | 2 |" in paired
