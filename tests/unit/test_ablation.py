@@ -19,6 +19,7 @@ from plugnav.eval.evaluation import DEFAULT_COMPONENTS, Components, evaluate
 from plugnav.eval.records import EpisodeRecord
 from plugnav.eval.run_folder import read_config_document, read_records
 from plugnav.eval.sources import load_episode_source
+from plugnav.report.html import write_report
 from plugnav.report.paired import compare_pairs
 from plugnav.report.table import compare
 from plugnav.testing import PLANE_BACKEND, PlaneSimulator, ScriptedModel
@@ -117,6 +118,7 @@ def test_blank_vision_sends_blank_frames_records_them_and_keeps_the_real_frames_
     summary = json.loads((blank / "summary.json").read_text())
     assert summary["ablation"] == {"vision": "blank", "language": "none", "seed": 0, "applies": True}
     assert "(ablated: vision=blank)" in compare([blank])
+    assert "ablated: vision=blank (seed 0)" in write_report(blank).read_text()
 
 
 def test_shuffled_views_come_from_other_episodes_and_noise_is_seeded(tmp_path: Path) -> None:
