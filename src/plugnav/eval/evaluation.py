@@ -111,7 +111,7 @@ _BANKS: dict[tuple[object, ...], Any] = {}  # one bank per process and protocol:
 def _frame_bank(config: Config, simulator: Simulator) -> Any:
     from plugnav.agent.ablation import choose_donors, render_bank
 
-    key = (config.run.episodes, config.run.gt_path, config.ablate.seed, config.ablate.pool, config.spec)
+    key = (config.run.episodes, config.run.gt_path, config.ablate.seed, config.ablate.pool, config.spec, config.sim)
     if key not in _BANKS:
         # Donors come from the whole file (not the run's limit or shard), so every shard shows the same views.
         donors = choose_donors(load_episode_source(config.run.episodes), config.ablate.pool, config.ablate.seed)
