@@ -23,6 +23,8 @@ def test_identical_binary_runs_get_the_exact_interval_of_no_discordant_episode()
     assert not d.excludes_zero
     constant = paired_bootstrap([1.5, 2.5], [2.0, 3.0])  # not binary: the value itself
     assert (constant.low, constant.high, constant.method) == (0.5, 0.5, CONSTANT)
+    same = paired_bootstrap([0.3, 0.5], [0.3, 0.5])  # equal non-binary values (nDTW, NE): no exact interval
+    assert (same.low, same.high, same.method) == (0.0, 0.0, CONSTANT)
 
 
 def test_a_sample_without_variation_gets_an_exact_interval_where_bca_gives_nan() -> None:

@@ -166,6 +166,7 @@ def format_reliance(comparison: PairedComparison, ablation: str) -> str:
         return f"{part.capitalize()} reliance ({ablation}): no shared scored episode."
     return (
         f"{part.capitalize()} reliance ({c.name_a} minus its {ablation} twin {c.name_b}): SR "
-        f"{-100 * d.mean:+.1f} points, 95% CI [{-100 * d.high:+.1f}, {-100 * d.low:+.1f}] ({d.method}), "
+        f"{0.0 - 100 * d.mean:+.1f} points, 95% CI [{0.0 - 100 * d.high:+.1f}, {0.0 - 100 * d.low:+.1f}] "
+        f"({d.method}), "
         f"McNemar p = {c.mcnemar.p_value:.4g} over {c.shared} episode(s)."
     )

@@ -65,17 +65,18 @@ def _binary(values: np.ndarray) -> bool:
     return bool(np.all((values == 0.0) | (values == 1.0)))
 
 
-def _interval(
-    values: np.ndarray, samples: int, seed: int, confidence: float, *, paired_binary: bool
-) -> tuple[float, float, str]:
-    """(low, high, method) of the mean of ``values``; ``paired_binary``: values are differences of 0/1 outcomes."""
+def _interval(values: np.ndarray, samples: int, seed: int, confidence: float, *, kind: str) -> tuple[float, float, str]:
+    """(low, high, method) of the mean of ``values``.
+
+    ``kind``: ``"difference"`` (paired differences of 0/1 outcomes), ``"proportion"`` (0/1 outcomes) or ``"other"``.
+    """
     if np.all(values == values[0]):
         value, n = float(values[0]), len(values)
-        if paired_binary and value == 0.0:
+        if kind == "difference" and value == 0.0:
             # No discordant episode: |difference| <= the discordant share, whose exact upper bound is this.
             bound = exact_proportion_interval(0, n, confidence)[1]
             return (-bound, bound, EXACT)
-        if paired_binary or _binary(values):
+        if kind in ("difference", "proportion"):
             low, high = exact_proportion_interval(n if abs(value) == 1.0 else 0, n, confidence)
             return ((low, high) if value >= 0.0 else (-high, -low)) + (EXACT,)
         return (value, value, CONSTANT)
@@ -107,8 +108,8 @@ def paired_bootstrap(
         raise ValueError("paired values need at least one episode")
     first, second = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
     diff = second - first
-    binary = _binary(first) and _binary(second)
-    low, high, method = _interval(diff, samples, seed, confidence, paired_binary=binary)
+    kind = "difference" if _binary(first) and _binary(second) else "other"
+    low, high, method = _interval(diff, samples, seed, confidence, kind=kind)
     return PairedDifference(float(diff.mean()), low, high, len(diff), method)
 
 
@@ -147,7 +148,8 @@ def mean_interval(
     """(low, high, method) of the mean of ``values``: BCa bootstrap, exact for a binary sample with no variation."""
     if not values:
         return None
-    return _interval(np.asarray(values, dtype=np.float64), samples, seed, confidence, paired_binary=False)
+    data = np.asarray(values, dtype=np.float64)
+    return _interval(data, samples, seed, confidence, kind="proportion" if _binary(data) else "other")
 
 
 def bootstrap_mean_interval(
