@@ -43,7 +43,9 @@ nav:
   - Agents and strategies:
       - The agent and its strategies: strategies.md
       - The graph strategy: strategy-graph.md
-  - Evaluation: evaluation.md
+  - Evaluation:
+      - Metrics, sweeps, comparisons: evaluation.md
+      - Unimodal ablations: ablations.md
   - When things fail: failures.md
   - The embedded simulator: simulator.md
   - Habitat and Matterport3D: habitat.md
@@ -72,5 +74,6 @@ nav:
       - Profiling: results/profiling.md
       - Paired comparisons and sweeps: results/evaluation.md
       - Learning checks: results/learning-checks.md
+      - Ablations and the learning check with power: results/ablations.md
       - Mutation scores: results/mutation.md
       - Test suite and CI: results/ci.md

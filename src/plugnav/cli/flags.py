@@ -132,6 +132,22 @@ def swept_flags(command: str = "sweep") -> tuple[KeyFlag, ...]:
     return tuple(_BY_FLAG[name] for name in COMMAND_KEY_FLAGS[command] if _BY_FLAG[name].swept)
 
 
+def add_ablation(parser: argparse.ArgumentParser, *, swept: bool = False) -> None:
+    """``--ablate PART=MODE``: what the model is shown instead of the real views or instruction (keys ``ablate.*``)."""
+    vision, language = ("|".join(key_choices(KeyFlag("--ablate", f"ablate.{part}", "")) or ()) for part in PARTS)
+    grid = "; comma-separated modes are one more grid axis (vision=none,shuffle)" if swept else ""
+    parser.add_argument(
+        "--ablate",
+        action="append",
+        default=[],
+        metavar="PART=MODE",
+        help=f"show the model ablated input: vision={vision}, language={language} (repeatable; default: none){grid}",
+    )
+
+
+PARTS = ("vision", "language")  # what --ablate takes away
+
+
 def add_config_sources(parser: argparse.ArgumentParser, *, presets: bool = True) -> None:
     """``--preset``, ``--config`` and ``--set``: where a command's configuration comes from, lowest first."""
     from plugnav.config import PRESET_NAMES

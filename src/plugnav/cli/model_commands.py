@@ -130,6 +130,13 @@ def add_train(sub: argparse._SubParsersAction) -> None:
         default=d.val_fraction,
         help="episodes held out for val loss",
     )
+    sft.add_argument(
+        "--decision-weight",
+        type=bounded(0, 1000, kind=float),
+        default=d.decision_weight,
+        help="loss weight of the reply's decision tokens (action, waypoint, stop verdict) vs 1 for the rest "
+        f"(default: {d.decision_weight:g}, all alike)",
+    )
     sft.add_argument("--train-vision", action="store_true", help="also train the vision tower (frozen by default)")
     sft.add_argument(
         "--logging-steps", type=bounded(1, MAX_STEPS), default=d.logging_steps, help="train loss every N steps"
@@ -170,6 +177,7 @@ def _cmd_train_sft(args: argparse.Namespace) -> int:
         eval_steps=args.eval_steps,
         save_steps=args.save_steps,
         seed=args.seed,
+        decision_weight=args.decision_weight,
     )
     print(train_sft(settings, log=lambda line: print(line, file=sys.stderr), force=args.force))
     return 0

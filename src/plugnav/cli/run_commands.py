@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from plugnav.cli.flags import (
+    add_ablation,
     add_config_sources,
     add_key_flags,
     bounded,
@@ -27,6 +28,7 @@ def add_evaluation(sub: argparse._SubParsersAction) -> None:
     )
     add_key_flags(ev, "eval")
     add_config_sources(ev)
+    add_ablation(ev)
     ev.add_argument(
         "--workers",
         type=bounded(0, None),
@@ -57,12 +59,14 @@ def add_evaluation(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_eval(args: argparse.Namespace) -> int:
+    from plugnav.agent.ablation import ablate_overrides
     from plugnav.config import command_overrides
     from plugnav.eval.evaluation import evaluate, resolve_run_config, resume_hint
     from plugnav.report.html import write_report
     from plugnav.report.table import compare
 
     overrides = command_overrides(args.set, key_overrides(args, "eval"))
+    overrides.update(ablate_overrides(args.ablate))
     cfg = resolve_run_config(
         args.out,
         preset=args.preset,
@@ -165,6 +169,7 @@ def add_sweep(sub: argparse._SubParsersAction) -> None:
     sweep.add_argument("--grid", action="append", default=[], metavar="KEY=V1,V2", help="a swept key, repeatable")
     add_key_flags(sweep, "sweep")
     add_config_sources(sweep)
+    add_ablation(sweep, swept=True)
     sweep.add_argument("--workers", type=bounded(0, None), help="worker processes per cell, as for eval")
     sweep.add_argument("--out", required=True, help="the sweep folder, e.g. runs/sweep-NAME")
     sweep.set_defaults(handler=_cmd_sweep)
@@ -184,6 +189,13 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
             axes.append(parse_axis(f"{key}={value}"))
         else:
             overrides[key] = str(value)
+    from plugnav.agent.ablation import ablate_overrides
+
+    for key, value in ablate_overrides(args.ablate).items():
+        if "," in value:
+            axes.append(parse_axis(f"{key}={value}"))
+        else:
+            overrides[key] = value
     swept = {axis.key for axis in axes}
     overrides = {k: v for k, v in overrides.items() if k not in swept}
     plan = plan_sweep(

@@ -47,6 +47,7 @@ from plugnav.config.presets import PRESET_NAMES, PRESETS
 from plugnav.config.rules import range_missed
 from plugnav.config.sections import (
     SECTIONS,
+    AblationConfig,
     AgentConfig,
     Config,
     GraphConfig,
@@ -70,6 +71,7 @@ __all__ = [
     "RENAMED",
     "SECTIONS",
     "UNBOUNDED",
+    "AblationConfig",
     "Action",
     "AgentConfig",
     "AgentSpec",

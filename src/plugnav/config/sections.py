@@ -335,6 +335,32 @@ class MetricsConfig(_Validated):
 
 
 @dataclass(frozen=True)
+class AblationConfig(_Validated):
+    """Unimodal ablations: what the model is shown instead of the real frames or instruction.
+
+    The simulator, the waypoints drawn from the real depth, the metrics, the records and the frames on disk are
+    unchanged; only the view and the instruction handed to a model-driven agent change. Agents that call no model
+    (baselines, oracles) accept it and record it as not applying.
+    """
+
+    vision: Literal["none", "blank", "shuffle", "noise"] = knob(
+        "none",
+        "what replaces the views: blank (every pixel 0), shuffle (a view of another episode of the same file, "
+        "drawn per step from episode id, step and seed), noise (uniform random pixels)",
+    )
+    language: Literal["none", "empty", "shuffle"] = knob(
+        "none", "what replaces the instruction: empty, or its words in an order drawn from episode id and seed"
+    )
+    seed: int = knob(0, "seeds every ablation draw", range=AT_LEAST_0)
+    # Each donor costs one simulator reset (~0.45 s for an embedded house).
+    pool: int = knob(
+        16,
+        "vision = shuffle: donor episodes whose views (4 headings from each start) are rendered once per process",
+        range=(2, 1000),
+    )
+
+
+@dataclass(frozen=True)
 class Config:
     """Every section; ``spec`` is the embodiment, :class:`plugnav.core.AgentSpec`."""
 
@@ -349,6 +375,7 @@ class Config:
     run: RunConfig = field(default_factory=RunConfig)
     ray: RayConfig = field(default_factory=RayConfig)
     metrics: MetricsConfig = field(default_factory=MetricsConfig)
+    ablate: AblationConfig = field(default_factory=AblationConfig)
 
 
 SECTIONS: dict[str, str] = {
@@ -362,5 +389,6 @@ SECTIONS: dict[str, str] = {
     "RunConfig": "run",
     "RayConfig": "ray",
     "MetricsConfig": "metrics",
+    "AblationConfig": "ablate",
 }
 """The ``--set`` section of each validated config class."""
