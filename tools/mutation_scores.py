@@ -28,11 +28,11 @@ MUTMUT = Path(sys.executable).with_name("mutmut")
 
 # module -> target score (fraction of non-equivalent mutants killed)
 TARGETS: dict[str, float] = {
-    "src/plugnav/eval/metrics.py": 0.90,
+    "src/plugnav/scoring/metrics.py": 0.90,
     "src/plugnav/agent/parsing.py": 0.90,
-    "src/plugnav/eval/records.py": 0.80,
+    "src/plugnav/scoring/records.py": 0.80,
     "src/plugnav/eval/run_folder.py": 0.80,
-    "src/plugnav/eval/summary.py": 0.80,
+    "src/plugnav/eval/run_summary.py": 0.80,
     "src/plugnav/data/r2r.py": 0.80,
 }
 

@@ -60,4 +60,4 @@ def test_core_install_has_no_heavy_extras(tmp_path: Path) -> None:
     importable = run([str(python), "-c", probe, *HEAVY_MODULES])
     assert importable.returncode == 0, importable.stderr
     assert importable.stdout.split() == [], f"the core install pulled in {importable.stdout.strip()}"
-    assert run([str(python), "-c", "import plugnav.core, plugnav.data.r2r, plugnav.eval.metrics"]).returncode == 0
+    assert run([str(python), "-c", "import plugnav.core, plugnav.data.r2r, plugnav.scoring.metrics"]).returncode == 0

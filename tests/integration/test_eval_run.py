@@ -19,10 +19,10 @@ from tests.old_configs import save_with_old_key_names
 
 from plugnav.config import build_config
 from plugnav.eval.evaluation import evaluate
-from plugnav.eval.metrics import METRIC_KEYS
 from plugnav.eval.run_folder import read_records
-from plugnav.eval.summary import read_summary
+from plugnav.eval.run_summary import read_summary
 from plugnav.report.html import write_report
+from plugnav.scoring.metrics import METRIC_KEYS
 
 pytestmark = pytest.mark.miniworld
 

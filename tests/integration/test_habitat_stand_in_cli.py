@@ -14,7 +14,7 @@ import pytest
 from tests.habitat_fake import write_scenes
 
 from plugnav.cli import main
-from plugnav.eval.metrics import METRIC_KEYS
+from plugnav.scoring.metrics import METRIC_KEYS
 from plugnav.sim.house.episodes import make_episodes
 
 pytestmark = pytest.mark.miniworld

@@ -17,8 +17,8 @@ from plugnav.cli import main
 from plugnav.config import build_config
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.evaluation import evaluate
-from plugnav.eval.merge import TIMING_KEYS, merge_runs, without_timing
 from plugnav.eval.run_folder import CONFIG_FILE, FRAMES_DIR, SUMMARY_FILE, read_config_document, read_records
+from plugnav.runs.merge_shards import TIMING_KEYS, merge_runs, without_timing
 
 pytestmark = [pytest.mark.miniworld, pytest.mark.slow]
 

@@ -25,8 +25,8 @@ from plugnav.config import Config, build_config
 from plugnav.eval.components import DEFAULT_COMPONENTS, Components
 from plugnav.eval.evaluation import evaluate
 from plugnav.eval.executors import RunResult
-from plugnav.eval.merge import without_timing
 from plugnav.eval.run_folder import SUMMARY_FILE, read_records
+from plugnav.runs.merge_shards import without_timing
 
 ray = importlib.import_module("ray")
 
@@ -109,7 +109,7 @@ def test_tiny_vlm_on_ray_equals_the_sequential_run(
     local_ray: None, tmp_path_factory: pytest.TempPathFactory, tmp_path: Path
 ) -> None:
     importlib.import_module("transformers")
-    from plugnav.eval.checkpoint_note import write_note
+    from plugnav.vlm.checkpoint_note import write_note
     from plugnav.vlm.tiny import make_tiny_checkpoint
 
     checkpoint = make_tiny_checkpoint(tmp_path_factory.mktemp("tiny"), seed=0)

@@ -14,7 +14,7 @@ from tests.cli_runner import run_cli
 
 from plugnav.bench.server import free_port
 from plugnav.eval.run_folder import LOCK_FILE, read_records
-from plugnav.eval.summary import read_summary
+from plugnav.eval.run_summary import read_summary
 
 pytestmark = pytest.mark.miniworld
 

@@ -14,9 +14,9 @@ from PIL import Image
 
 from plugnav.config import Config, RunConfig
 from plugnav.core import CallTrace, TopDownMap
-from plugnav.eval.records import EpisodeRecord, StepDecision, compute_metrics
 from plugnav.eval.run_folder import RecordWriter, frames_dir, prepare_run_folder, save_episode_map
 from plugnav.report.html import write_report
+from plugnav.scoring.records import EpisodeRecord, StepDecision, compute_metrics
 
 CHROMIUM = Path("/usr/bin/chromium")
 # Set PLUGNAV_DOCS_SCREENSHOT=1 to keep the screenshot as docs/report.png (otherwise it stays in tmp).

@@ -11,7 +11,7 @@ from PIL import Image
 from tests.cli_runner import CliResult, run_cli
 
 from plugnav.eval.run_folder import frames_dir, read_records
-from plugnav.eval.summary import read_summary
+from plugnav.eval.run_summary import read_summary
 
 pytestmark = pytest.mark.miniworld
 

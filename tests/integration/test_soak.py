@@ -15,9 +15,9 @@ from pathlib import Path
 
 import pytest
 
-from plugnav.eval.merge import without_timing
 from plugnav.eval.run_folder import LOCK_FILE, read_records
-from plugnav.eval.summary import read_summary
+from plugnav.eval.run_summary import read_summary
+from plugnav.runs.merge_shards import without_timing
 
 pytestmark = [pytest.mark.slow, pytest.mark.miniworld]
 

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 from tests.cli_runner import run_cli
 
-from plugnav.eval.calls import is_decision
 from plugnav.eval.run_folder import frames_dir, read_records
+from plugnav.scoring.calls import is_decision
 
 pytestmark = [pytest.mark.hf, pytest.mark.miniworld, pytest.mark.slow]
 

@@ -10,7 +10,7 @@ import pytest
 from plugnav.config import build_config
 from plugnav.eval.evaluation import evaluate
 from plugnav.eval.run_folder import read_records
-from plugnav.eval.video import FPS, video_path
+from plugnav.eval.writers import FPS, video_path
 from plugnav.report.html import write_report
 
 pytestmark = pytest.mark.miniworld

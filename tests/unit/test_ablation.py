@@ -16,12 +16,12 @@ from plugnav.config import build_config
 from plugnav.core import Action, Episode, ImagePart, Message, VideoPart
 from plugnav.errors import ConfigError
 from plugnav.eval.evaluation import DEFAULT_COMPONENTS, Components, evaluate
-from plugnav.eval.records import EpisodeRecord
 from plugnav.eval.run_folder import read_config_document, read_records
-from plugnav.eval.sources import load_episode_source
+from plugnav.eval.selection import load_episode_source
 from plugnav.report.html import write_report
 from plugnav.report.paired import compare_pairs
 from plugnav.report.table import compare
+from plugnav.scoring.records import EpisodeRecord
 from plugnav.testing import PLANE_BACKEND, PlaneSimulator, ScriptedModel
 
 SOURCE = "embedded:val_unseen:6"

@@ -8,8 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from plugnav.eval.background import BackgroundWriter
-from plugnav.eval.frames import FrameWriter
+from plugnav.eval.writers import BackgroundWriter, FrameWriter
 
 
 def test_items_are_written_in_order_and_a_barrier_waits_for_those_before_it() -> None:
@@ -77,7 +76,7 @@ def test_a_video_that_cannot_be_written_is_reported_when_the_writer_closes(tmp_p
     from PIL import Image
 
     from plugnav.eval.run_folder import frames_dir
-    from plugnav.eval.video import VideoWriter
+    from plugnav.eval.writers import VideoWriter
 
     frames_dir(tmp_path, "ep").mkdir(parents=True)
     Image.new("RGB", (8, 8)).save(frames_dir(tmp_path, "ep") / "0.jpg")
@@ -91,7 +90,7 @@ def test_a_video_that_cannot_be_written_is_reported_when_the_writer_closes(tmp_p
 
 
 def _record():
-    from plugnav.eval.records import EpisodeRecord, StepDecision
+    from plugnav.scoring.records import EpisodeRecord, StepDecision
 
     return EpisodeRecord(
         index=0,

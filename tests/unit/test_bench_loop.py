@@ -10,8 +10,8 @@ from plugnav.bench.loop import KeepGoing, TimedModel, TimedSimulator, _run_timed
 from plugnav.config import RunConfig
 from plugnav.core import Action, Agent, GenerationSettings, Message
 from plugnav.errors import ConfigError, PlugnavError
-from plugnav.eval.records import EpisodeRecord
 from plugnav.eval.runner import Decide, Slot, model_driver, run_lockstep
+from plugnav.scoring.records import EpisodeRecord
 
 
 def _run(decide: Decide, agent: Agent, episodes: int = 2, max_steps: int = 5) -> list[EpisodeRecord]:

@@ -8,10 +8,10 @@ from tests.unit.runner_doubles import GoalSeekingAgent, PlaneSimulator, Scripted
 
 from plugnav.config import Config, RunConfig, SimConfig
 from plugnav.core import Action
-from plugnav.eval.breakdowns import bucket_label, failure_class
 from plugnav.eval.components import Components
 from plugnav.eval.evaluation import evaluate
-from plugnav.eval.records import END_MAX_STEPS, END_STOPPED, EpisodeRecord, compute_metrics
+from plugnav.scoring.breakdowns import bucket_label, failure_class
+from plugnav.scoring.records import END_MAX_STEPS, END_STOPPED, EpisodeRecord, compute_metrics
 from plugnav.testing import PLANE_BACKEND
 
 

@@ -9,10 +9,10 @@ from tests.unit.runner_doubles import GoalSeekingAgent, make_episode
 
 from plugnav.config import RunConfig
 from plugnav.core import CallTrace
-from plugnav.eval.calls import call_efficiency, is_decision
-from plugnav.eval.records import EpisodeRecord, StepDecision
 from plugnav.eval.runner import run_episode
-from plugnav.eval.summary import summarize
+from plugnav.scoring.calls import call_efficiency, is_decision
+from plugnav.scoring.records import EpisodeRecord, StepDecision
+from plugnav.scoring.summary import summarize
 from plugnav.testing import PlaneSimulator
 
 CALL = CallTrace("decide", "p", "r")

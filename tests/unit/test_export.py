@@ -15,8 +15,8 @@ from plugnav.core import Action
 from plugnav.errors import PlugnavError
 from plugnav.eval.components import Components
 from plugnav.eval.evaluation import evaluate
-from plugnav.eval.export import export_predictions, r2r_predictions, rxr_predictions
-from plugnav.eval.records import END_MAX_STEPS, END_STOPPED, EpisodeRecord, StepDecision
+from plugnav.runs.predictions import export_predictions, r2r_predictions, rxr_predictions
+from plugnav.scoring.records import END_MAX_STEPS, END_STOPPED, EpisodeRecord, StepDecision
 from plugnav.testing import PLANE_BACKEND
 
 GOLDEN = Path(__file__).parent / "golden"

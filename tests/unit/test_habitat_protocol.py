@@ -13,8 +13,8 @@ from plugnav.config import PRESETS, SimConfig, build_config
 from plugnav.core import Episode
 from plugnav.errors import ConfigError
 from plugnav.eval.evaluation import evaluate, load_run_episodes
-from plugnav.eval.metrics import dtw_distance, episode_metrics, fastdtw_distance, ndtw
-from plugnav.eval.order import group_by_scene, order_episodes
+from plugnav.eval.selection import group_by_scene, order_episodes
+from plugnav.scoring.metrics import dtw_distance, episode_metrics, fastdtw_distance, ndtw
 from plugnav.sim.process import worker_count
 
 

@@ -14,7 +14,7 @@ from tests.hypothesis_profiles import examples
 from tests.shared_files import shared_file
 
 from plugnav.errors import MissingDependency
-from plugnav.eval.metrics import (
+from plugnav.scoring.metrics import (
     METRIC_KEYS,
     aggregate,
     drop_consecutive_duplicates,

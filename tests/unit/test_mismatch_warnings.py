@@ -6,10 +6,11 @@ import json
 from pathlib import Path
 
 from plugnav.config import AgentConfig, Config, VLMConfig
-from plugnav.eval.checkpoint_note import WARNINGS_FILE, dagger_model_warnings, prompt_template_hash, write_note
 from plugnav.eval.components import checkpoint_warnings
+from plugnav.eval.run_summary import WARNINGS_FILE
 from plugnav.report.html import visible_controls, write_report
 from plugnav.report.table import compare
+from plugnav.vlm.checkpoint_note import dagger_model_warnings, prompt_template_hash, write_note
 
 
 def _checkpoint(tmp_path: Path, **note: object) -> tuple[Path, Config]:

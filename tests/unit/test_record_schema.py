@@ -9,8 +9,8 @@ from dataclasses import fields, replace
 import pytest
 
 from plugnav.core import CallTrace
-from plugnav.eval.metrics import ndtw
-from plugnav.eval.records import FORMAT1_RETRIES, RECORD_FORMAT, EpisodeRecord, StepDecision, compute_metrics
+from plugnav.scoring.metrics import ndtw
+from plugnav.scoring.records import FORMAT1_RETRIES, RECORD_FORMAT, EpisodeRecord, StepDecision, compute_metrics
 
 START, MIDDLE, END = (0.0, 0.0, 0.0), (0.0, 0.0, -1.0), (0.0, 0.0, -2.0)
 GOAL = (0.0, 0.0, -4.0)  # 2 m in a straight line from END

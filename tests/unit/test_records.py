@@ -13,8 +13,6 @@ from tests.unit.runner_doubles import GoalSeekingAgent, PlaneSimulator, RaisingA
 from plugnav.config import AgentConfig, Config, OpenAIConfig, RayConfig, RunConfig, SimConfig, apply_overrides
 from plugnav.core import Action, CallTrace
 from plugnav.errors import ConfigError, PlugnavError
-from plugnav.eval.metrics import METRIC_KEYS, wilson_interval
-from plugnav.eval.records import RECORD_FORMAT, EpisodeRecord, StepDecision, compute_metrics
 from plugnav.eval.run_folder import (
     CONFIG_FILE,
     EPISODES_FILE,
@@ -27,8 +25,11 @@ from plugnav.eval.run_folder import (
     safe_name,
     scrub_secrets,
 )
+from plugnav.eval.run_summary import write_summary
 from plugnav.eval.runner import run_episode
-from plugnav.eval.summary import summarize, write_summary
+from plugnav.scoring.metrics import METRIC_KEYS, wilson_interval
+from plugnav.scoring.records import RECORD_FORMAT, EpisodeRecord, StepDecision, compute_metrics
+from plugnav.scoring.summary import summarize
 
 
 def _record(i: int = 0, **changes) -> EpisodeRecord:

@@ -17,7 +17,6 @@ from plugnav import __version__
 from plugnav.config import Config, RunConfig
 from plugnav.core import TopDownMap
 from plugnav.errors import ConfigError, PlugnavError
-from plugnav.eval.records import EpisodeRecord
 from plugnav.eval.run_folder import (
     CONFIG_FILE,
     EPISODES_FILE,
@@ -39,6 +38,7 @@ from plugnav.eval.run_folder import (
     save_episode_map,
     scrub_secrets,
 )
+from plugnav.scoring.records import EpisodeRecord
 
 
 def _record(episode_id: str, end_reason: str = "stopped") -> EpisodeRecord:

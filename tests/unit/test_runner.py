@@ -14,8 +14,8 @@ from plugnav.errors import ConfigError
 from plugnav.eval.components import Components
 from plugnav.eval.evaluation import evaluate
 from plugnav.eval.run_folder import read_records
+from plugnav.eval.run_summary import read_summary
 from plugnav.eval.runner import Slot, run_episode, run_lockstep
-from plugnav.eval.summary import read_summary
 from plugnav.testing import PLANE_BACKEND
 
 F, L, S = Action.MOVE_FORWARD, Action.TURN_LEFT, Action.STOP

@@ -13,7 +13,7 @@ from plugnav.data.files import load_episode_file
 from plugnav.data.r2r import find_gt_path, save_episodes
 from plugnav.data.rxr import is_rxr_document, load_rxr_episodes, rxr_paths, save_rxr_episodes
 from plugnav.errors import ConfigError, EpisodeFormatError
-from plugnav.eval.sources import load_episode_source
+from plugnav.eval.selection import load_episode_source
 
 EXAMPLE = Path(__file__).parent / "golden" / "rxr"
 VAL = EXAMPLE / "val_unseen" / "val_unseen_guide.json"

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 
 from plugnav.config import build_config
 from plugnav.errors import ConfigError
-from plugnav.eval.shards import parse_shard, select_shard, shard_episodes
+from plugnav.eval.selection import parse_shard, select_shard, shard_episodes
 
 
 @given(total=st.integers(min_value=0, max_value=300), count=st.integers(min_value=1, max_value=40))

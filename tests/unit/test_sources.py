@@ -2,7 +2,7 @@ import pytest
 
 from plugnav.data.r2r import save_episodes
 from plugnav.errors import ConfigError
-from plugnav.eval.sources import find_episode, load_episode_source, parse_embedded, scene_or_episode
+from plugnav.eval.selection import find_episode, load_episode_source, parse_embedded, scene_or_episode
 from plugnav.sim.house.episodes import make_episodes
 
 

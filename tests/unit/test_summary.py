@@ -10,10 +10,11 @@ import pytest
 
 from plugnav.core import CallTrace
 from plugnav.errors import PlugnavError
-from plugnav.eval.metrics import METRIC_KEYS, ndtw, wilson_interval
-from plugnav.eval.records import EpisodeRecord, StepDecision
 from plugnav.eval.run_folder import CONFIG_FILE, EPISODES_FILE, SUMMARY_FILE, RecordWriter
-from plugnav.eval.summary import read_summary, summarize, write_summary
+from plugnav.eval.run_summary import read_summary, write_summary
+from plugnav.scoring.metrics import METRIC_KEYS, ndtw, wilson_interval
+from plugnav.scoring.records import EpisodeRecord, StepDecision
+from plugnav.scoring.summary import summarize
 
 GOAL = (0.0, 0.0, -1.0)
 

@@ -12,8 +12,8 @@ from plugnav.core import Action
 from plugnav.errors import ConfigError
 from plugnav.eval.components import Components
 from plugnav.eval.run_folder import read_records
-from plugnav.eval.sweep import cells, parse_axis, plan_sweep, run_sweep
-from plugnav.report.sweep import write_sweep_report
+from plugnav.report.sweep_page import write_sweep_report
+from plugnav.runs.sweep import cells, parse_axis, plan_sweep, run_sweep
 from plugnav.testing import PLANE_BACKEND
 
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from plugnav.errors import ConfigError
-from plugnav.eval.sweep import parse_axis, plan_sweep
+from plugnav.runs.sweep import parse_axis, plan_sweep
 
 
 def test_a_grid_key_that_does_not_apply_to_a_cells_agent_is_recorded_as_not_applying(tmp_path: Path) -> None:

@@ -109,8 +109,8 @@ def _run_folder(path, config: Config, label: str = "") -> None:
     from runner_doubles import GoalSeekingAgent, make_episode
 
     from plugnav.eval.run_folder import RecordWriter, prepare_run_folder
+    from plugnav.eval.run_summary import write_summary
     from plugnav.eval.runner import run_episode
-    from plugnav.eval.summary import write_summary
     from plugnav.testing import PlaneSimulator
 
     prepare_run_folder(path, config, ["t"], label=label)

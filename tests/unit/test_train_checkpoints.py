@@ -11,11 +11,11 @@ import pytest
 from plugnav.agent.prompt import template_hash
 from plugnav.config import build_config
 from plugnav.errors import ConfigError
-from plugnav.eval.checkpoint_note import prompt_template_hash, record_warnings, write_note
 from plugnav.eval.components import checkpoint_warnings
 from plugnav.eval.run_folder import prepare_run_folder
-from plugnav.eval.summary import write_summary
+from plugnav.eval.run_summary import record_warnings, write_summary
 from plugnav.train.sft import SFTSettings, split_episodes
+from plugnav.vlm.checkpoint_note import prompt_template_hash, write_note
 from plugnav.vlm.checkpoints import adapter_base, checkpoint_kind
 
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from plugnav.errors import ConfigError
-from plugnav.eval import video
-from plugnav.eval.frames import FrameWriter
+from plugnav.eval import writers as video
 from plugnav.eval.run_folder import frames_dir
+from plugnav.eval.writers import FrameWriter
 
 
 def test_auto_is_on_up_to_twenty_episodes(monkeypatch) -> None:

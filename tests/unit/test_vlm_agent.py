@@ -27,7 +27,7 @@ from plugnav.core import (
 from plugnav.errors import ConfigError
 from plugnav.eval.components import agent_class
 from plugnav.eval.driver import drive, drive_one
-from plugnav.eval.records import StepDecision
+from plugnav.scoring.records import StepDecision
 
 EPISODE = Episode("ep1", "house/1", "Walk to the kitchen.", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0), (3.0, 0.0, 0.0))
 SPEC = AgentSpec()

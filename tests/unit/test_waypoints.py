@@ -15,9 +15,9 @@ from plugnav.agent.vlm_agent import VLMAgent
 from plugnav.agent.waypoints import OVERLAY, WaypointsAgent, WaypointsOracleAgent
 from plugnav.config import AgentConfig, Config, RunConfig, WaypointsConfig
 from plugnav.core import Action, AgentContext, AgentSpec, Completion, Episode, Observation, render_messages
-from plugnav.eval.calls import call_efficiency, is_decision
 from plugnav.eval.components import agent_class
 from plugnav.eval.runner import run_episode
+from plugnav.scoring.calls import call_efficiency, is_decision
 from plugnav.testing import PlaneSimulator, ScriptedModel
 
 SPEC = AgentSpec(width=32, height=32)

@@ -31,9 +31,9 @@ from plugnav.core import (
 )
 from plugnav.errors import PlugnavError
 from plugnav.eval.driver import Outcome
-from plugnav.eval.frames import FrameWriter
 from plugnav.eval.run_folder import RecordWriter
 from plugnav.eval.runner import Decide, Slot, model_driver, run_lockstep
+from plugnav.eval.writers import FrameWriter
 
 BENCH_SPLIT = "val_unseen"  # episodes come from the embedded houses of this split
 

@@ -55,7 +55,7 @@ def _cmd_episodes_build(args: argparse.Namespace) -> int:
 
     from plugnav.data.r2r import default_gt_path
     from plugnav.data.rxr import save_rxr_episodes
-    from plugnav.eval.expert import write_embedded_split
+    from plugnav.runs.embedded_split import write_embedded_split
     from plugnav.sim.house.episodes import DEFAULT_COUNTS, make_episodes
 
     if args.language is not None and args.layout != "rxr":
@@ -88,7 +88,7 @@ def _cmd_episodes_build(args: argparse.Namespace) -> int:
 
 def _cmd_episodes_info(args: argparse.Namespace) -> int:
     from plugnav.data.episode_stats import format_summary, summarize_episodes
-    from plugnav.eval.sources import load_episode_source
+    from plugnav.eval.selection import load_episode_source
 
     episodes = load_episode_source(args.file, gt_path=args.gt)
     print(format_summary(args.file, summarize_episodes(episodes)))
@@ -127,7 +127,7 @@ def add_scenes(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_scenes_show(args: argparse.Namespace) -> int:
-    from plugnav.eval.sources import scene_or_episode
+    from plugnav.eval.selection import scene_or_episode
     from plugnav.sim.house.pictures import scene_map
 
     out = output_file(args.out, force=args.force)
@@ -138,7 +138,7 @@ def _cmd_scenes_show(args: argparse.Namespace) -> int:
 
 def _cmd_scenes_view(args: argparse.Namespace) -> int:
     from plugnav.core import AgentSpec
-    from plugnav.eval.sources import find_episode
+    from plugnav.eval.selection import find_episode
     from plugnav.sim.house.pictures import first_frame
 
     spec = AgentSpec(width=args.width, height=args.height, hfov_deg=args.hfov)

@@ -118,7 +118,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from plugnav.report.demo import run_demo
+    from plugnav.runs.demo import run_demo
 
     try:
         print(run_demo(args.out))
@@ -144,9 +144,9 @@ def add_merge(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_merge(args: argparse.Namespace) -> int:
-    from plugnav.eval.merge import merge_runs
     from plugnav.report.html import write_report
     from plugnav.report.table import compare
+    from plugnav.runs.merge_shards import merge_runs
 
     merge_runs(args.shards, args.out, command=sys.argv, label=args.label)
     print(compare([args.out]))
@@ -177,9 +177,9 @@ def add_sweep(sub: argparse._SubParsersAction) -> None:
 
 def _cmd_sweep(args: argparse.Namespace) -> int:
     from plugnav.config import parse_set_args
-    from plugnav.eval.sweep import CellResult, parse_axis, plan_sweep, run_sweep
     from plugnav.report.html import write_report
-    from plugnav.report.sweep import write_sweep_report
+    from plugnav.report.sweep_page import write_sweep_report
+    from plugnav.runs.sweep import CellResult, parse_axis, plan_sweep, run_sweep
 
     axes = [parse_axis(item) for item in args.grid]
     overrides: dict[str, str] = dict(parse_set_args(args.set))
@@ -241,7 +241,7 @@ def add_export(sub: argparse._SubParsersAction) -> None:
 
 
 def _cmd_export_predictions(args: argparse.Namespace) -> int:
-    from plugnav.eval.export import export_predictions
+    from plugnav.runs.predictions import export_predictions
 
     result = export_predictions(args.run, args.out, format=args.format, overwrite=args.force)
     for warning in result.warnings:

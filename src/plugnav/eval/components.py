@@ -14,9 +14,9 @@ from typing import Any
 from plugnav.config import Config
 from plugnav.core import Agent, AgentContext, PrefersVisualInput, Simulator, VisionLanguageModel
 from plugnav.errors import ConfigError
-from plugnav.eval.checkpoint_note import evaluated_visual_input, prompt_template_hash, read_note
-from plugnav.eval.sources import load_episode_source
+from plugnav.eval.selection import load_episode_source
 from plugnav.tables import AGENTS, STRATEGIES, resolve
+from plugnav.vlm.checkpoint_note import evaluated_visual_input, prompt_template_hash, read_note
 
 
 @dataclass(frozen=True)

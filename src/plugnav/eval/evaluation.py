@@ -21,13 +21,9 @@ from typing import Any
 from plugnav.config import Config, apply_overrides, build_config
 from plugnav.core import Closeable, Episode, VisionLanguageModel
 from plugnav.errors import ConfigError, PlugnavError, RunAborted
-from plugnav.eval.checkpoint_note import record_warnings
 from plugnav.eval.components import DEFAULT_COMPONENTS, Components, checkpoint_warnings, with_agent_requirements
 from plugnav.eval.executors import RunRequest, RunResult, executor_for
-from plugnav.eval.frames import FrameWriter, frames_enabled
-from plugnav.eval.order import order_episodes
 from plugnav.eval.progress import Progress, note_nothing_to_do
-from plugnav.eval.records import END_ERROR, EpisodeRecord
 from plugnav.eval.run_folder import (
     CONFIG_FILE,
     RecordWriter,
@@ -41,11 +37,11 @@ from plugnav.eval.run_folder import (
     read_records,
     save_episode_map,
 )
+from plugnav.eval.run_summary import record_warnings, write_summary
 from plugnav.eval.runner import Slot, model_driver, run_lockstep
-from plugnav.eval.shards import select_shard
-from plugnav.eval.sources import load_episode_source
-from plugnav.eval.summary import write_summary
-from plugnav.eval.video import VideoWriter, videos_enabled
+from plugnav.eval.selection import load_episode_source, order_episodes, select_shard
+from plugnav.eval.writers import FrameWriter, VideoWriter, frames_enabled, videos_enabled
+from plugnav.scoring.records import END_ERROR, EpisodeRecord
 
 log = logging.getLogger(__name__)
 

@@ -3,9 +3,9 @@
 A run folder holds:
 
 * ``config.json`` — the full resolved configuration, the plugnav version and the command line;
-* ``episodes.jsonl`` — one :class:`~plugnav.eval.records.EpisodeRecord` per line, appended, flushed and
+* ``episodes.jsonl`` — one :class:`~plugnav.scoring.records.EpisodeRecord` per line, appended, flushed and
   fsynced per episode;
-* ``summary.json`` — written by :mod:`plugnav.eval.summary` from ``episodes.jsonl`` alone;
+* ``summary.json`` — written by :mod:`plugnav.scoring.summary` from ``episodes.jsonl`` alone;
 * ``frames/<episode_id>/<step>.jpg`` — the agent's view after every step (step 0 = the start).
 
 Rerunning into the same folder resumes: finished episode ids are skipped, a line cut short by a crash
@@ -35,8 +35,8 @@ from plugnav import __version__
 from plugnav.config import Config, diff_configs, flatten, from_dict, migrate_keys, to_dict
 from plugnav.core import TopDownMap
 from plugnav.errors import ConfigError, PlugnavError, Terminated
-from plugnav.eval.records import END_ERROR, EpisodeRecord
 from plugnav.folders import FILE, FOREIGN, KINDS, MISSING, RUN, check_input, claim_output, folder_kind
+from plugnav.scoring.records import END_ERROR, EpisodeRecord
 
 CONFIG_FILE = "config.json"
 EPISODES_FILE = "episodes.jsonl"

@@ -38,8 +38,8 @@ from plugnav.core import (
     VisionLanguageModel,
 )
 from plugnav.eval.driver import TRANSIENT_ERRORS, Outcome, drive
-from plugnav.eval.frames import FrameSink
-from plugnav.eval.records import (
+from plugnav.eval.writers import FrameSink
+from plugnav.scoring.records import (
     END_ERROR,
     END_MAX_STEPS,
     END_REACHED_GOAL,

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from PIL import Image, ImageDraw
 
 from plugnav.core import TopDownMap
-from plugnav.eval.records import EpisodeRecord
+from plugnav.scoring.records import EpisodeRecord
 
 EDGE_RGB = (90, 90, 200)
 VISITED_RGB = (40, 40, 160)

@@ -19,16 +19,16 @@ import jinja2
 from PIL import Image, ImageDraw
 
 from plugnav.config import flatten
-from plugnav.eval.breakdowns import FAILURE_CLASSES, breakdown_rows
-from plugnav.eval.calls import is_decision
-from plugnav.eval.records import EpisodeRecord
 from plugnav.eval.run_folder import frames_dir, load_episode_map, read_config_document, read_records, safe_name
-from plugnav.eval.summary import write_summary
-from plugnav.eval.video import video_path
+from plugnav.eval.run_summary import write_summary
+from plugnav.eval.writers import video_path
 from plugnav.folders import RUN, check_input
 from plugnav.report.graph_map import draw_remembered_graph, remembered_graph
 from plugnav.report.plots import DistanceCharts, histogram_chart, path_plot
 from plugnav.report.table import ablation_flags, columns_for, run_row
+from plugnav.scoring.breakdowns import FAILURE_CLASSES, breakdown_rows
+from plugnav.scoring.calls import is_decision
+from plugnav.scoring.records import EpisodeRecord
 
 REPORT_FILE = "report.html"
 ASSETS_DIR = "report_files"  # maps drawn for the report, inside the run folder

@@ -14,9 +14,9 @@ from pathlib import Path
 
 from plugnav.config import flatten
 from plugnav.errors import PlugnavError
-from plugnav.eval.records import EpisodeRecord
 from plugnav.eval.run_folder import read_config_document, read_records
 from plugnav.report.stats import McNemar, PairedDifference, mcnemar_exact, paired_bootstrap
+from plugnav.scoring.records import EpisodeRecord
 
 PAIRED_METRICS: tuple[tuple[str, str, float], ...] = (
     ("success", "SR (%)", 100.0),

@@ -19,10 +19,10 @@ from typing import Any
 
 from plugnav.config import flatten
 from plugnav.core import AgentSpec
-from plugnav.eval.checkpoint_note import read_warnings
 from plugnav.eval.run_folder import EPISODES_FILE, SUMMARY_FILE, read_config_document, read_records
-from plugnav.eval.sources import EMBEDDED_PREFIX
-from plugnav.eval.summary import read_summary, summarize
+from plugnav.eval.run_summary import read_summary, read_warnings
+from plugnav.eval.selection import EMBEDDED_PREFIX
+from plugnav.scoring.summary import summarize
 
 AGENT_SPEC_FIELDS = tuple(f.name for f in dataclass_fields(AgentSpec))
 

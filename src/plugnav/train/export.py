@@ -34,17 +34,17 @@ from plugnav.agent.options import VERIFY_TAG
 from plugnav.config import Config, flatten, to_dict
 from plugnav.core import Episode, Simulator, VisionLanguageModel
 from plugnav.errors import ConfigError, PlugnavError
-from plugnav.eval.checkpoint_note import dagger_model_warnings, prompt_template_hash
 from plugnav.eval.components import DEFAULT_COMPONENTS, make_model, with_agent_requirements
 from plugnav.eval.driver import drive_one
-from plugnav.eval.records import END_ERROR, END_STOPPED
 from plugnav.eval.runner import EpisodeRun, Slot
-from plugnav.eval.sources import load_episode_source
+from plugnav.eval.selection import load_episode_source
 from plugnav.folders import EXPORT, claim_output, folder_kind
+from plugnav.scoring.records import END_ERROR, END_STOPPED
 from plugnav.tables import EXPERTS, resolve
 from plugnav.train.expert_answers import ExpertAnswers
 from plugnav.train.experts import Expert
 from plugnav.train.rows import conversation_row, features
+from plugnav.vlm.checkpoint_note import dagger_model_warnings, prompt_template_hash
 
 FORMAT_VERSION = 2
 """2 added the ``label`` and ``executed_label`` columns and the manifest's ``outcomes``."""

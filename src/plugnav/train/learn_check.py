@@ -13,8 +13,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from plugnav.eval.records import EpisodeRecord, compute_metrics
 from plugnav.eval.run_folder import read_records
+from plugnav.scoring.records import EpisodeRecord, compute_metrics
 
 
 @dataclass(frozen=True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
-from plugnav.eval.checkpoint_note import NOTE_FILE, read_note, write_note
+from plugnav.vlm.checkpoint_note import NOTE_FILE, read_note, write_note
 
 
 def merge_checkpoint(adapter_dir: str | Path, out_dir: str | Path, *, force: bool = False) -> Path:

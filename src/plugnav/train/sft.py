@@ -26,13 +26,13 @@ from typing import Any
 
 from plugnav._optional import require
 from plugnav.errors import ConfigError, PlugnavError
-from plugnav.eval.checkpoint_note import write_note
 from plugnav.folders import CHECKPOINT, EXPORT, check_input, claim_output
 from plugnav.train.decision import decision_span
 from plugnav.train.export import check_shards, read_manifest
 from plugnav.train.limits import check_fits, check_lora_rank, example_tokens, read_model_dims
 from plugnav.train.progress import progress_callback
 from plugnav.train.rows import row_conversation
+from plugnav.vlm.checkpoint_note import write_note
 
 FEATURE = "fine-tuning (plugnav train sft)"
 HINT = "pip install 'plugnav[hf,train]'"

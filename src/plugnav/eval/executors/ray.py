@@ -45,13 +45,12 @@ from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.components import Components
 from plugnav.eval.evaluation import ErrorBreaker, open_run
 from plugnav.eval.executors import RunRequest, RunResult
-from plugnav.eval.frames import FrameWriter, frames_enabled
 from plugnav.eval.progress import Progress
-from plugnav.eval.records import END_ERROR, EpisodeRecord, compute_metrics
 from plugnav.eval.run_folder import RecordWriter, RunLock, clear_frames, save_episode_map
+from plugnav.eval.run_summary import write_summary
 from plugnav.eval.runner import run_episode
-from plugnav.eval.summary import write_summary
-from plugnav.eval.video import FRAMES_ON_DISK, VideoWriter, videos_enabled
+from plugnav.eval.writers import FRAMES_ON_DISK, FrameWriter, VideoWriter, frames_enabled, videos_enabled
+from plugnav.scoring.records import END_ERROR, EpisodeRecord, compute_metrics
 
 log = logging.getLogger(__name__)
 _ANSI = re.compile(r"\x1b\[[0-9;]*m")  # Ray colours actor names in its error texts

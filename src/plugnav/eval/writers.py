@@ -1,27 +1,184 @@
-"""One MP4 per episode: the agent's view beside the top-down map, the step's action and reflection as a caption.
-
-Videos are made from what the run folder already holds (``frames/<episode>/<step>.jpg``, the episode's map,
-its record), on a background thread that waits until the frame writer has put the episode's frames on disk,
-so encoding never sits between two model calls. imageio with its ffmpeg plugin (the ``video`` extra, a
-bundled ffmpeg binary: no system ffmpeg needed) writes H.264 in yuv420p, which browsers play.
+"""The background writers of a run: one daemon thread per writer, so disk and encoding time stay off the
+stepping loop; JPEG frames of the agent's view, and one MP4 per episode.
 """
 
 from __future__ import annotations
 
 import importlib.util
 import logging
+import queue
 import textwrap
 import threading
+from collections.abc import Callable
 from pathlib import Path
+from typing import Generic, Protocol, TypeVar
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from plugnav.core import TopDownMap
 from plugnav.errors import ConfigError
-from plugnav.eval.background import BackgroundWriter
-from plugnav.eval.records import EpisodeRecord
 from plugnav.eval.run_folder import frames_dir, load_episode_map, safe_name
+from plugnav.scoring.records import EpisodeRecord
+
+# --- background ------------------------------------------------------------------------------------------------------
+
+T = TypeVar("T")
+
+
+class BackgroundWriter(Generic[T]):
+    """Calls ``write(item)`` for each :meth:`put` item on a thread named ``name``.
+
+    Args:
+        name: the thread's name.
+        write: writes one item.
+        errors: what a failed write may raise (a full disk, a bad frame); ``close`` raises it as an ``OSError``
+            with ``failure``. Anything else is a bug: ``close`` re-raises it as it is.
+        failure: the ``close`` error's message before the first error's, e.g. ``"saving frames under X failed"``.
+        max_queued: items waiting before ``put`` blocks; 0 = no bound.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        write: Callable[[T], None],
+        errors: tuple[type[BaseException], ...],
+        failure: str,
+        *,
+        max_queued: int = 0,
+    ) -> None:
+        self._write = write
+        self._errors = errors
+        self._failure = failure
+        self._queue: queue.Queue[T | threading.Event | None] = queue.Queue(maxsize=max_queued)
+        self._error: BaseException | None = None
+        self._closed = False
+        self._thread = threading.Thread(target=self._work, name=name, daemon=True)
+        self._thread.start()
+
+    @property
+    def failed(self) -> bool:
+        return self._error is not None
+
+    def put(self, item: T) -> None:
+        """Queue ``item``; dropped once a write has failed (``close`` reports it).
+
+        Raises:
+            RuntimeError: the writer is closed.
+        """
+        if self._closed:
+            raise RuntimeError(f"{self._thread.name}: put() after close()")
+        if self._error is None:
+            self._queue.put(item)
+
+    def barrier(self) -> threading.Event:
+        """An event set once every item put before this call is written (or failed)."""
+        event = threading.Event()
+        if self._thread.is_alive():
+            self._queue.put(event)
+        else:
+            event.set()
+        return event
+
+    def close(self) -> None:
+        """Wait for every queued item, then raise the first failed write, if any (once)."""
+        self._closed = True
+        if self._thread.is_alive():
+            self._queue.put(None)
+            self._thread.join()
+        if self._error is not None:
+            error, self._error = self._error, None
+            if not isinstance(error, self._errors):
+                raise error
+            raise OSError(f"{self._failure}: {error}") from error
+
+    def _work(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            if isinstance(item, threading.Event):
+                item.set()
+                continue
+            if self._error is not None:
+                continue
+            try:
+                self._write(item)
+            except BaseException as exc:  # kept for close(); the thread goes on draining
+                self._error = exc
+
+
+# --- frames ----------------------------------------------------------------------------------------------------------
+
+JPEG_QUALITY = 85  # report frames: small files, artefacts invisible at 256x256
+QUEUE_FRAMES = 512  # frames waiting to be written before `put` blocks (~100 MB at 256x256)
+AUTO_MAX_EPISODES = 200  # save_frames "auto": on for runs up to this many episodes
+
+
+class FrameSink(Protocol):
+    def put(self, episode_id: str, step: int | str, rgb: np.ndarray) -> None:
+        """Take the (H, W, 3) uint8 frame seen after ``step`` decisions (0 = the start), saved as ``<step>.jpg``;
+        a name such as ``"3_overlay"`` is a picture a strategy drew for the decision made on frame 3."""
+        ...
+
+
+def frames_enabled(setting: str, episode_count: int) -> bool:
+    """Resolve ``run.save_frames``: ``on``, ``off``, or ``auto`` (on up to AUTO_MAX_EPISODES episodes)."""
+    if setting == "auto":
+        return episode_count <= AUTO_MAX_EPISODES
+    return setting == "on"
+
+
+class FrameWriter:
+    """Writes ``frames/<episode_id>/<step>.jpg`` under a run folder from a background thread.
+
+    Use as a context manager, or call :meth:`close`, which waits for every queued frame and
+    re-raises the first write error.
+    """
+
+    def __init__(self, run_dir: str | Path, *, quality: int = JPEG_QUALITY, max_queued: int = QUEUE_FRAMES) -> None:
+        self.run_dir = Path(run_dir)
+        self.quality = quality
+        self._made: set[str] = set()
+        self._writer: BackgroundWriter[tuple[str, int | str, np.ndarray]] = BackgroundWriter(
+            "plugnav-frames",
+            self._save,
+            (OSError, ValueError),  # a full disk must not stop the run; close() reports it
+            f"saving frames under {self.run_dir / 'frames'} failed",
+            max_queued=max_queued,
+        )
+
+    def put(self, episode_id: str, step: int | str, rgb: np.ndarray) -> None:
+        if self._writer.failed:
+            return  # reported by close(); the run itself goes on
+        # A copy: simulators may reuse their render buffer for the next observation.
+        self._writer.put((episode_id, step, np.array(rgb, dtype=np.uint8, copy=True)))
+
+    def barrier(self) -> threading.Event:
+        """An event set once every frame put before this call is written (or failed)."""
+        return self._writer.barrier()
+
+    def close(self) -> None:
+        self._writer.close()
+
+    def _save(self, item: tuple[str, int | str, np.ndarray]) -> None:
+        from PIL import Image
+
+        episode_id, step, rgb = item
+        folder = frames_dir(self.run_dir, episode_id)
+        if episode_id not in self._made:
+            folder.mkdir(parents=True, exist_ok=True)
+            self._made.add(episode_id)
+        Image.fromarray(rgb).save(folder / f"{step}.jpg", quality=self.quality)
+
+    def __enter__(self) -> FrameWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# --- video -----------------------------------------------------------------------------------------------------------
 
 log = logging.getLogger(__name__)
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from plugnav.eval.records import EpisodeRecord, StepDecision
+from plugnav.scoring.records import EpisodeRecord, StepDecision
 
 DECISION_KEY = "decision"
 """The extras key with which a strategy marks a step that is not a decision of its own (``False``)."""

@@ -3,7 +3,7 @@
 A record holds everything needed to recompute its metrics and to draw and replay the episode: poses,
 distances, and per step the decision with every model call that led to it (:class:`~plugnav.core.CallTrace`).
 ``from_dict`` reads every format in ``READABLE_FORMATS`` and converts older ones. The folder a run
-writes is :mod:`plugnav.eval.run_folder`; its summary :mod:`plugnav.eval.summary`.
+writes is :mod:`plugnav.eval.run_folder`; its summary :mod:`plugnav.scoring.summary`.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from plugnav.core import CallTrace, Point
-from plugnav.eval.metrics import DistanceFn, DtwMethod, episode_metrics, euclidean
+from plugnav.scoring.metrics import DistanceFn, DtwMethod, episode_metrics, euclidean
 
 END_STOPPED = "stopped"  # the agent called stop
 END_MAX_STEPS = "max_steps"  # the step budget ran out without a stop (VLN-CE: no stop, no success)

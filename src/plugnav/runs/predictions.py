@@ -24,9 +24,9 @@ from typing import Any, Literal
 
 from plugnav.core import Action, wrap_angle
 from plugnav.errors import PlugnavError
-from plugnav.eval.records import END_ERROR, EpisodeRecord
 from plugnav.eval.run_folder import EPISODES_FILE, read_records, write_atomic
 from plugnav.folders import RUN, check_input, claim_output_file
+from plugnav.scoring.records import END_ERROR, EpisodeRecord
 
 Format = Literal["r2r", "rxr"]
 FORMATS: tuple[str, ...] = ("r2r", "rxr")

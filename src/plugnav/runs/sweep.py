@@ -25,9 +25,7 @@ from plugnav.eval.evaluation import evaluate
 from plugnav.eval.executors import HoldsSession, RunResult, executor_for
 from plugnav.eval.run_folder import safe_name, write_atomic
 from plugnav.folders import SWEEP, claim_output, folder_kind
-
-SWEEP_FILE = "sweep.json"
-SWEEP_FORMAT = 1
+from plugnav.report.sweep_page import SWEEP_FILE, SWEEP_FORMAT, read_sweep
 
 
 @dataclass(frozen=True)
@@ -180,24 +178,6 @@ def _check_or_write_sweep_file(plan: SweepPlan) -> None:
 
 def _describe_axes(axes: Sequence[Mapping[str, Any]]) -> str:
     return " x ".join(f"{a['key']}={','.join(a['values'])}" for a in axes)
-
-
-def read_sweep(sweep_dir: str | Path) -> dict[str, Any]:
-    """``sweep.json`` of a sweep folder.
-
-    Raises:
-        ConfigError: there is none, or it is not a sweep document.
-    """
-    path = Path(sweep_dir) / SWEEP_FILE
-    try:
-        document = json.loads(path.read_text(encoding="utf-8"))
-    except OSError:
-        raise ConfigError(f"{sweep_dir}: not a sweep folder (no {SWEEP_FILE})") from None
-    except ValueError as exc:
-        raise ConfigError(f"{path}: not valid JSON ({exc})") from None
-    if not isinstance(document, dict) or document.get("format") != SWEEP_FORMAT or "cells" not in document:
-        raise ConfigError(f"{path}: not a plugnav sweep file (format {SWEEP_FORMAT} with 'axes' and 'cells')")
-    return document
 
 
 @dataclass(frozen=True)

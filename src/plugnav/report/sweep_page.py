@@ -8,6 +8,7 @@ every run's table), a percentile bootstrap over episodes for the other metrics. 
 from __future__ import annotations
 
 import functools
+import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -16,13 +17,12 @@ from typing import Any
 
 import jinja2
 
-from plugnav.errors import PlugnavError
-from plugnav.eval.metrics import wilson_interval
+from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.run_folder import read_records, safe_name
-from plugnav.eval.summary import write_summary
-from plugnav.eval.sweep import read_sweep
+from plugnav.eval.run_summary import write_summary
 from plugnav.report.plots import Series, interval_chart
 from plugnav.report.stats import bootstrap_mean_interval
+from plugnav.scoring.metrics import wilson_interval
 
 MARKDOWN_FILE = "sweep.md"
 REPORT_FILE = "report.html"
@@ -188,3 +188,27 @@ def write_sweep_report(sweep_dir: str | Path) -> Path:
     path = sweep_dir / REPORT_FILE
     path.write_text(page, encoding="utf-8")
     return path
+
+
+SWEEP_FILE = "sweep.json"
+
+
+SWEEP_FORMAT = 1
+
+
+def read_sweep(sweep_dir: str | Path) -> dict[str, Any]:
+    """``sweep.json`` of a sweep folder.
+
+    Raises:
+        ConfigError: there is none, or it is not a sweep document.
+    """
+    path = Path(sweep_dir) / SWEEP_FILE
+    try:
+        document = json.loads(path.read_text(encoding="utf-8"))
+    except OSError:
+        raise ConfigError(f"{sweep_dir}: not a sweep folder (no {SWEEP_FILE})") from None
+    except ValueError as exc:
+        raise ConfigError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(document, dict) or document.get("format") != SWEEP_FORMAT or "cells" not in document:
+        raise ConfigError(f"{path}: not a plugnav sweep file (format {SWEEP_FORMAT} with 'axes' and 'cells')")
+    return document

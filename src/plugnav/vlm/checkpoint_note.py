@@ -19,7 +19,6 @@ from plugnav.core import HashesPrompts
 from plugnav.tables import STRATEGIES, resolve
 
 NOTE_FILE = "plugnav_checkpoint.json"
-WARNINGS_FILE = "warnings.json"
 log = logging.getLogger(__name__)
 
 
@@ -80,23 +79,3 @@ def prompt_template_hash(config: Config) -> str:
     if isinstance(strategy, HashesPrompts):
         return strategy.template_hash(config)
     return f"unhashed:{config.agent.strategy}"
-
-
-def record_warnings(run_dir: str | Path, warnings: list[str]) -> None:
-    """Log each warning and keep them in ``warnings.json`` (removed when there are none)."""
-    path = Path(run_dir) / WARNINGS_FILE
-    for warning in warnings:
-        log.warning("%s", warning)
-    if warnings:
-        path.write_text(json.dumps(warnings, indent=2) + "\n", encoding="utf-8")
-    elif path.exists():
-        path.unlink()
-
-
-def read_warnings(run_dir: str | Path) -> list[str]:
-    path = Path(run_dir) / WARNINGS_FILE
-    try:
-        warnings = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return []
-    return [str(w) for w in warnings] if isinstance(warnings, list) else []

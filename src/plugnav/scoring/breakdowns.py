@@ -19,8 +19,8 @@ from collections.abc import Mapping, Sequence
 from itertools import pairwise
 from typing import Any
 
-from plugnav.eval.metrics import aggregate
-from plugnav.eval.records import END_ERROR, END_MAX_STEPS, EpisodeRecord
+from plugnav.scoring.metrics import aggregate
+from plugnav.scoring.records import END_ERROR, END_MAX_STEPS, EpisodeRecord
 
 BREAKDOWN_KEYS = ("success", "spl", "oracle_success", "ndtw", "distance_to_goal", "path_length")
 INSTRUCTION_WORD_BUCKETS = (15, 30, 50)  # word-count edges; R2R's instructions mostly fall in 15-50

@@ -21,7 +21,6 @@ from typing import Any
 from plugnav.config import Config, diff_configs, flatten, from_dict
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.evaluation import load_run_episodes
-from plugnav.eval.records import EpisodeRecord
 from plugnav.eval.run_folder import (
     CONFIG_FILE,
     EPISODES_FILE,
@@ -31,9 +30,10 @@ from plugnav.eval.run_folder import (
     read_config_document,
     read_records,
 )
-from plugnav.eval.summary import write_summary
-from plugnav.eval.video import video_path
+from plugnav.eval.run_summary import write_summary
+from plugnav.eval.writers import video_path
 from plugnav.folders import RUN, check_input, claim_output, folder_kind
+from plugnav.scoring.records import EpisodeRecord
 
 # What merge ignores when it compares the shards' configurations: the shard itself and how it was executed.
 MERGE_IGNORED_KEYS = ("run.shard", *EXECUTION_KEYS)

@@ -5,27 +5,15 @@ Always recomputed from ``episodes.jsonl`` (and ``config.json``), so a summary ma
 
 from __future__ import annotations
 
-import json
 import math
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
-from pathlib import Path
 from typing import Any
 
-from plugnav.errors import PlugnavError
-from plugnav.eval.breakdowns import breakdowns
-from plugnav.eval.calls import call_efficiency
-from plugnav.eval.checkpoint_note import read_warnings
-from plugnav.eval.metrics import aggregate
-from plugnav.eval.records import END_ERROR, EpisodeRecord, compute_metrics, finite_json
-from plugnav.eval.run_folder import (
-    CONFIG_FILE,
-    EPISODES_FILE,
-    SUMMARY_FILE,
-    read_config_document,
-    read_records,
-    write_atomic,
-)
+from plugnav.scoring.breakdowns import breakdowns
+from plugnav.scoring.calls import call_efficiency
+from plugnav.scoring.metrics import aggregate
+from plugnav.scoring.records import END_ERROR, EpisodeRecord, compute_metrics
 
 # --- summary.json -----------------------------------------------------------------------------------
 
@@ -131,27 +119,3 @@ def _union_length(intervals: Iterable[tuple[float, float]]) -> float:
         total += hi - max(lo, end)
         end = hi
     return total
-
-
-def write_summary(run_dir: str | Path) -> dict[str, Any]:
-    """Recompute ``summary.json`` from ``episodes.jsonl`` (and ``config.json``) and write it."""
-    run_dir = Path(run_dir)
-    if not (run_dir / CONFIG_FILE).exists() and not (run_dir / EPISODES_FILE).exists():
-        raise PlugnavError(f"{run_dir}: not a run folder (it has neither {CONFIG_FILE} nor {EPISODES_FILE})")
-    config = read_config_document(run_dir)["config"] if (run_dir / CONFIG_FILE).exists() else None
-    summary = summarize(read_records(run_dir), config)
-    warnings = read_warnings(run_dir)
-    if warnings:
-        summary["warnings"] = warnings
-    write_atomic(run_dir / SUMMARY_FILE, json.dumps(finite_json(summary), indent=2, allow_nan=False) + "\n")
-    return summary
-
-
-def read_summary(run_dir: str | Path) -> dict[str, Any]:
-    path = Path(run_dir) / SUMMARY_FILE
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except OSError:
-        raise PlugnavError(f"{path}: no summary; run `plugnav report {run_dir}` to write it") from None
-    except ValueError as exc:
-        raise PlugnavError(f"{path}: not valid JSON ({exc})") from None

@@ -1,0 +1,1 @@
+"""Scores of finished episodes (metrics, breakdowns, call accounting, the run summary): pure functions of records."""
