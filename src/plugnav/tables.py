@@ -56,7 +56,8 @@ AGENTS: Mapping[str, Entry] = {
     "forward": Entry("plugnav.agent.baselines:ForwardAgent", "always walks forward"),
     "oracle": Entry("plugnav.agent.baselines:OracleAgent", "follows the shortest path (upper bound)"),
     "waypoints-oracle": Entry(
-        "plugnav.agent.waypoints:WaypointsOracleAgent", "the waypoint proposals, nearest the goal chosen (upper bound)"
+        "plugnav.agent.waypoints_oracle:WaypointsOracleAgent",
+        "the waypoint proposals, nearest the goal chosen (upper bound)",
     ),
     "graph-oracle": Entry(
         "plugnav.agent.graph_oracle:GraphOracleAgent",

@@ -30,10 +30,8 @@ from plugnav.core import (
     Point,
     VideoPart,
     VisionLanguageModel,
-    forward_vector,
-    quaternion_to_yaw,
-    wrap_angle,
 )
+from plugnav.geometry import forward_vector, quaternion_to_yaw, wrap_angle
 
 Reply = str | Callable[[Sequence[Message]], str]
 

@@ -15,7 +15,8 @@ from pathlib import Path
 import pytest
 
 from plugnav.config import SimConfig
-from plugnav.core import AgentSpec, Episode, yaw_to_quaternion
+from plugnav.core import AgentSpec, Episode
+from plugnav.geometry import yaw_to_quaternion
 
 pytestmark = pytest.mark.habitat
 

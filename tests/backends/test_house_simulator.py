@@ -9,7 +9,8 @@ import random
 import numpy as np
 import pytest
 
-from plugnav.core import Action, AgentSpec, Episode, yaw_to_quaternion
+from plugnav.core import Action, AgentSpec, Episode
+from plugnav.geometry import yaw_to_quaternion
 from plugnav.sim.check import check_simulator
 from plugnav.sim.house.plan import Doorway, HousePlan, Landmark, Room
 from plugnav.sim.house.simulator import HouseSimulator

@@ -6,7 +6,8 @@ import math
 
 import pytest
 
-from plugnav.core import Action, Observation, Point, wrap_angle
+from plugnav.core import Action, Observation, Point
+from plugnav.geometry import wrap_angle
 from plugnav.sim.house.episodes import make_episodes
 from plugnav.sim.house.simulator import HouseSimulator
 

@@ -15,9 +15,10 @@ from hypothesis import strategies as st
 
 from plugnav.agent.vlm_agent import VLMAgent
 from plugnav.config import AgentConfig, Config, RunConfig
-from plugnav.core import Episode, yaw_to_quaternion
+from plugnav.core import Episode
 from plugnav.eval.run_folder import RecordWriter, prepare_run_folder, read_records
 from plugnav.eval.runner import run_episode
+from plugnav.geometry import yaw_to_quaternion
 from plugnav.report.html import write_report
 from plugnav.scoring.records import EpisodeRecord
 from plugnav.testing import PlaneSimulator, ScriptedModel

@@ -5,18 +5,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from plugnav.core import (
-    Action,
-    AgentSpec,
-    CallTrace,
-    Decision,
-    Episode,
-    Observation,
-    Point,
-    StepProgram,
-    decided,
-    yaw_to_quaternion,
-)
+from plugnav.core import Action, AgentSpec, CallTrace, Decision, Episode, Observation, Point, StepProgram, decided
+from plugnav.geometry import yaw_to_quaternion
 from plugnav.testing import PlaneSimulator, ScriptedModel
 
 __all__ = ["GoalSeekingAgent", "PlaneSimulator", "RaisingAgent", "ScriptedAgent", "echo_model", "make_episode"]

@@ -10,20 +10,10 @@ import pytest
 
 from plugnav.agent.baselines import ForwardAgent, OracleAgent, RandomAgent, ZeroAgent
 from plugnav.config import AgentConfig, Config
-from plugnav.core import (
-    MOVING_ACTIONS,
-    Action,
-    AgentContext,
-    AgentSpec,
-    Episode,
-    Observation,
-    Point,
-    forward_vector,
-    quaternion_to_yaw,
-    yaw_to_quaternion,
-)
+from plugnav.core import MOVING_ACTIONS, Action, AgentContext, AgentSpec, Episode, Observation, Point
 from plugnav.errors import ConfigError
 from plugnav.eval.components import agent_class
+from plugnav.geometry import forward_vector, quaternion_to_yaw, yaw_to_quaternion
 
 SPEC = AgentSpec()
 

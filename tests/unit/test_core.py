@@ -4,13 +4,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from plugnav.core import (
-    Action,
-    forward_vector,
-    quaternion_to_yaw,
-    wrap_angle,
-    yaw_to_quaternion,
-)
+from plugnav.core import Action
+from plugnav.geometry import forward_vector, quaternion_to_yaw, wrap_angle, yaw_to_quaternion
 
 
 def test_actions_have_habitat_names_and_ids():

@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from plugnav.cli import build_parser
-from plugnav.cli.reference import render_markdown
+from plugnav.cli.commands_page import render_markdown
 from plugnav.config import Config, flatten, to_dict
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -127,7 +127,7 @@ def test_every_set_key_shown_anywhere_exists() -> None:
 def test_the_command_reference_is_generated_from_the_parser() -> None:
     committed = (ROOT / "docs" / "commands.md").read_text(encoding="utf-8")
     assert committed == render_markdown(), (
-        "docs/commands.md is stale: python -m plugnav.cli.reference > docs/commands.md"
+        "docs/commands.md is stale: python -m plugnav.cli.commands_page > docs/commands.md"
     )
 
 

@@ -6,7 +6,8 @@ import math
 
 import numpy as np
 
-from plugnav.core import Episode, yaw_to_quaternion
+from plugnav.core import Episode
+from plugnav.geometry import yaw_to_quaternion
 from plugnav.sim.house.drawing import GOAL, MARGIN_M, PATH_COLORS, ROOM_FILLS, START, WALL, MapPath, draw_map
 from plugnav.sim.house.plan import Doorway, HousePlan, Landmark, Room
 

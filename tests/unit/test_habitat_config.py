@@ -9,8 +9,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from plugnav.config import PRESETS, SimConfig, apply_overrides, build_config
-from plugnav.core import Action, AgentSpec, Episode, forward_vector, quaternion_to_yaw, yaw_to_quaternion
+from plugnav.core import Action, AgentSpec, Episode
 from plugnav.errors import ConfigError, MissingDependency
+from plugnav.geometry import forward_vector, quaternion_to_yaw, yaw_to_quaternion
 from plugnav.sim.habitat_config import (
     DEPTH_UUID,
     MISSING_SCENES_LISTED,

@@ -12,9 +12,9 @@ from pathlib import Path
 import pytest
 
 from plugnav.cli import main
-from plugnav.core import quaternion_to_yaw
 from plugnav.data.r2r import default_gt_path, load_episodes
 from plugnav.errors import ConfigError
+from plugnav.geometry import quaternion_to_yaw
 from plugnav.sim.house.episodes import (
     DEFAULT_COUNTS,
     GT_SPACING_M,

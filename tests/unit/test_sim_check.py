@@ -8,7 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from plugnav.core import Action, AgentSpec, Episode, Observation, Point, forward_vector, yaw_to_quaternion
+from plugnav.core import Action, AgentSpec, Episode, Observation, Point
+from plugnav.geometry import forward_vector, yaw_to_quaternion
 from plugnav.sim.check import SimulatorCheckError, check_simulator
 
 

@@ -381,6 +381,7 @@ def test_the_expert_answers_through_the_evaluation_driver_seeing_each_calls_tag(
 
 
 def _plane_episode():
-    from plugnav.core import Episode, yaw_to_quaternion
+    from plugnav.core import Episode
+    from plugnav.geometry import yaw_to_quaternion
 
     return Episode("e0", "plane/0", "walk", (0.0, 0.0, 0.0), yaw_to_quaternion(0.0), (2.0, 0.0, 0.0))

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from plugnav.train.progress import clock, progress_line, summary_line
+from plugnav.train.training_log import clock, progress_line, summary_line
 
 
 def test_a_logging_step_is_one_line_with_loss_lr_rate_and_eta() -> None:

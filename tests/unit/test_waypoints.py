@@ -12,7 +12,8 @@ from plugnav.agent.controller import Plan, primitives
 from plugnav.agent.options import LookAround, look_around_turns, parse_verdict
 from plugnav.agent.proposals import TURN, WALK, Proposal
 from plugnav.agent.vlm_agent import VLMAgent
-from plugnav.agent.waypoints import OVERLAY, WaypointsAgent, WaypointsOracleAgent
+from plugnav.agent.waypoints import OVERLAY, WaypointsAgent
+from plugnav.agent.waypoints_oracle import WaypointsOracleAgent
 from plugnav.config import AgentConfig, Config, RunConfig, WaypointsConfig
 from plugnav.core import Action, AgentContext, AgentSpec, Completion, Episode, Observation, render_messages
 from plugnav.eval.components import agent_class

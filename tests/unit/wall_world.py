@@ -16,7 +16,8 @@ from collections.abc import Sequence
 import numpy as np
 from tests.unit.depth_scenes import render_depth
 
-from plugnav.core import Action, AgentSpec, Episode, Observation, Point, forward_vector, quaternion_to_yaw, wrap_angle
+from plugnav.core import Action, AgentSpec, Episode, Observation, Point
+from plugnav.geometry import forward_vector, quaternion_to_yaw, wrap_angle
 
 Wall = tuple[tuple[float, float], tuple[float, float]]  # ((x, z), (x, z)) metres
 CELL_M = 0.05

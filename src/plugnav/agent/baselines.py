@@ -24,9 +24,9 @@ from plugnav.core import (
     Simulator,
     StepProgram,
     decided,
-    wrap_angle,
 )
 from plugnav.errors import ConfigError
+from plugnav.geometry import wrap_angle
 
 WALK_TOLERANCE = 0.75
 """While walking, the oracle turns once its bearing error exceeds this many turn angles."""

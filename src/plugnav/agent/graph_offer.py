@@ -15,17 +15,9 @@ from plugnav.agent.controller import Plan, primitives
 from plugnav.agent.graph_memory import GraphMemory
 from plugnav.agent.graph_picture import egocentric
 from plugnav.agent.proposals import WALK, Proposal, propose
-from plugnav.agent.waypoints import (
-    observation_views,
-    waypoint_position,
-)
+from plugnav.agent.waypoints import observation_views, waypoint_position
 from plugnav.config import GraphConfig, WaypointsConfig
-from plugnav.core import (
-    Action,
-    AgentSpec,
-    Observation,
-    Point,
-)
+from plugnav.core import Action, AgentSpec, Observation, Point
 
 IN_VIEW = "in_view"
 

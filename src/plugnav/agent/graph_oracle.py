@@ -13,24 +13,10 @@ from plugnav.agent.graph import _chosen_extras, _planned
 from plugnav.agent.graph_offer import BACKTRACK, IN_VIEW, Frontier, GraphTracker, Offer, Walker
 from plugnav.agent.overlay import draw_proposals
 from plugnav.agent.proposals import WALK, Proposal
-from plugnav.agent.waypoints import (
-    OVERLAY,
-    PROGRESS_M,
-    OracleChoice,
-    WaypointsOracleAgent,
-)
+from plugnav.agent.waypoints import OVERLAY
+from plugnav.agent.waypoints_oracle import PROGRESS_M, OracleChoice, WaypointsOracleAgent
 from plugnav.config import Config, GraphConfig, WaypointsConfig
-from plugnav.core import (
-    Action,
-    AgentContext,
-    AgentSpec,
-    Decision,
-    Episode,
-    Observation,
-    Point,
-    Simulator,
-    StepProgram,
-)
+from plugnav.core import Action, AgentContext, AgentSpec, Decision, Episode, Observation, Point, Simulator, StepProgram
 from plugnav.errors import ConfigError
 
 

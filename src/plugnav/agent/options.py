@@ -35,9 +35,9 @@ from plugnav.core import (
     ModelCall,
     Observation,
     trace_call,
-    wrap_angle,
 )
 from plugnav.errors import ConfigError
+from plugnav.geometry import wrap_angle
 
 LOOK_NEVER = "never"
 LOOK_START = "start"

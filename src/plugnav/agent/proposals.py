@@ -24,7 +24,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from plugnav.config import WaypointsConfig
-from plugnav.core import AgentSpec, wrap_angle
+from plugnav.core import AgentSpec
+from plugnav.geometry import wrap_angle
 
 WALK = "walk"  # a proposal that turns to face a direction, then walks to its waypoint
 TURN = "turn"  # a proposal that only turns (turning around, or left/right when nothing is navigable)

@@ -12,7 +12,8 @@ import os
 import statistics
 import time
 
-from plugnav.core import Action, AgentSpec, Episode, yaw_to_quaternion
+from plugnav.core import Action, AgentSpec, Episode
+from plugnav.geometry import yaw_to_quaternion
 from plugnav.sim.house.layout import make_plan
 from plugnav.sim.house.plan import HousePlan
 

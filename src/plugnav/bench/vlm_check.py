@@ -35,10 +35,10 @@ from plugnav.core import (
     VideoPart,
     VisionLanguageModel,
     panorama_yaw_offsets,
-    yaw_to_quaternion,
 )
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.components import make_agent, make_model
+from plugnav.geometry import yaw_to_quaternion
 
 CHECK_INSTRUCTION = "Walk through the doorway ahead and stop next to the table."
 CHECK_MAX_STEPS = 50  # the step budget the prompt states (the paper's protocol)

@@ -22,10 +22,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
 
-from plugnav.core import Action, wrap_angle
+from plugnav.core import Action
 from plugnav.errors import PlugnavError
 from plugnav.eval.run_folder import EPISODES_FILE, read_records, write_atomic
 from plugnav.folders import RUN, check_input, claim_output_file
+from plugnav.geometry import wrap_angle
 from plugnav.scoring.records import END_ERROR, EpisodeRecord
 
 Format = Literal["r2r", "rxr"]

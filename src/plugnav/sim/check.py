@@ -11,7 +11,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from plugnav.core import Action, Episode, Observation, Point, Simulator, forward_vector, quaternion_to_yaw, wrap_angle
+from plugnav.core import Action, Episode, Observation, Point, Simulator
+from plugnav.geometry import forward_vector, quaternion_to_yaw, wrap_angle
 
 POSITION_TOL_M = 0.01  # reset pose and forward step length
 HEADING_TOL_RAD = 1e-4  # turns and the start yaw (float32 quaternions drift ~1e-6 over a circle)

@@ -36,8 +36,9 @@ import numpy as np
 
 from plugnav._optional import require
 from plugnav.config import SimConfig
-from plugnav.core import Action, AgentSpec, Episode, Observation, Point, quaternion_to_yaw
+from plugnav.core import Action, AgentSpec, Episode, Observation, Point
 from plugnav.errors import ConfigError, PlugnavError
+from plugnav.geometry import quaternion_to_yaw
 from plugnav.sim.habitat_config import (
     DEPTH_UUID,
     HFOV_TOLERANCE_DEG,

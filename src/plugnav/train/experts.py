@@ -27,7 +27,8 @@ from plugnav.agent.graph_oracle import GraphOracleAgent
 from plugnav.agent.parsing import parse_reply
 from plugnav.agent.proposals import TURN_AROUND_RAD, WALK, Proposal, propose
 from plugnav.agent.vlm_agent import VERIFY_ALTERNATIVES
-from plugnav.agent.waypoints import WaypointsOracleAgent, observation_views
+from plugnav.agent.waypoints import observation_views
+from plugnav.agent.waypoints_oracle import WaypointsOracleAgent
 from plugnav.config import Config
 from plugnav.core import MOVING_ACTIONS, Action, AgentSpec, Decision, Episode, Observation, Point, Simulator
 from plugnav.errors import PlugnavError

@@ -30,8 +30,8 @@ from plugnav.folders import CHECKPOINT, EXPORT, check_input, claim_output
 from plugnav.train.decision import decision_span
 from plugnav.train.export import check_shards, read_manifest
 from plugnav.train.limits import check_fits, check_lora_rank, example_tokens, read_model_dims
-from plugnav.train.progress import progress_callback
 from plugnav.train.rows import row_conversation
+from plugnav.train.training_log import progress_callback
 from plugnav.vlm.checkpoint_note import write_note
 
 FEATURE = "fine-tuning (plugnav train sft)"
@@ -232,7 +232,7 @@ def train_sft(settings: SFTSettings, *, log: Any = print, force: bool = False) -
         max_length=None,
         report_to="none",
         dataloader_num_workers=0,
-        disable_tqdm=True,  # the lines of train/progress.py instead of nested bars
+        disable_tqdm=True,  # the lines of train/training_log.py instead of nested bars
     )
     trainer = _weighted_trainer(trl)(
         model=model,

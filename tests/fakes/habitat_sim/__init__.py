@@ -731,7 +731,8 @@ class Simulator:
         return observations
 
     def get_sensor_observations(self, agent_ids: int = 0) -> dict[str, Any]:
-        from plugnav.core import AgentSpec, quaternion_to_yaw
+        from plugnav.core import AgentSpec
+        from plugnav.geometry import quaternion_to_yaw
         from plugnav.sim.house.render import HouseRenderer
 
         agent = self.get_agent(agent_ids)

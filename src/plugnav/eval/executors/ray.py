@@ -40,7 +40,7 @@ from typing import Any
 
 from plugnav._optional import require
 from plugnav.config import Config
-from plugnav.core import Episode, quaternion_to_yaw
+from plugnav.core import Episode
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.components import Components
 from plugnav.eval.evaluation import ErrorBreaker, open_run
@@ -50,6 +50,7 @@ from plugnav.eval.run_folder import RecordWriter, RunLock, clear_frames, save_ep
 from plugnav.eval.run_summary import write_summary
 from plugnav.eval.runner import run_episode
 from plugnav.eval.writers import FRAMES_ON_DISK, FrameWriter, VideoWriter, frames_enabled, videos_enabled
+from plugnav.geometry import quaternion_to_yaw
 from plugnav.scoring.records import END_ERROR, EpisodeRecord, compute_metrics
 
 log = logging.getLogger(__name__)

@@ -13,7 +13,8 @@ from dataclasses import dataclass
 
 from PIL import Image, ImageDraw, ImageFont
 
-from plugnav.core import Episode, Point, forward_vector, quaternion_to_yaw
+from plugnav.core import Episode, Point
+from plugnav.geometry import forward_vector, quaternion_to_yaw
 from plugnav.sim.house.plan import HousePlan
 
 Color = tuple[int, int, int]

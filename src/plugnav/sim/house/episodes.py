@@ -19,8 +19,9 @@ from functools import lru_cache
 
 import numpy as np
 
-from plugnav.core import AgentSpec, Episode, Point, yaw_to_quaternion
+from plugnav.core import AgentSpec, Episode, Point
 from plugnav.errors import ConfigError
+from plugnav.geometry import yaw_to_quaternion
 from plugnav.sim.house.instructions import WORDS, door_crossings, make_instruction
 from plugnav.sim.house.layout import make_plan
 from plugnav.sim.house.navgrid import NavGrid

@@ -20,7 +20,8 @@ from itertools import pairwise
 
 import numpy as np
 
-from plugnav.core import Point, forward_vector, wrap_angle
+from plugnav.core import Point
+from plugnav.geometry import forward_vector, wrap_angle
 from plugnav.sim.house.plan import HousePlan
 
 STRAIGHT_MAX_DEG = 30.0  # a change of direction up to this is "straight"

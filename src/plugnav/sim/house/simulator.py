@@ -13,19 +13,9 @@ from collections.abc import Callable
 import numpy as np
 
 from plugnav.config import SimConfig
-from plugnav.core import (
-    Action,
-    AgentSpec,
-    Episode,
-    Observation,
-    PanoramaView,
-    Point,
-    TopDownMap,
-    panorama_yaw_offsets,
-    quaternion_to_yaw,
-    wrap_angle,
-)
+from plugnav.core import Action, AgentSpec, Episode, Observation, PanoramaView, Point, TopDownMap, panorama_yaw_offsets
 from plugnav.errors import PlugnavError
+from plugnav.geometry import quaternion_to_yaw, wrap_angle
 from plugnav.sim.house.layout import plan_from_scene_id
 from plugnav.sim.house.motion import Heading, forward_delta, slide_move
 from plugnav.sim.house.navgrid import NavGrid

@@ -1,6 +1,6 @@
 """The command reference page (``docs/commands.md``), generated from the parser ``plugnav`` itself uses.
 
-``python -m plugnav.cli.reference > docs/commands.md`` writes it; a test fails when the committed page
+``python -m plugnav.cli.commands_page > docs/commands.md`` writes it; a test fails when the committed page
 differs from what the parser gives, so the page cannot drift from the commands.
 """
 
@@ -15,7 +15,7 @@ from plugnav.cli.main import build_parser
 INTRO = """# Commands
 
 Every `plugnav` command and its flags, generated from the command's own parser by
-`python -m plugnav.cli.reference > docs/commands.md`. Flags that set a configuration key show its default and range;
+`python -m plugnav.cli.commands_page > docs/commands.md`. Flags that set a configuration key show its default and range;
 the keys themselves are on the [configuration page](configuration.md). Bad input is one line on stderr and exit
 status 2.
 """
