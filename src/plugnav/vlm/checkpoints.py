@@ -72,7 +72,7 @@ def check_loadable(folder: str | Path, *, key: str = "vlm.model") -> None:
         raise ConfigError(f"{key}: {config_path}: not valid JSON ({exc}); the checkpoint is damaged") from None
     if not isinstance(config, dict) or "model_type" not in config:
         raise ConfigError(f"{key}: {config_path}: not a model configuration (no model_type)")
-    if not any(p.name.endswith(WEIGHT_SUFFIXES) for p in path.iterdir()):
+    if not has_random_weights(str(path)) and not any(p.name.endswith(WEIGHT_SUFFIXES) for p in path.iterdir()):
         raise ConfigError(f"{key}: {path} holds no weights (*.safetensors or *.bin); the checkpoint is incomplete")
 
 
