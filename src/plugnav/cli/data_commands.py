@@ -12,6 +12,7 @@ from plugnav.cli.flags import (
     add_config_sources,
     add_key_flags,
     bounded,
+    command_group,
     key_overrides,
     key_range,
 )
@@ -20,8 +21,7 @@ from plugnav.errors import PlugnavError
 
 
 def add_episodes(sub: argparse._SubParsersAction) -> None:
-    group = sub.add_parser("episodes", help="inspect and build R2R VLN-CE episode files")
-    cmds = group.add_subparsers(title="episodes commands", metavar="COMMAND")
+    cmds = command_group(sub, "episodes", "inspect and build R2R VLN-CE episode files")
     info = cmds.add_parser("info", help="count, scenes, geodesic distances and instruction lengths of a file")
     info.add_argument("file", help="an R2R VLN-CE episode file (.json or .json.gz), or embedded:SPLIT[:COUNT]")
     info.add_argument("--gt", default=None, help="the split's *_gt.json.gz (default: none)")
@@ -98,8 +98,7 @@ def _cmd_episodes_info(args: argparse.Namespace) -> int:
 def add_scenes(sub: argparse._SubParsersAction) -> None:
     from plugnav.core import AgentSpec
 
-    group = sub.add_parser("scenes", help="pictures of the embedded houses: maps and first frames")
-    cmds = group.add_subparsers(title="scenes commands", metavar="COMMAND")
+    cmds = command_group(sub, "scenes", "pictures of the embedded houses: maps and first frames")
     ref_help = "a scene id (house/12) or an episode: SOURCE#EPISODE_ID, e.g. embedded:val_unseen#3 or FILE.json.gz#3"
     show = cmds.add_parser("show", help="draw a house top-down, with an episode's start, goal and reference path")
     show.add_argument("target", metavar="SCENE_OR_EPISODE", help=ref_help)
@@ -149,8 +148,7 @@ def _cmd_scenes_view(args: argparse.Namespace) -> int:
 
 
 def add_data(sub: argparse._SubParsersAction) -> None:
-    group = sub.add_parser("data", help="export expert trajectories as fine-tuning data")
-    cmds = group.add_subparsers(title="data commands", metavar="COMMAND")
+    cmds = command_group(sub, "data", "export expert trajectories as fine-tuning data")
     export = cmds.add_parser(
         "export",
         help="roll out the expert and write the agent's own conversations with the expert's replies (resumable)",

@@ -95,6 +95,12 @@ COMMAND_KEY_FLAGS: Mapping[str, tuple[str, ...]] = {
 _BY_FLAG = {f.flag: f for f in KEY_FLAGS}
 
 
+def command_group(sub: argparse._SubParsersAction, name: str, help: str) -> argparse._SubParsersAction:
+    """A command with subcommands (``plugnav NAME SUBCOMMAND``): where its subcommands are added."""
+    group = sub.add_parser(name, help=help)
+    return group.add_subparsers(title=f"{name} commands", metavar="COMMAND")
+
+
 def add_key_flags(parser: argparse.ArgumentParser, command: str) -> None:
     """Add ``command``'s key flags, each typed, bounded and described from its key."""
     for name in COMMAND_KEY_FLAGS[command]:

@@ -3,16 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 
-from plugnav.cli.flags import MAX_BATCH, MAX_EPOCHS, MAX_LORA_RANK, MAX_STEPS, bounded, key_range
+from plugnav.cli.flags import MAX_BATCH, MAX_EPOCHS, MAX_LORA_RANK, MAX_STEPS, bounded, command_group, key_range
 from plugnav.tables import STRATEGIES, VLM_BACKENDS, names
 
 
 def add_vlm(sub: argparse._SubParsersAction) -> None:
-    group = sub.add_parser("vlm", help="check a vision-language model backend; build the tiny offline checkpoint")
-    cmds = group.add_subparsers(title="vlm commands", metavar="COMMAND")
+    cmds = command_group(sub, "vlm", "check a vision-language model backend; build the tiny offline checkpoint")
     tiny = cmds.add_parser("make-tiny", help="write a tiny random Qwen2.5-VL checkpoint (a pipeline check, no skill)")
     tiny.add_argument("--out", required=True, help="folder to write the checkpoint to")
     tiny.add_argument("--seed", type=bounded(0, None), default=0, help="weight initialisation seed (default: 0)")
@@ -91,8 +91,7 @@ def add_train(sub: argparse._SubParsersAction) -> None:
     from plugnav.train.sft import SFTSettings
 
     d = SFTSettings(data="", model="", out="")
-    group = sub.add_parser("train", help="fine-tune a VLM on exported expert data; merge a LoRA adapter")
-    cmds = group.add_subparsers(title="train commands", metavar="COMMAND")
+    cmds = command_group(sub, "train", "fine-tune a VLM on exported expert data; merge a LoRA adapter")
     sft = cmds.add_parser("sft", help="supervised fine-tuning with TRL (LoRA, or full with --lora-rank 0); resumable")
     sft.add_argument("--data", required=True, help="an export folder (plugnav data export --out)")
     sft.add_argument("--model", required=True, help="the base model: hub id or local checkpoint folder")
@@ -160,25 +159,8 @@ def _cmd_train_sft(args: argparse.Namespace) -> int:
         os.environ.setdefault("HF_HUB_OFFLINE", "1")  # a local base needs nothing from the hub
     from plugnav.train.sft import SFTSettings, train_sft
 
-    settings = SFTSettings(
-        data=args.data,
-        model=args.model,
-        out=args.out,
-        lora_rank=args.lora_rank,
-        lora_alpha=args.lora_alpha,
-        epochs=args.epochs,
-        max_steps=args.max_steps,
-        batch_size=args.batch_size,
-        grad_accum=args.grad_accum,
-        learning_rate=args.lr,
-        val_fraction=args.val_fraction,
-        train_vision=args.train_vision,
-        logging_steps=args.logging_steps,
-        eval_steps=args.eval_steps,
-        save_steps=args.save_steps,
-        seed=args.seed,
-        decision_weight=args.decision_weight,
-    )
+    names = {f.name: "lr" if f.name == "learning_rate" else f.name for f in dataclasses.fields(SFTSettings)}
+    settings = SFTSettings(**{field: getattr(args, flag) for field, flag in names.items()})
     print(train_sft(settings, log=lambda line: print(line, file=sys.stderr), force=args.force))
     return 0
 

@@ -12,6 +12,7 @@ from plugnav.cli.flags import (
     add_config_sources,
     add_key_flags,
     bounded,
+    command_group,
     key_overrides,
     refuse_ignored_flags,
     swept_flags,
@@ -224,8 +225,7 @@ def _cmd_sweep(args: argparse.Namespace) -> int:
 
 
 def add_export(sub: argparse._SubParsersAction) -> None:
-    group = sub.add_parser("export", help="write a run's results in other tools' formats")
-    cmds = group.add_subparsers(title="export commands", metavar="COMMAND")
+    cmds = command_group(sub, "export", "write a run's results in other tools' formats")
     predictions = cmds.add_parser(
         "predictions",
         help="the leaderboard file VLN-CE's inference writes: r2r (JSON per episode: position, heading, stop) "

@@ -49,7 +49,8 @@ def visible_controls(value: Any) -> Any:
 
 
 @functools.cache
-def _environment() -> jinja2.Environment:
+def page_environment() -> jinja2.Environment:
+    """The templates of every page plugnav writes: escaped, no raw control character, no undefined name."""
     return jinja2.Environment(
         loader=jinja2.PackageLoader("plugnav.report", "templates"),
         autoescape=True,  # model replies can hold <script>: everything from the run is escaped
@@ -78,7 +79,7 @@ def write_report(run_dir: str | Path) -> Path:
     breakdowns = summary.get("breakdowns", {})
     charts = DistanceCharts() if len(records) <= CHART_MAX_EPISODES else None
     page = (
-        _environment()
+        page_environment()
         .get_template("report.html.j2")
         .render(
             title=row.name,

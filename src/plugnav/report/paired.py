@@ -18,15 +18,24 @@ from plugnav.eval.run_folder import read_config_document, read_records
 from plugnav.report.stats import McNemar, PairedDifference, mcnemar_exact, paired_bootstrap
 from plugnav.scoring.records import EpisodeRecord
 
-PAIRED_METRICS: tuple[tuple[str, str, float], ...] = (
-    ("success", "SR (%)", 100.0),
-    ("spl", "SPL (%)", 100.0),
-    ("oracle_success", "OS (%)", 100.0),
-    ("ndtw", "nDTW (%)", 100.0),
-    ("sdtw", "sDTW (%)", 100.0),
-    ("distance_to_goal", "NE (m)", 1.0),
-    ("path_length", "TL (m)", 1.0),
-)
+METRIC_HEADERS: dict[str, tuple[str, float]] = {
+    "success": ("SR (%)", 100.0),
+    "spl": ("SPL (%)", 100.0),
+    "oracle_success": ("OS (%)", 100.0),
+    "ndtw": ("nDTW (%)", 100.0),
+    "sdtw": ("sDTW (%)", 100.0),
+    "distance_to_goal": ("NE (m)", 1.0),
+    "path_length": ("TL (m)", 1.0),
+}
+"""Each per-episode metric a table shows: its header with the unit and its display scale."""
+
+
+def metric_columns(*metrics: str) -> tuple[tuple[str, str, float], ...]:
+    """``(metric, header, scale)`` of ``metrics``, in that order."""
+    return tuple((m, *METRIC_HEADERS[m]) for m in metrics)
+
+
+PAIRED_METRICS = metric_columns("success", "spl", "oracle_success", "ndtw", "sdtw", "distance_to_goal", "path_length")
 """(record metric, table header, scale for printing): the metrics a paired comparison reports."""
 
 

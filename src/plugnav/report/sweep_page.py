@@ -15,11 +15,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import jinja2
-
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.run_folder import read_records, safe_name
 from plugnav.eval.run_summary import write_summary
+from plugnav.report.html import page_environment
+from plugnav.report.paired import metric_columns
 from plugnav.report.plots import Series, interval_chart
 from plugnav.report.stats import bootstrap_mean_interval
 from plugnav.scoring.metrics import wilson_interval
@@ -29,14 +29,7 @@ REPORT_FILE = "report.html"
 PLOTS_DIR = "plots"
 MISSING = "–"
 
-SWEEP_METRICS: tuple[tuple[str, str, float], ...] = (
-    ("success", "SR (%)", 100.0),
-    ("spl", "SPL (%)", 100.0),
-    ("ndtw", "nDTW (%)", 100.0),
-    ("oracle_success", "OS (%)", 100.0),
-    ("distance_to_goal", "NE (m)", 1.0),
-    ("path_length", "TL (m)", 1.0),
-)
+SWEEP_METRICS = metric_columns("success", "spl", "ndtw", "oracle_success", "distance_to_goal", "path_length")
 """(metric, header with unit, display scale): the table's metrics."""
 PLOTTED = ("success", "spl", "ndtw", "distance_to_goal")
 
@@ -148,16 +141,6 @@ def format_sweep_markdown(headers: Sequence[str], body: Sequence[Sequence[str]],
 
 
 @functools.cache
-def _environment() -> jinja2.Environment:
-    return jinja2.Environment(
-        loader=jinja2.PackageLoader("plugnav.report", "templates"),
-        autoescape=True,
-        undefined=jinja2.StrictUndefined,
-        trim_blocks=True,
-        lstrip_blocks=True,
-    )
-
-
 def write_sweep_report(sweep_dir: str | Path) -> Path:
     """(Re)write ``sweep.md``, ``report.html`` and the plots of a sweep folder; returns the report's path.
 
@@ -172,7 +155,7 @@ def write_sweep_report(sweep_dir: str | Path) -> Path:
     plots = [p.relative_to(sweep_dir).as_posix() for p in plot_sweep(sweep_dir, axes, rows)]
     (sweep_dir / MARKDOWN_FILE).write_text(format_sweep_markdown(headers, body, plots), encoding="utf-8")
     page = (
-        _environment()
+        page_environment()
         .get_template("sweep.html.j2")
         .render(
             title=sweep_dir.name,
