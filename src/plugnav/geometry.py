@@ -35,3 +35,8 @@ def wrap_angle(angle_rad: float) -> float:
     """The same angle in ``(-pi, pi]``."""
     wrapped = math.remainder(angle_rad, 2.0 * math.pi)
     return math.pi if wrapped == -math.pi else wrapped
+
+
+def flat_distance(a: Point, b: Point) -> float:
+    """Distance in the floor plane (x, z), metres."""
+    return math.hypot(a[0] - b[0], a[2] - b[2])

@@ -26,7 +26,7 @@ from plugnav.core import (
     decided,
 )
 from plugnav.errors import ConfigError
-from plugnav.geometry import wrap_angle
+from plugnav.geometry import flat_distance, wrap_angle
 
 WALK_TOLERANCE = 0.75
 """While walking, the oracle turns once its bearing error exceeds this many turn angles."""
@@ -184,7 +184,7 @@ class OracleAgent(_Baseline):
             if self._stall_at is None:
                 self._stall_at = position
             self._failed.append(self._last_heading)
-        elif self._stall_at is not None and _flat_distance(position, self._stall_at) > self._spec.forward_step_m:
+        elif self._stall_at is not None and flat_distance(position, self._stall_at) > self._spec.forward_step_m:
             self._stall_at = None
             self._failed = []
         self._last_distance = distance
@@ -211,15 +211,10 @@ class OracleAgent(_Baseline):
             return None
         near = self._spec.forward_step_m / 2
         for waypoint in path:
-            if _flat_distance(waypoint, position) > near:
+            if flat_distance(waypoint, position) > near:
                 return waypoint
         return path[-1]
 
 
 def _undoes(action: Action, previous: Action | None) -> bool:
     return {action, previous} == {Action.TURN_LEFT, Action.TURN_RIGHT}
-
-
-def _flat_distance(a: Point, b: Point) -> float:
-    """Distance in the floor plane (x, z), metres."""
-    return math.hypot(a[0] - b[0], a[2] - b[2])

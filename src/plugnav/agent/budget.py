@@ -77,6 +77,23 @@ def retry_tokens(config: Config, retry_template: Path) -> int:
     return agent.parse_retries * (agent.max_new_tokens + retry_template.stat().st_size + 2 * MESSAGE_TOKENS)
 
 
+def image_tokens(config: Config) -> int:
+    """Tokens of one image in a call: the frame at the configured size and its vision markers."""
+    return frame_tokens(config) + FRAME_MARKER_TOKENS
+
+
+def decision_text_tokens(
+    config: Config, templates: Iterable[Path], retry_template: Path, views: int, extra_bytes: int = 0
+) -> int:
+    """Upper bound on a decision call's text: its two messages from ``templates``, the look-around strip's labels
+    for ``views`` views, ``extra_bytes`` the strategy adds (option lists), and the re-asks from ``retry_template``."""
+    return (
+        text_tokens(templates, config, extra_bytes=strip_text_bytes(views) + extra_bytes)
+        + 2 * MESSAGE_TOKENS
+        + retry_tokens(config, retry_template)
+    )
+
+
 def verify_text_tokens(config: Config, extra_bytes: int = 0) -> int:
     """Upper bound on a verify_stop call's text: its template, the instruction, the history, the options."""
     agent = config.agent

@@ -24,50 +24,20 @@ first).
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Sequence
 from typing import Any
 
-import jinja2
 import numpy as np
 
-from plugnav.agent.budget import (
-    FRAME_MARKER_TOKENS,
-    MESSAGE_TOKENS,
-    frame_tokens,
-    look_around_views,
-    retry_tokens,
-    strip_text_bytes,
-    text_tokens,
-    verify_text_tokens,
-)
-from plugnav.agent.choice import STOP, Choice, choice_schema, parse_choice
+from plugnav.agent.choice import STOP, Choice
+from plugnav.agent.choosing import NumberChooser
 from plugnav.agent.controller import primitives
 from plugnav.agent.graph_offer import BACKTRACK, IN_VIEW, GraphTracker, Offer, Walker, describe_frontier
 from plugnav.agent.graph_picture import draw_graph
-from plugnav.agent.options import (
-    VERIFY_TAG,
-    AroundView,
-    LookAround,
-    confirm_stop,
-    option_templates,
-    render_option,
-    resolve_look_around,
-    strip_parts,
-    verify_schema,
-)
+from plugnav.agent.options import AroundView, strip_parts
 from plugnav.agent.overlay import draw_proposals
-from plugnav.agent.prompt import FRAMES_MARKER, PROMPTS_DIR, hash_templates
-from plugnav.agent.retry import ask_until_usable
-from plugnav.agent.waypoints import (
-    DEFAULT_LOOK_AROUND,
-    OPTION_BYTES,
-    OVERLAY,
-    WaypointsEntry,
-    _alternative,
-    _templates,
-    describe,
-)
+from plugnav.agent.prompt import FRAMES_MARKER, PROMPTS_DIR
+from plugnav.agent.waypoints import OPTION_BYTES, OVERLAY, describe
 from plugnav.config import AgentConfig, Config, GraphConfig, WaypointsConfig
 from plugnav.core import (
     Action,
@@ -77,7 +47,6 @@ from plugnav.core import (
     ContentPart,
     Decision,
     Episode,
-    GenerationSettings,
     ImagePart,
     Message,
     ModelCall,
@@ -101,11 +70,12 @@ def _chosen_extras(choice: Choice | str, kind: str, offer: Offer, plan_steps: in
     return {**extras, "plan_steps": plan_steps, "overlay": OVERLAY}
 
 
-class GraphAgent:
+class GraphAgent(NumberChooser):
     """``core.Agent``: the VLM chooses among waypoints in view and remembered frontiers (``--strategy graph``)."""
 
     requires = frozenset({"rgb", "depth"})
     visual_input = "images"
+    prompt_folder = PROMPT_FOLDER
 
     @classmethod
     def from_config(cls, config: Config, context: AgentContext) -> GraphAgent:
@@ -118,65 +88,27 @@ class GraphAgent:
         """``core.StatesCallBudget``: a decision (the look-around strip after a look-around, the annotated view, the
         graph picture with ``graph.picture``, the plain frame with ``waypoints.plain_frame``, the re-asks) and,
         with ``agent.stop_votes`` > 1, a stop check (the plain and the annotated frame)."""
-        views = look_around_views(config, resolve_look_around(config.agent.look_around, DEFAULT_LOOK_AROUND))
-        images = views + 1 + int(config.graph.picture) + int(config.waypoints.plain_frame)
+        images = 1 + int(config.graph.picture) + int(config.waypoints.plain_frame)
         options = (config.waypoints.max_proposals + 3) * OPTION_BYTES + config.graph.max_frontiers * FRONTIER_BYTES
-        image = frame_tokens(config) + FRAME_MARKER_TOKENS
-        templates = [PROMPT_FOLDER / "system.j2", PROMPT_FOLDER / "user.j2"]
-        text = (
-            text_tokens(templates, config, extra_bytes=strip_text_bytes(views) + options)
-            + 2 * MESSAGE_TOKENS
-            + retry_tokens(config, PROMPT_FOLDER / "retry.j2")
-        )
-        budget = CallBudget(images, 0, text + images * image)
-        if config.agent.stop_votes > 1:
-            budget = budget.widest(CallBudget(2, 0, verify_text_tokens(config, options) + 2 * image))
-        return budget
-
-    @classmethod
-    def template_hash(cls, config: Config) -> str:
-        """``core.HashesPrompts``: this strategy's templates, and the option templates ``config`` turns on."""
-        files = [(f"graph/{name}.j2", PROMPT_FOLDER / f"{name}.j2") for name in ("system", "user", "retry")]
-        look_around = resolve_look_around(config.agent.look_around, DEFAULT_LOOK_AROUND)
-        return hash_templates(files + option_templates(look_around, config.agent.stop_votes))
+        return cls._budget(config, images, options)
 
     def __init__(self, config: AgentConfig, waypoints: WaypointsConfig, graph: GraphConfig) -> None:
-        self.config = config
-        self.waypoints = waypoints
+        super().__init__(config, waypoints)
         self.graph = graph
-        self.look_mode = resolve_look_around(config.look_around, DEFAULT_LOOK_AROUND)
-        self._templates = _templates(PROMPT_FOLDER)
-        self._spec = AgentSpec()
-        self._look = LookAround(self.look_mode, config.look_around_views, self._spec)
         self._tracker = GraphTracker(graph, waypoints)
         self._walker = Walker()
-        self._history: list[WaypointsEntry] = []
-        self._instruction = ""
-        self._max_steps = 0
-        self._steps_done = 0
 
     def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
-        self._spec = spec
-        self._look.reset(spec)
+        super().reset(episode, spec, max_steps)
         self._tracker.reset()
         self._walker.reset(spec)
-        self._history = []
-        self._instruction = episode.instruction_text
-        self._max_steps = max_steps
-        self._steps_done = 0
 
-    def plan_step(self, observation: Observation) -> StepProgram:
-        frame = self._steps_done
-        self._steps_done += 1
+    def _follow_plan(self, observation: Observation) -> Decision | None:
         planned = self._walker.next(observation)
-        if planned is not None:
-            return _planned(planned, self._walker)
-        turn = self._look.turn(observation, frame)
-        if turn is not None:
-            return Decision(turn, extras={"decision": False, "look_around": True})
-        views = self._look.take_views()
+        return _planned(planned, self._walker) if planned is not None else None
+
+    def _decide(self, observation: Observation, frame: int, views: Sequence[AroundView]) -> StepProgram:
         offer = self._tracker.update(observation, self._spec)
-        numbers = offer.numbers
         annotated = draw_proposals(observation.rgb, offer.proposals, self._spec)
         pictures = {OVERLAY: annotated}
         if self.graph.picture:
@@ -189,40 +121,13 @@ class GraphAgent:
                 observation.rgb.shape[1],
                 observation.rgb.shape[0],
             )
-        settings = self._settings(numbers)
         messages = self._messages(observation, frame, offer, pictures, views)
-
-        def retry(call: ModelCall, reply: str, error: str) -> ModelCall:
-            again = self._render("retry", error=error, choices=numbers)
-            return ModelCall(
-                (*call.messages, Message("assistant", (reply,)), Message("user", (again,))), settings, "retry"
-            )
-
-        parsed, traces = yield from ask_until_usable(
-            ModelCall(messages, settings, "decide"),
-            lambda text: parse_choice(text, numbers),
-            retry,
-            self.config.parse_retries,
+        answer = yield from self._ask(
+            messages, offer.numbers, lambda: self._verify_call(observation, frame, annotated, offer)
         )
-        reflection = parsed.reflection[: self.config.reflection_max_chars]
-        choice: Choice | None = parsed.choice
-        extras: dict[str, Any] = {}
-        if choice == STOP and self.config.stop_votes > 1:
-            checked = yield from confirm_stop(
-                self.config.stop_votes,
-                lambda: self._verify_call(observation, frame, annotated, offer),
-                functools.partial(_alternative, numbers=numbers),
-            )
-            traces.extend(checked.traces)
-            extras.update(checked.extras())
-            if checked.veto is not None:
-                choice = checked.veto.alternative
-        action, chosen_extras, label = self._carry_out(choice, offer, observation)
-        extras.update(chosen_extras)
-        self._history.append(WaypointsEntry(frame + 1, label, reflection))
-        if views:
-            extras["look_around_views"] = [v.label for v in views]
-        return Decision(action, reflection, calls=tuple(traces), extras=extras, pictures=pictures)
+        action, chosen_extras, label = self._carry_out(answer.choice, offer, observation)
+        answer.extras.update(chosen_extras)
+        return self._decided(frame, action, label, answer, views, pictures)
 
     def _carry_out(self, choice: Choice | None, offer: Offer, observation: Observation) -> tuple[Action, dict, str]:
         frontier = offer.frontier(choice)
@@ -245,41 +150,18 @@ class GraphAgent:
         plan = primitives(proposal, self._spec)
         return self._walker.start(plan), _chosen_extras(choice, IN_VIEW, offer, len(plan)), describe(proposal)
 
-    def _settings(self, numbers: Sequence[int]) -> GenerationSettings:
-        schema = choice_schema(numbers, self.config.reflection_max_chars) if self.config.structured_output else None
-        return GenerationSettings(self.config.max_new_tokens, self.config.temperature, schema)
-
-    def _context(self, step: int, offer: Offer | None) -> dict[str, Any]:
-        window = self.config.history_window
-        history = self._history[-window:] if window else []
-        last = self._history[-1] if self._history else None
+    def _context(self, step: int, offer: Offer | None = None) -> dict[str, Any]:
         decision = self._tracker.decisions
         return {
-            "spec": self._spec,
-            "max_steps": self._max_steps,
-            "instruction": self._instruction,
-            "history": [{"step": e.step, "choice": e.choice, "reflection": e.reflection} for e in history],
-            "history_window": window,
-            "step": step,
-            "steps_left": self._max_steps - step + 1,
-            "last_reflection": last.reflection if last is not None else "",
+            **self._history_context(step),
             "options": [describe(p) for p in offer.proposals] if offer else [],
             "frontiers": [describe_frontier(f, decision) for f in offer.frontiers] if offer else [],
             "choices": offer.numbers if offer else [],
-            "max_reflection_chars": self.config.reflection_max_chars,
-            "plain_frame": self.waypoints.plain_frame,
             "picture": self.graph.picture,
             "graph_nodes": offer.nodes if offer else 0,
             "frames": FRAMES_MARKER,
             "map": MAP_MARKER,
         }
-
-    def _render(self, name: str, **extra: Any) -> str:
-        context = {**self._context(self._steps_done, None), **extra}
-        try:
-            return self._templates[name].render(context).strip()
-        except jinja2.UndefinedError as exc:
-            raise ConfigError(f"prompt template {PROMPT_FOLDER / (name + '.j2')}: {exc.message}") from None
 
     def _messages(
         self,
@@ -289,9 +171,7 @@ class GraphAgent:
         pictures: dict[str, np.ndarray],
         views: Sequence[AroundView],
     ) -> tuple[Message, ...]:
-        context = self._context(frame + 1, offer)
-        system = Message("system", (self._templates["system"].render(context).strip(),))
-        text = self._templates["user"].render(context)
+        system, text = self._prompt(self._context(frame + 1, offer))
         parts: list[ContentPart] = []
         if views:
             parts.extend(strip_parts(views, self._spec))
@@ -308,24 +188,13 @@ class GraphAgent:
         return (system, Message("user", tuple(parts)))
 
     def _verify_call(self, observation: Observation, frame: int, annotated: np.ndarray, offer: Offer) -> ModelCall:
-        numbers = offer.numbers
-        text = render_option(
-            "verify_stop.j2",
-            instruction=self._instruction,
-            history=[f"step {e.step}: chose {e.choice}" for e in self._history],
-            alternatives=[str(n) for n in numbers],
-            max_reflection_chars=self.config.reflection_max_chars,
-        )
         listed = [describe(p) for p in offer.proposals] + [
             describe_frontier(f, self._tracker.decisions) for f in offer.frontiers
         ]
         options = "Options instead of stopping (drawn on the view, or places seen earlier):\n" + "\n".join(
             f"- {line}" for line in listed
         )
-        schema = verify_schema(numbers, self.config.reflection_max_chars) if self.config.structured_output else None
-        settings = GenerationSettings(self.config.max_new_tokens, self.config.temperature, schema)
-        message = Message("user", (text, ImagePart(observation.rgb, frame), options, ImagePart(annotated)))
-        return ModelCall((message,), settings, VERIFY_TAG)
+        return self._stop_check(observation, frame, annotated, offer.numbers, options)
 
 
 def _split(text: str, markers: Sequence[str]) -> list[str]:

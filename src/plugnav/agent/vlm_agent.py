@@ -14,12 +14,9 @@ import numpy as np
 
 from plugnav.agent.budget import (
     FRAME_MARKER_TOKENS,
-    MESSAGE_TOKENS,
-    frame_tokens,
+    decision_text_tokens,
+    image_tokens,
     look_around_views,
-    retry_tokens,
-    strip_text_bytes,
-    text_tokens,
     verify_text_tokens,
     video_tokens,
 )
@@ -110,12 +107,8 @@ class VLMAgent:
         views = look_around_views(config, look)
         # A look-around clears the frame window: its decision shows the strip and the one frame after it.
         window = agent.frames if look != LOOK_EVERY else 1
-        image = frame_tokens(config) + FRAME_MARKER_TOKENS
-        text = (
-            text_tokens([path(n) for n in REQUIRED_TEMPLATES], config, extra_bytes=strip_text_bytes(views))
-            + 2 * MESSAGE_TOKENS
-            + retry_tokens(config, path(RETRY_TEMPLATE))
-        )
+        image = image_tokens(config)
+        text = decision_text_tokens(config, [path(n) for n in REQUIRED_TEMPLATES], path(RETRY_TEMPLATE), views)
         budget = CallBudget(0, 0, 0)
         for mode in VISUAL_INPUTS if agent.visual_input == "auto" else (agent.visual_input,):
             if mode == "video":

@@ -14,19 +14,9 @@ from plugnav.agent.overlay import draw_proposals
 from plugnav.agent.proposals import SIDE_TURN_RAD, TURN, TURN_AROUND_RAD, WALK, Proposal, propose
 from plugnav.agent.waypoints import OVERLAY, _chosen_extras, _planned, describe, observation_views, waypoint_position
 from plugnav.config import Config, WaypointsConfig
-from plugnav.core import (
-    Action,
-    AgentContext,
-    AgentSpec,
-    Decision,
-    Episode,
-    Observation,
-    Point,
-    Simulator,
-    StepProgram,
-)
+from plugnav.core import Action, AgentContext, AgentSpec, Decision, Episode, Observation, Point, Simulator, StepProgram
 from plugnav.errors import ConfigError
-from plugnav.geometry import wrap_angle
+from plugnav.geometry import flat_distance, wrap_angle
 
 PROGRESS_M = 0.1  # the oracle takes a waypoint only if it is at least this much closer to the goal (geodesic)
 
@@ -118,7 +108,7 @@ class WaypointsOracleAgent:
         if best is not None:
             why = f"waypoint {best[1].number} is {best[0]:.2f} m from the goal ({distance:.2f} m here)"
             return OracleChoice(best[1], why, distance)
-        if self._turn_spot is None or _flat(self._turn_spot, position) >= self._spec.forward_step_m:
+        if self._turn_spot is None or flat_distance(self._turn_spot, position) >= self._spec.forward_step_m:
             self._turn_spot, self._turns_here = position, 0
         # Around, a quarter left, around again: all four sides seen before giving up.
         sequence = (TURN_AROUND_RAD, SIDE_TURN_RAD, TURN_AROUND_RAD)
@@ -136,16 +126,16 @@ class WaypointsOracleAgent:
         """
         if proposal.kind == WALK:
             self._tried.append((observation.position, observation.heading_rad + proposal.angle_rad))
-        elif self._turn_spot is not None and _flat(self._turn_spot, observation.position) < self._spec.forward_step_m:
+        elif (
+            self._turn_spot is not None
+            and flat_distance(self._turn_spot, observation.position) < self._spec.forward_step_m
+        ):
             self._turns_here += 1
 
     def _was_tried(self, position: Point, yaw: float) -> bool:
         near = self._spec.forward_step_m
         return any(
-            _flat(spot, position) < near and abs(wrap_angle(yaw - tried)) < math.radians(self.waypoints.merge_deg) / 2
+            flat_distance(spot, position) < near
+            and abs(wrap_angle(yaw - tried)) < math.radians(self.waypoints.merge_deg) / 2
             for spot, tried in self._tried
         )
-
-
-def _flat(a: Point, b: Point) -> float:
-    return math.hypot(a[0] - b[0], a[2] - b[2])
