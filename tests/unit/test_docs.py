@@ -31,9 +31,12 @@ def _shown_commands(text: str) -> Iterator[tuple[str, bool]]:
         joined = re.sub(r"\\\n\s*", " ", block)
         for line in joined.splitlines():
             line = line.split(" #")[0].strip()
-            match = re.search(r"(?:^|\s|/)plugnav (.*)$", line)
+            match = re.search(r"(?:^|\s|/|\$\()plugnav (.*)$", line)
             if match and not line.startswith("#"):
-                yield "plugnav " + match.group(1).split("&&")[0].split(">")[0].split(" &")[0].strip(), True
+                command = match.group(1)
+                if "$(" in line[: match.start() + 2]:  # a command substitution: the command ends at its ")"
+                    command = command.split(")")[0]
+                yield "plugnav " + command.split("&&")[0].split(">")[0].split(" &")[0].strip(), True
     for span in INLINE.findall(FENCE.sub("", text)):
         span = span.strip()
         if span.startswith(("plugnav ", ".venv/bin/plugnav ")):
