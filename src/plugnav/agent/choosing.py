@@ -10,6 +10,7 @@ laid out (``_messages``) and what it carries on with between decisions (``_follo
 
 from __future__ import annotations
 
+import abc
 import functools
 from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass
@@ -94,7 +95,7 @@ class Answer:
     extras: dict[str, Any]  # the stop check's, to which the strategy adds its own
 
 
-class NumberChooser:
+class NumberChooser(abc.ABC):
     """The machinery of a strategy whose model chooses a number offered on its view (or ``stop``)."""
 
     prompt_folder: ClassVar[Path]
@@ -153,17 +154,20 @@ class NumberChooser:
             return Decision(turn, extras={"decision": False, "look_around": True})
         return (yield from self._decide(observation, frame, self._look.take_views()))
 
+    @abc.abstractmethod
     def _follow_plan(self, observation: Observation) -> Decision | None:
         """The next step of the plan a past decision made, if one is under way."""
-        raise NotImplementedError
+        ...
 
+    @abc.abstractmethod
     def _decide(self, observation: Observation, frame: int, views: Sequence[AroundView]) -> StepProgram:
         """The decision at ``observation``: offer, ask (:meth:`_ask`), carry out, remember (:meth:`_decided`)."""
-        raise NotImplementedError
+        ...
 
+    @abc.abstractmethod
     def _context(self, step: int, offered: Any = None) -> dict[str, Any]:
         """The templates' context at ``step``, with what is ``offered`` (nothing offered: a retry)."""
-        raise NotImplementedError
+        ...
 
     def _ask(
         self, messages: tuple[Message, ...], numbers: Sequence[int], verify: Callable[[], ModelCall]
