@@ -17,6 +17,7 @@ import pytest
 from plugnav.cli import build_parser
 from plugnav.cli.commands_page import render_markdown
 from plugnav.config import Config, flatten, to_dict
+from plugnav.tables import is_target
 
 ROOT = Path(__file__).resolve().parents[2]
 PAGES = sorted([ROOT / "README.md", *(ROOT / "docs").rglob("*.md")])
@@ -37,6 +38,9 @@ def _shown_commands(text: str) -> Iterator[tuple[str, bool]]:
                 if "$(" in line[: match.start() + 2]:  # a command substitution: the command ends at its ")"
                     command = command.split(")")[0]
                 yield "plugnav " + command.split("&&")[0].split(">")[0].split(" &")[0].strip(), True
+    for line in FENCE.sub("", text).splitlines():  # indented code blocks
+        if line.startswith("    ") and line.strip().startswith(("plugnav ", ".venv/bin/plugnav ")):
+            yield line.strip().removeprefix(".venv/bin/"), True
     for span in INLINE.findall(FENCE.sub("", text)):
         span = span.strip()
         if span.startswith(("plugnav ", ".venv/bin/plugnav ")):
@@ -93,7 +97,7 @@ def _problems(page: str, command: str, complete: bool) -> list[str]:
             key = value.split("=")[0]
             if key not in CONFIG_KEYS:
                 problems.append(f"{page}: `{command}`: --set {key} is not a configuration key")
-        if action.choices and value and not PLACEHOLDER.search(value) and action.nargs != 0:
+        if action.choices and value and not PLACEHOLDER.search(value) and action.nargs != 0 and not is_target(value):
             shown = set(value.split("|")) if "|" in value else set(value.split(",")) if "," in value else {value}
             choices = set(map(str, action.choices))
             if not shown <= choices or ("|" in value and shown != choices):

@@ -82,3 +82,11 @@ def test_a_table_line_is_all_a_new_strategy_needs(monkeypatch: pytest.MonkeyPatc
     monkeypatch.setitem(STRATEGIES, "two-calls", Entry("tests.integration.two_call_strategy:TwoCallStrategy", "test"))  # type: ignore[index]
     config = apply_overrides(PlugnavConfig(), {"agent.strategy": "two-calls"})
     assert agent_class(config).__name__ == "TwoCallStrategy"
+
+
+def test_a_table_backed_flag_takes_a_module_class_and_refuses_other_names(capsys: pytest.CaptureFixture[str]) -> None:
+    args = build_parser().parse_args(["eval", "--strategy", "my_pkg.mod:Strategy", "--out", "runs/x"])
+    assert args.strategy == "my_pkg.mod:Strategy"
+    with pytest.raises(SystemExit) as refused:
+        build_parser().parse_args(["eval", "--strategy", "seeds", "--out", "runs/x"])
+    assert refused.value.code == 2 and "invalid choice: 'seeds'" in capsys.readouterr().err

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 from typing import Any, Literal
 
 from plugnav.errors import PlugnavError
-from plugnav.tables import Entry, describe, names
+from plugnav.tables import Entry, describe, is_target, names
 
 MAX_EPISODES = 1_000_000  # --count, --limit: more than any split (R2R train has 10,819), so a typo stays small
 MAX_MAP_PX = 8192  # scenes show --size: pixels of the longer side (a map of 100000 px took 24 GB)
@@ -164,11 +164,19 @@ def add_config_sources(parser: argparse.ArgumentParser, *, presets: bool = True)
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="any config key, repeatable")
 
 
+class TableChoices(tuple):
+    """A lazy table's names as argparse choices, which also take a ``package.module:Class`` of one's own."""
+
+    def __contains__(self, value: object) -> bool:
+        return super().__contains__(value) or (isinstance(value, str) and is_target(value))
+
+
 def key_choices(flag: KeyFlag) -> tuple[str, ...] | None:
-    """The flag's choices: the names of the key's lazy table, or its ``Literal`` values; ``None``: any value."""
+    """The flag's choices: the names of the key's lazy table (or a ``module:Class``), or its ``Literal`` values;
+    ``None``: any value."""
     table = _table(flag.key)
     if table is not None:
-        return names(table)
+        return TableChoices(names(table))
     hint = _hint(flag.key)
     return tuple(map(str, typing.get_args(hint))) if typing.get_origin(hint) is Literal else None
 
@@ -238,7 +246,7 @@ def _help(flag: KeyFlag, choices: Sequence[str] | None, swept: bool) -> str:
     text = flag.help
     table = _table(flag.key)
     if table is not None:
-        text += f": {', '.join(names(table)) if swept else describe(table)}"
+        text += f": {', '.join(names(table)) if swept else describe(table)}; or a package.module:Class of your own"
     low, high = key_bounds(flag.key) if _number_kind(flag.key) is not None else (None, None)
     if flag.high is not None:
         high = flag.high if high is None else min(high, flag.high)
