@@ -74,12 +74,18 @@ def make_agent(config: Config, simulator: Simulator | None, model: VisionLanguag
     return ablated(config, agent, simulator)
 
 
-def ablated(config: Config, agent: Agent, simulator: Simulator) -> Agent:
-    """``agent`` behind ``config.ablate`` where it applies (an agent that calls a model), else ``agent`` itself."""
+def ablated(config: Config, agent: Agent, simulator: Simulator | None) -> Agent:
+    """``agent`` behind ``config.ablate`` where it applies (an agent that calls a model), else ``agent`` itself.
+
+    Raises:
+        ConfigError: ``ablate.vision = shuffle`` where no simulator renders the other episodes' views.
+    """
     from plugnav.agent.ablation import AblatedAgent
 
     if not ablation_applies(config):
         return agent
+    if simulator is None and config.ablate.vision == "shuffle":
+        raise ConfigError("ablate.vision = shuffle shows other episodes' views and needs a simulator to render them")
     bank = _frame_bank(config, simulator) if config.ablate.vision == "shuffle" else None
     return AblatedAgent(agent, config.ablate, bank)
 
