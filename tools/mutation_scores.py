@@ -32,7 +32,7 @@ TARGETS: dict[str, float] = {
     "src/plugnav/agent/parsing.py": 0.90,
     "src/plugnav/scoring/records.py": 0.80,
     "src/plugnav/eval/run_folder.py": 0.80,
-    "src/plugnav/eval/run_summary.py": 0.80,
+    "src/plugnav/scoring/summary.py": 0.80,
     "src/plugnav/data/r2r.py": 0.80,
 }
 
