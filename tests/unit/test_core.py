@@ -32,7 +32,7 @@ def test_left_turn_of_90_degrees_faces_minus_x():
 
 
 def test_example_episode_rotation_reads_as_small_yaw():
-    # start_rotation of ../shared/r2r_vlnce_example.json: a rotation of ~0.0016 rad about +y
+    # start_rotation of the given r2r_vlnce_example.json: a rotation of ~0.0016 rad about +y
     yaw = quaternion_to_yaw([0.0, 0.0007963267107332633, 0.0, 0.9999996829318346])
     assert yaw == pytest.approx(2 * math.asin(0.0007963267107332633))
 

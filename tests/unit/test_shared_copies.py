@@ -1,4 +1,4 @@
-"""The shared test contract: the copy in tests/data equals ``../shared``, and where the tests look for it."""
+"""The given test contract: the copy in tests/data equals the ``shared`` folder beside the checkout, and where the tests look."""
 
 from pathlib import Path
 
@@ -11,7 +11,7 @@ from tests.shared_files import COPY_DIR, shared_dir, shared_file
 def test_the_copy_in_tests_data_equals_the_shared_contract(name):
     folder = shared_dir()
     if folder is None:
-        pytest.skip("no ../shared folder beside this checkout: the tests use the copy in tests/data")
+        pytest.skip("no shared folder beside this checkout: the tests use the copy in tests/data")
     assert (COPY_DIR / name).read_bytes() == (folder / name).read_bytes()
 
 
