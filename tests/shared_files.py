@@ -1,4 +1,4 @@
-"""The project's given test data: the ``shared`` folder beside the repository (the contract), else the copy in tests/data."""
+"""The project's given test data: the ``shared`` folder beside the repository, else the copy in tests/data."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The given test contract: the copy in tests/data equals the ``shared`` folder beside the checkout, and where the tests look."""
+"""The given test contract: tests/data equals the ``shared`` folder beside the checkout; where the tests look."""
 
 from pathlib import Path
 
