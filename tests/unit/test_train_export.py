@@ -8,6 +8,9 @@ from dataclasses import replace
 from pathlib import Path
 
 import pytest
+from tests.unit.export_replay import assert_replays
+from tests.unit.export_replay import export_rows as _rows
+from tests.unit.export_replay import plane as _plane
 
 from plugnav.config import build_config
 from plugnav.core import Action, AgentSpec, render_messages
@@ -25,19 +28,10 @@ SPEC = AgentSpec(width=16, height=16)
 OVERRIDES = {"run.max_steps": 12, "agent.visual_input": "images", "spec.width": 16, "spec.height": 16}
 
 
-def _plane(config) -> PlaneSimulator:
-    return PlaneSimulator(config.spec, depth=config.sim.depth)
-
-
 def _export(out: Path, *, dagger: float = 0.0, seed: int = 0, overrides: dict | None = None):
     config = build_config(overrides={**OVERRIDES, **(overrides or {})})
     settings = ExportSettings(SOURCE, dagger_rate=dagger, seed=seed)
     return export_dataset(settings, config, out, make_simulator=_plane)
-
-
-def _rows(out: Path) -> list[dict]:
-    table = datasets.Dataset.from_parquet([str(p) for p in shard_paths(out)], keep_in_memory=True)
-    return [table[i] for i in range(len(table))]
 
 
 def test_an_evaluation_step_and_an_exported_step_render_the_same_prompt(tmp_path: Path) -> None:
@@ -186,17 +180,8 @@ def _reply(row: dict) -> dict:
 def test_a_waypoints_export_is_the_waypoint_agents_own_conversation(tmp_path: Path) -> None:
     _waypoints_export(tmp_path / "data")
     rows = _rows(tmp_path / "data")
-    replies = [row["messages"][-1]["content"][0]["text"] for row in rows]
     config = build_config(overrides={**WAYPOINTS, "run.episodes": SOURCE, "run.save_frames": "off"})
-    components = Components(simulator=_plane, model=lambda c: ScriptedModel(replies), agent=DEFAULT_COMPONENTS.agent)
-    evaluate(config, tmp_path / "run", components=components, progress=False)
-    records = sorted(read_records(tmp_path / "run"), key=lambda r: r.index)
-    traces = [(k, call) for r in records for k, d in enumerate(r.decisions, 1) for call in d.calls]
-    assert len(traces) == len(rows) > 4
-    for row, (step, trace) in zip(rows, traces, strict=True):
-        messages, reply = row_conversation(row)
-        assert render_messages(messages) == trace.prompt == row["prompt"]
-        assert (row["step"], row["tag"], reply) == (step, trace.tag, trace.reply)
+    records = assert_replays(rows, config, tmp_path / "run")
     assert [r.metrics["success"] for r in records] == [1.0, 0.0]  # the second runs out of its 40 steps
 
 
