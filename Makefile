@@ -7,7 +7,8 @@ APT_PACKAGES := libegl1 libegl-mesa0 libgl1-mesa-dri libgles2 chromium
 DEMO_OUT ?= runs/demo
 
 .PHONY: setup system-packages demo test test-unit test-thorough lint docs bench mutation learn-check learn-check-steps learn-check-waypoints \
-  learn-check-waypoints-steps learn-check-waypoints-report clean config-doc test-vllm gpu-wheels
+  learn-check-waypoints-steps learn-check-waypoints-report \
+  lc-base lc-data lc-ckpt wp-base wp-data wp-ckpt clean config-doc test-vllm gpu-wheels
 
 setup: system-packages $(VENV)/.installed
 
@@ -93,7 +94,10 @@ mutation: setup
 	$(BIN)/python tools/mutation_scores.py
 
 # The learning check: expert data from embedded train houses -> full fine-tuning of a small random
-# Qwen2.5-VL -> evaluation on unseen houses against the untrained model and the blind baselines.
+# Qwen2.5-VL -> evaluation on unseen houses against its own vision-shuffled twin, the blind baselines and the
+# oracle. Each step is a target of its own, so `make -j2` (LEARN_JOBS) runs two rows at a time: an evaluation
+# of the small model keeps about one core busy. Progress lines interleave, each led by its row's label.
+LEARN_JOBS ?= 2
 LEARN_OUT ?= runs/learn-check
 LEARN_SIZE ?= small
 LEARN_TRAIN_EPISODES ?= 60
@@ -101,78 +105,85 @@ LEARN_DAGGER ?= 0.1
 LEARN_EPOCHS ?= 1
 # train sft --decision-weight: the loss weight of the reply's decision tokens (the action, the waypoint number).
 LEARN_DECISION_WEIGHT ?= 5
-# Unseen episodes evaluated per row (the paper's 50 steps each); with 20, no SR difference under ~30 points shows.
+# Unseen episodes evaluated per row; with 20, no SR difference under ~30 points could be told apart (McNemar).
 LEARN_EPISODES ?= 100
+LEARN_PROTOCOL ?= --preset paper
 LEARN_ROWS ?= ckpt ckpt-shuffle blind zero random forward oracle
 # The prompt and pixels both export and eval use (short prompt, 168x168 frames: a CPU-sized model).
 LEARN_SET ?= --set agent.prompt=compact --set hf.min_pixels=28224 --set hf.max_pixels=28224
 PLUGNAV ?= $(BIN)/plugnav
 LEARN_PYTHON ?= $(BIN)/python
+LEARN_EVAL = HF_HUB_OFFLINE=1 $(PLUGNAV) eval $(LEARN_PROTOCOL) --limit $(LEARN_EPISODES) --episodes embedded:val_unseen
 
 learn-check: setup
-	$(MAKE) learn-check-steps
+	$(MAKE) -j$(LEARN_JOBS) learn-check-steps
 
-learn-check-steps:
-	HF_HUB_OFFLINE=1 $(PLUGNAV) vlm make-tiny --size $(LEARN_SIZE) --seed 0 --out $(LEARN_OUT)/base
-	$(PLUGNAV) data export --episodes embedded:train:$(LEARN_TRAIN_EPISODES) --out $(LEARN_OUT)/data \
-	  --preset paper $(LEARN_SET) --dagger-rate $(LEARN_DAGGER)
-	HF_HUB_OFFLINE=1 $(PLUGNAV) train sft --data $(LEARN_OUT)/data --model $(LEARN_OUT)/base --out $(LEARN_OUT)/ckpt \
-	  --lora-rank 0 --epochs $(LEARN_EPOCHS) --batch-size 8 --lr 1e-3 --eval-steps 25 --save-steps 50 \
-	  --decision-weight $(LEARN_DECISION_WEIGHT)
-	HF_HUB_OFFLINE=1 $(PLUGNAV) eval --preset paper $(LEARN_SET) --limit $(LEARN_EPISODES) --batch 4 \
-	  --episodes embedded:val_unseen --agent vlm --vlm hf --model $(LEARN_OUT)/ckpt --label fine-tuned \
-	  --out $(LEARN_OUT)/paper/ckpt
-	HF_HUB_OFFLINE=1 $(PLUGNAV) eval --preset paper $(LEARN_SET) --limit $(LEARN_EPISODES) --batch 4 \
-	  --episodes embedded:val_unseen --agent vlm --vlm hf --model $(LEARN_OUT)/ckpt --ablate vision=shuffle \
-	  --label "fine-tuned, vision shuffled" --out $(LEARN_OUT)/paper/ckpt-shuffle
-	$(PLUGNAV) eval --preset paper $(LEARN_SET) --limit $(LEARN_EPISODES) --episodes embedded:val_unseen --agent vlm --vlm random \
-	  --label "blind chooser" --out $(LEARN_OUT)/paper/blind
-	for agent in zero random forward oracle; do \
-	  $(PLUGNAV) eval --preset paper --limit $(LEARN_EPISODES) --episodes embedded:val_unseen --agent $$agent \
-	    --out $(LEARN_OUT)/paper/$$agent; \
-	done
+learn-check-steps: $(addprefix lc-row-,$(LEARN_ROWS))
 	$(PLUGNAV) compare $(foreach r,$(LEARN_ROWS),$(LEARN_OUT)/paper/$(r)) > $(LEARN_OUT)/paper.md
 	$(LEARN_PYTHON) -m plugnav.train.learn_check $(foreach r,$(LEARN_ROWS),$(LEARN_OUT)/paper/$(r)) \
 	  > $(LEARN_OUT)/paper-paired.md
 	cat $(LEARN_OUT)/paper.md $(LEARN_OUT)/paper-paired.md
 
-# The same check for the waypoints strategy: the waypoints oracle labels the choices, 500 steps (a choice
-# walks up to 1.5 m), against the blind baselines (a random chooser among the same waypoints too), the
-# untrained model and the oracle chooser itself.
+lc-base:
+	HF_HUB_OFFLINE=1 $(PLUGNAV) vlm make-tiny --size $(LEARN_SIZE) --seed 0 --out $(LEARN_OUT)/base
+lc-data:
+	$(PLUGNAV) data export --episodes embedded:train:$(LEARN_TRAIN_EPISODES) --out $(LEARN_OUT)/data \
+	  $(LEARN_PROTOCOL) $(LEARN_SET) --dagger-rate $(LEARN_DAGGER)
+lc-ckpt: lc-base lc-data
+	HF_HUB_OFFLINE=1 $(PLUGNAV) train sft --data $(LEARN_OUT)/data --model $(LEARN_OUT)/base --out $(LEARN_OUT)/ckpt \
+	  --lora-rank 0 --epochs $(LEARN_EPOCHS) --batch-size 8 --lr 1e-3 --eval-steps 25 --save-steps 50 \
+	  --decision-weight $(LEARN_DECISION_WEIGHT)
+lc-row-ckpt: lc-ckpt
+	$(LEARN_EVAL) $(LEARN_SET) --batch 4 --agent vlm --vlm hf --model $(LEARN_OUT)/ckpt --label fine-tuned \
+	  --out $(LEARN_OUT)/paper/ckpt
+lc-row-ckpt-shuffle: lc-ckpt
+	$(LEARN_EVAL) $(LEARN_SET) --batch 4 --agent vlm --vlm hf --model $(LEARN_OUT)/ckpt --ablate vision=shuffle \
+	  --label "fine-tuned, vision shuffled" --out $(LEARN_OUT)/paper/ckpt-shuffle
+lc-row-blind:
+	$(LEARN_EVAL) $(LEARN_SET) --agent vlm --vlm random --label "blind chooser" --out $(LEARN_OUT)/paper/blind
+lc-row-%:
+	$(LEARN_EVAL) --agent $* --out $(LEARN_OUT)/paper/$*
+
+# The same check for the waypoints strategy: the waypoints oracle labels the choices (a choice walks up to
+# 1.5 m), against the blind baselines (a random chooser among the same waypoints too) and the oracle itself.
+# 150 steps: the oracle reaches SR 87% within them, and 100 episodes of a model that never stops fit the hour.
 LEARN_WP_OUT ?= runs/learn-check-waypoints
 LEARN_WP_TRAIN_EPISODES ?= 200
-# 100 unseen episodes: with 20, no SR difference under ~30 points could be told apart (McNemar).
 LEARN_WP_EPISODES ?= 100
-LEARN_WP_PROTOCOL ?= --preset paper --max-steps 500
+LEARN_WP_PROTOCOL ?= --preset paper --max-steps 150
 LEARN_WP_SET ?= --set hf.min_pixels=28224 --set hf.max_pixels=28224
+LEARN_WP_ROWS ?= ckpt ckpt-shuffle blind zero random forward waypoints-oracle
+LEARN_WP_EVAL = HF_HUB_OFFLINE=1 $(PLUGNAV) eval $(LEARN_WP_PROTOCOL) --limit $(LEARN_WP_EPISODES) \
+  --episodes embedded:val_unseen
 
 learn-check-waypoints: setup
-	$(MAKE) learn-check-waypoints-steps
+	$(MAKE) -j$(LEARN_JOBS) learn-check-waypoints-steps
 
-learn-check-waypoints-steps:
+learn-check-waypoints-steps: $(addprefix wp-row-,$(LEARN_WP_ROWS))
+	$(LEARN_WP_REPORT)
+
+wp-base:
 	HF_HUB_OFFLINE=1 $(PLUGNAV) vlm make-tiny --size $(LEARN_SIZE) --seed 0 --out $(LEARN_WP_OUT)/base
+wp-data:
 	$(PLUGNAV) data export --strategy waypoints --episodes embedded:train:$(LEARN_WP_TRAIN_EPISODES) \
 	  --out $(LEARN_WP_OUT)/data $(LEARN_WP_PROTOCOL) $(LEARN_WP_SET) --dagger-rate $(LEARN_DAGGER)
+wp-ckpt: wp-base wp-data
 	HF_HUB_OFFLINE=1 $(PLUGNAV) train sft --data $(LEARN_WP_OUT)/data --model $(LEARN_WP_OUT)/base \
 	  --out $(LEARN_WP_OUT)/ckpt --lora-rank 0 --epochs $(LEARN_EPOCHS) --batch-size 8 --lr 1e-3 --eval-steps 25 \
 	  --save-steps 50 --decision-weight $(LEARN_DECISION_WEIGHT)
-	HF_HUB_OFFLINE=1 $(PLUGNAV) eval $(LEARN_WP_PROTOCOL) $(LEARN_WP_SET) --limit $(LEARN_WP_EPISODES) --batch 4 \
-	  --episodes embedded:val_unseen --agent vlm --strategy waypoints --vlm hf --model $(LEARN_WP_OUT)/ckpt \
+wp-row-ckpt: wp-ckpt
+	$(LEARN_WP_EVAL) $(LEARN_WP_SET) --batch 4 --agent vlm --strategy waypoints --vlm hf --model $(LEARN_WP_OUT)/ckpt \
 	  --label fine-tuned --out $(LEARN_WP_OUT)/eval/ckpt
-	HF_HUB_OFFLINE=1 $(PLUGNAV) eval $(LEARN_WP_PROTOCOL) $(LEARN_WP_SET) --limit $(LEARN_WP_EPISODES) --batch 4 \
-	  --episodes embedded:val_unseen --agent vlm --strategy waypoints --vlm hf --model $(LEARN_WP_OUT)/ckpt \
+wp-row-ckpt-shuffle: wp-ckpt
+	$(LEARN_WP_EVAL) $(LEARN_WP_SET) --batch 4 --agent vlm --strategy waypoints --vlm hf --model $(LEARN_WP_OUT)/ckpt \
 	  --ablate vision=shuffle --label "fine-tuned, vision shuffled" --out $(LEARN_WP_OUT)/eval/ckpt-shuffle
-	$(PLUGNAV) eval $(LEARN_WP_PROTOCOL) --limit $(LEARN_WP_EPISODES) --episodes embedded:val_unseen \
-	  --agent vlm --strategy waypoints --vlm random --label "blind chooser" --out $(LEARN_WP_OUT)/eval/blind
-	for agent in waypoints-oracle zero random forward; do \
-	  $(PLUGNAV) eval $(LEARN_WP_PROTOCOL) --limit $(LEARN_WP_EPISODES) --episodes embedded:val_unseen \
-	    --agent $$agent --out $(LEARN_WP_OUT)/eval/$$agent; \
-	done
-	$(LEARN_WP_REPORT)
+wp-row-blind:
+	$(LEARN_WP_EVAL) --agent vlm --strategy waypoints --vlm random --label "blind chooser" --out $(LEARN_WP_OUT)/eval/blind
+wp-row-%:
+	$(LEARN_WP_EVAL) --agent $* --out $(LEARN_WP_OUT)/eval/$*
 
 # The tables of the waypoints check: every row, each row paired against the fine-tuned one (BCa intervals,
 # McNemar's p, the vision reliance against its shuffled twin), and the behaviour table.
-LEARN_WP_ROWS ?= ckpt ckpt-shuffle blind zero random forward waypoints-oracle
 define LEARN_WP_REPORT
 $(PLUGNAV) compare $(foreach r,$(LEARN_WP_ROWS),$(LEARN_WP_OUT)/eval/$(r)) > $(LEARN_WP_OUT)/table.md
 $(LEARN_PYTHON) -m plugnav.train.learn_check $(foreach r,$(LEARN_WP_ROWS),$(LEARN_WP_OUT)/eval/$(r)) \
