@@ -58,6 +58,25 @@ def _json(path: Path) -> Any:
         return None
 
 
+def read_json_file(
+    path: Path, *, unreadable: str, error: type[PlugnavError] = PlugnavError, where: str = "", damaged: str = ""
+) -> Any:
+    """The JSON document at ``path``, or one line saying why not.
+
+    Args:
+        unreadable: the message when the file cannot be read; ``{reason}`` in it becomes the system's reason.
+        error: the exception raised.
+        where: what leads the not-valid-JSON message (default: the path).
+        damaged: what follows it (``"; the checkpoint is damaged"``).
+    """
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise error(unreadable.replace("{reason}", str(exc.strerror or exc))) from None
+    except ValueError as exc:
+        raise error(f"{where or path}: not valid JSON ({exc}){damaged}") from None
+
+
 def read_marker(folder: str | Path) -> dict[str, Any] | None:
     """The folder's marker, or ``None`` when it has none (or an unreadable one)."""
     data = _json(Path(folder) / MARKER)

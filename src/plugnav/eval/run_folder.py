@@ -35,7 +35,7 @@ from plugnav import __version__
 from plugnav.config import Config, diff_configs, flatten, from_dict, migrate_keys, to_dict
 from plugnav.core import TopDownMap
 from plugnav.errors import ConfigError, PlugnavError, Terminated
-from plugnav.folders import FILE, FOREIGN, KINDS, MISSING, RUN, check_input, claim_output, folder_kind
+from plugnav.folders import FILE, FOREIGN, KINDS, MISSING, RUN, check_input, claim_output, folder_kind, read_json_file
 from plugnav.scoring.records import END_ERROR, EpisodeRecord
 
 CONFIG_FILE = "config.json"
@@ -92,12 +92,8 @@ def read_config_document(run_dir: str | Path) -> dict[str, Any]:
     if kind in (*KINDS, MISSING, FILE) or (kind == FOREIGN and not (Path(run_dir) / CONFIG_FILE).exists()):
         check_input(run_dir, (RUN,))  # a damaged run's own files get the messages below
     path = Path(run_dir) / CONFIG_FILE
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise PlugnavError(f"{path}: cannot read the run's configuration ({exc.strerror}); not a run folder?") from None
-    except ValueError as exc:
-        raise PlugnavError(f"{path}: not valid JSON ({exc})") from None
+    unreadable = f"{path}: cannot read the run's configuration ({{reason}}); not a run folder?"
+    data = read_json_file(path, unreadable=unreadable)
     if not isinstance(data, dict) or not isinstance(data.get("config"), dict):
         raise PlugnavError(f"{path}: expected an object with a 'config' section")
     return {**data, "config": migrate_keys(data["config"])}

@@ -16,6 +16,7 @@ from plugnav.eval.run_folder import (
     read_records,
     write_atomic,
 )
+from plugnav.folders import read_json_file
 from plugnav.scoring.records import finite_json
 from plugnav.scoring.summary import summarize
 
@@ -61,9 +62,4 @@ def write_summary(run_dir: str | Path) -> dict[str, Any]:
 
 def read_summary(run_dir: str | Path) -> dict[str, Any]:
     path = Path(run_dir) / SUMMARY_FILE
-    try:
-        return json.loads(path.read_text(encoding="utf-8"))
-    except OSError:
-        raise PlugnavError(f"{path}: no summary; run `plugnav report {run_dir}` to write it") from None
-    except ValueError as exc:
-        raise PlugnavError(f"{path}: not valid JSON ({exc})") from None
+    return read_json_file(path, unreadable=f"{path}: no summary; run `plugnav report {run_dir}` to write it")

@@ -49,8 +49,7 @@ def visible_controls(value: Any) -> Any:
 
 
 @functools.cache
-def page_environment() -> jinja2.Environment:
-    """The templates of every page plugnav writes: escaped, no raw control character, no undefined name."""
+def _environment() -> jinja2.Environment:
     return jinja2.Environment(
         loader=jinja2.PackageLoader("plugnav.report", "templates"),
         autoescape=True,  # model replies can hold <script>: everything from the run is escaped
@@ -59,6 +58,13 @@ def page_environment() -> jinja2.Environment:
         trim_blocks=True,
         lstrip_blocks=True,
     )
+
+
+def write_page(path: Path, template: str, **context: Any) -> Path:
+    """Render one of the package's page templates into ``path``: escaped, no raw control character, no
+    undefined name."""
+    path.write_text(_environment().get_template(template).render(**context), encoding="utf-8")
+    return path
 
 
 def write_report(run_dir: str | Path) -> Path:
@@ -78,41 +84,36 @@ def write_report(run_dir: str | Path) -> Path:
     )
     breakdowns = summary.get("breakdowns", {})
     charts = DistanceCharts() if len(records) <= CHART_MAX_EPISODES else None
-    page = (
-        page_environment()
-        .get_template("report.html.j2")
-        .render(
-            title=row.name,
-            document=document,
-            summary=summary,
-            columns=[c.header for c in columns],
-            cells=row.cells(columns),
-            protocol=row.protocol.describe(),
-            privileged=bool(summary.get("stop_on_success")),
-            ablation=ablation_text(summary.get("ablation") or {}),
-            end_reasons=sorted(summary.get("end_reasons", {}).items()),
-            histogram=histogram.relative_to(run_dir).as_posix() if scored else None,
-            unscored=summary.get("unscored"),
-            breakdown_tables=[
-                (title, breakdown_rows(breakdowns.get(key, {})))
-                for key, title in (
-                    ("language", "Per language"),
-                    ("scene", "Per scene"),
-                    ("instruction_words", "Per instruction length"),
-                    ("path_length", "Per shortest-path length"),
-                )
-                if breakdowns.get(key)
-            ],
-            failures=[(name, breakdowns.get("failures", {}).get(name, 0)) for name in FAILURE_CLASSES],
-            failure_totals=breakdowns.get("failures", {}),
-            config_rows=sorted(flatten(document["config"]).items()),
-            episodes=[_episode_view(run_dir, r, maps, charts) for r in records],
-            charts_left_out=charts is None,
-        )
+    return write_page(
+        run_dir / REPORT_FILE,
+        "report.html.j2",
+        title=row.name,
+        document=document,
+        summary=summary,
+        columns=[c.header for c in columns],
+        cells=row.cells(columns),
+        protocol=row.protocol.describe(),
+        privileged=bool(summary.get("stop_on_success")),
+        ablation=ablation_text(summary.get("ablation") or {}),
+        end_reasons=sorted(summary.get("end_reasons", {}).items()),
+        histogram=histogram.relative_to(run_dir).as_posix() if scored else None,
+        unscored=summary.get("unscored"),
+        breakdown_tables=[
+            (title, breakdown_rows(breakdowns.get(key, {})))
+            for key, title in (
+                ("language", "Per language"),
+                ("scene", "Per scene"),
+                ("instruction_words", "Per instruction length"),
+                ("path_length", "Per shortest-path length"),
+            )
+            if breakdowns.get(key)
+        ],
+        failures=[(name, breakdowns.get("failures", {}).get(name, 0)) for name in FAILURE_CLASSES],
+        failure_totals=breakdowns.get("failures", {}),
+        config_rows=sorted(flatten(document["config"]).items()),
+        episodes=[_episode_view(run_dir, r, maps, charts) for r in records],
+        charts_left_out=charts is None,
     )
-    path = run_dir / REPORT_FILE
-    path.write_text(page, encoding="utf-8")
-    return path
 
 
 def _episode_view(run_dir: Path, record: EpisodeRecord, maps: Path, charts: DistanceCharts | None) -> dict[str, Any]:

@@ -8,7 +8,6 @@ every run's table), a percentile bootstrap over episodes for the other metrics. 
 from __future__ import annotations
 
 import functools
-import json
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -18,7 +17,8 @@ from typing import Any
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.run_folder import read_records, safe_name
 from plugnav.eval.run_summary import write_summary
-from plugnav.report.html import page_environment
+from plugnav.folders import read_json_file
+from plugnav.report.html import write_page
 from plugnav.report.paired import metric_columns
 from plugnav.report.plots import Series, interval_chart
 from plugnav.report.stats import bootstrap_mean_interval
@@ -154,23 +154,9 @@ def write_sweep_report(sweep_dir: str | Path) -> Path:
     headers, body = table_cells(axes, rows)
     plots = [p.relative_to(sweep_dir).as_posix() for p in plot_sweep(sweep_dir, axes, rows)]
     (sweep_dir / MARKDOWN_FILE).write_text(format_sweep_markdown(headers, body, plots), encoding="utf-8")
-    page = (
-        page_environment()
-        .get_template("sweep.html.j2")
-        .render(
-            title=sweep_dir.name,
-            axes=axes,
-            headers=headers,
-            body=body,
-            links=[
-                f"{row.name}/report.html" if (sweep_dir / row.name / "report.html").exists() else None for row in rows
-            ],
-            plots=plots,
-        )
-    )
-    path = sweep_dir / REPORT_FILE
-    path.write_text(page, encoding="utf-8")
-    return path
+    links = [f"{row.name}/report.html" if (sweep_dir / row.name / "report.html").exists() else None for row in rows]
+    page = {"title": sweep_dir.name, "axes": axes, "headers": headers, "body": body, "links": links, "plots": plots}
+    return write_page(sweep_dir / REPORT_FILE, "sweep.html.j2", **page)
 
 
 SWEEP_FILE = "sweep.json"
@@ -186,12 +172,7 @@ def read_sweep(sweep_dir: str | Path) -> dict[str, Any]:
         ConfigError: there is none, or it is not a sweep document.
     """
     path = Path(sweep_dir) / SWEEP_FILE
-    try:
-        document = json.loads(path.read_text(encoding="utf-8"))
-    except OSError:
-        raise ConfigError(f"{sweep_dir}: not a sweep folder (no {SWEEP_FILE})") from None
-    except ValueError as exc:
-        raise ConfigError(f"{path}: not valid JSON ({exc})") from None
+    document = read_json_file(path, unreadable=f"{sweep_dir}: not a sweep folder (no {SWEEP_FILE})", error=ConfigError)
     if not isinstance(document, dict) or document.get("format") != SWEEP_FORMAT or "cells" not in document:
         raise ConfigError(f"{path}: not a plugnav sweep file (format {SWEEP_FORMAT} with 'axes' and 'cells')")
     return document

@@ -38,7 +38,7 @@ from plugnav.eval.components import DEFAULT_COMPONENTS, make_model, with_agent_r
 from plugnav.eval.driver import drive_one
 from plugnav.eval.runner import EpisodeRun, Slot
 from plugnav.eval.selection import load_episode_source
-from plugnav.folders import EXPORT, claim_output, folder_kind
+from plugnav.folders import EXPORT, claim_output, folder_kind, read_json_file
 from plugnav.scoring.records import END_ERROR, END_STOPPED
 from plugnav.tables import EXPERTS, resolve
 from plugnav.train.expert_answers import ExpertAnswers
@@ -355,10 +355,7 @@ def read_manifest(out_dir: str | Path, *, require_complete: bool = True) -> dict
         raise PlugnavError(f"{out}: no such export folder (write one with `plugnav data export`)")
     if not path.is_file():
         raise PlugnavError(f"{out}: not a plugnav export (no {MANIFEST}); write one with `plugnav data export`")
-    try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
-    except ValueError as exc:
-        raise PlugnavError(f"{path}: not valid JSON ({exc})") from None
+    manifest = read_json_file(path, unreadable=f"{path}: cannot read it ({{reason}})")
     version = manifest.get("format_version") if isinstance(manifest, dict) else None
     if version not in READABLE_VERSIONS:
         readable = ", ".join(map(str, READABLE_VERSIONS))

@@ -13,7 +13,7 @@ from typing import Any, Literal
 
 from plugnav._optional import require
 from plugnav.errors import ConfigError
-from plugnav.folders import CHECKPOINT, MODEL, check_input, claim_output
+from plugnav.folders import CHECKPOINT, MODEL, check_input, claim_output, read_json_file
 from plugnav.vlm.seven_b import RANDOM_WEIGHTS_MARKER
 
 ADAPTER_CONFIG = "adapter_config.json"
@@ -64,12 +64,13 @@ def check_loadable(folder: str | Path, *, key: str = "vlm.model") -> None:
             check_loadable(base, key=f"{key} {path}: its base model")
         return
     config_path = path / MODEL_CONFIG
-    try:
-        config = json.loads(config_path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise ConfigError(f"{key}: {config_path}: cannot read it ({exc.strerror})") from None
-    except ValueError as exc:
-        raise ConfigError(f"{key}: {config_path}: not valid JSON ({exc}); the checkpoint is damaged") from None
+    config = read_json_file(
+        config_path,
+        unreadable=f"{key}: {config_path}: cannot read it ({{reason}})",
+        error=ConfigError,
+        where=f"{key}: {config_path}",
+        damaged="; the checkpoint is damaged",
+    )
     if not isinstance(config, dict) or "model_type" not in config:
         raise ConfigError(f"{key}: {config_path}: not a model configuration (no model_type)")
     if not has_random_weights(str(path)) and not any(p.name.endswith(WEIGHT_SUFFIXES) for p in path.iterdir()):
