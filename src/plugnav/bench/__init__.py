@@ -55,36 +55,29 @@ TARGETS: dict[str, tuple[str, float]] = {
 
 @dataclass(frozen=True)
 class BenchSettings:
-    """How much to measure; ``QUICK`` fits in about two minutes on a 2-core CPU."""
+    """How much to measure; the defaults (``FULL``) are the full benchmark, ``QUICK`` fits in about two minutes
+    on a 2-core CPU."""
 
-    sim_steps: int  # simulator steps timed
-    overhead_steps: int  # steps timed around the instant model
-    overhead_episode_steps: int  # step budget of those episodes (records are written as they end)
-    lockstep_steps: tuple[int, ...]  # lockstep steps timed per K in BATCH_SIZES (after one warm-up step)
-    max_new_tokens: int  # completion budget end to end (the tiny random model uses nearly all of it)
+    sim_steps: int = 1000  # simulator steps timed
+    overhead_steps: int = 500  # steps timed around the instant model
+    overhead_episode_steps: int = 50  # step budget of those episodes (records are written as they end)
+    lockstep_steps: tuple[int, ...] = (12, 6, 4)  # lockstep steps timed per K in BATCH_SIZES (after one warm-up step)
+    # Completion budget end to end (the tiny random model uses nearly all of it): a real reply's length,
+    # {"action": ..., "reflection": ...} with a reflection of about 200 characters is ~64 tokens (a 300-character
+    # one, the prompt's limit, ~85). The tiny model's replies never parse against transformers serve (which
+    # ignores the reply schema), so each step there is a request plus a re-ask: keep the step counts small.
+    max_new_tokens: int = 64
     strategy_episodes: int = 20  # strategies section: episodes per oracle run (at 50 and at 500 steps)
     strategy_model_episodes: int = 3  # strategies section: episodes per tiny-model strategy run
     strategy_model_limits: tuple[int, ...] = (50, 500)  # strategies section: step limits of the tiny-model runs
 
 
-# The tiny random model writes until its budget runs out, so the budget end to end is set to the length of a real
-# reply: {"action": ..., "reflection": ...} with a reflection of about 200 characters is ~64 tokens (a 300-character
-# one, the prompt's limit, ~85). The tiny model's replies never parse against transformers serve (which ignores
-# the reply schema), so each step there is a request plus a re-ask: keep the step counts small.
-E2E_MAX_NEW_TOKENS = 64
-FULL = BenchSettings(
-    sim_steps=1000,
-    overhead_steps=500,
-    overhead_episode_steps=50,
-    lockstep_steps=(12, 6, 4),
-    max_new_tokens=E2E_MAX_NEW_TOKENS,
-)
+FULL = BenchSettings()
 QUICK = BenchSettings(
     sim_steps=300,
     overhead_steps=100,
     overhead_episode_steps=25,
     lockstep_steps=(4, 2, 2),
-    max_new_tokens=E2E_MAX_NEW_TOKENS,
     strategy_episodes=5,
     strategy_model_episodes=1,
     strategy_model_limits=(50,),  # the seed strategy calls the model at every one of 500 steps: minutes here

@@ -32,36 +32,25 @@ PRESET = "paper"  # the seed paper's protocol: 256x256 frames at HFOV 120, its p
 
 @dataclass(frozen=True)
 class CheckSettings:
-    """How much the GPU check measures; ``FULL`` fits in about five minutes on one H100."""
+    """How much the GPU check measures; the defaults (``FULL``) fit in about five minutes on one H100."""
 
-    batch_sizes: tuple[int, ...]  # lockstep K measured; speed-ups are relative to the first
-    timed_steps: int  # timed steps per K (after one warm-up step)
-    max_new_tokens: int  # completion budget: forced length without the grammar, the cap with it
-    sft_steps: int  # LoRA optimizer steps
-    sft_batch_size: int  # examples per SFT step
-    export_episodes: int  # embedded train episodes exported as SFT data when none is carried
-    export_max_steps: int  # their step limit
-    eval_episodes: int  # embedded val_unseen episodes evaluated
-    eval_batch: int  # lockstep K of the evaluation
-    eval_max_steps: int  # their step limit
+    batch_sizes: tuple[int, ...] = (1, 8)  # lockstep K measured; speed-ups are relative to the first
+    timed_steps: int = 3  # timed steps per K (after one warm-up step)
+    max_new_tokens: int = 64  # completion budget: forced length without the grammar, the cap with it
+    sft_steps: int = 20  # LoRA optimizer steps
+    sft_batch_size: int = 4  # examples per SFT step
+    export_episodes: int = 4  # embedded train episodes exported as SFT data when none is carried
+    export_max_steps: int = 20  # their step limit
+    eval_episodes: int = 4  # embedded val_unseen episodes evaluated
+    eval_batch: int = 4  # lockstep K of the evaluation
+    eval_max_steps: int = 10  # their step limit
     compare_base: bool = True  # also measure the ``base`` tiny model, for comparison with CPU numbers
     pixels: int = 0  # pixels per frame (hf.min_pixels = max_pixels); 0 = the 7B's processor bounds
     decode_repeats: int = 3  # calls averaged per decode measurement
     decode_tokens: int = 64  # tokens generated (forced) per decode measurement
 
 
-FULL = CheckSettings(
-    batch_sizes=(1, 8),
-    timed_steps=3,
-    max_new_tokens=64,
-    sft_steps=20,
-    sft_batch_size=4,
-    export_episodes=4,
-    export_max_steps=20,
-    eval_episodes=4,
-    eval_batch=4,
-    eval_max_steps=10,
-)
+FULL = CheckSettings()
 SMOKE = CheckSettings(
     batch_sizes=(1, 2),
     timed_steps=1,

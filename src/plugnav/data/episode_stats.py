@@ -55,27 +55,23 @@ def format_summary(path: PathLike, summary: Mapping[str, Any]) -> str:
     lines = [f"file: {path}", f"episodes: {summary['count']}", f"scenes: {len(summary['scenes'])}"]
     width = max((len(scene) for scene in summary["scenes"]), default=0)
     lines += [f"  {scene:<{width}}  {count}" for scene, count in summary["scenes"].items()]
-    geodesic = summary["geodesic_distance"]
-    if geodesic is None:
-        lines.append("geodesic distance (m): not in the file")
-    else:
-        lines.append(
-            f"geodesic distance (m): mean {geodesic['mean']:.2f}, range {geodesic['min']:.2f} - {geodesic['max']:.2f}"
-            f" ({geodesic['count']} episodes)"
-        )
-    words = summary["instruction_words"]
-    if words is None:
-        lines.append("instruction length (words): no episodes")
-    else:
-        lines.append(
+    geodesic, words, r2r = summary["geodesic_distance"], summary["instruction_words"], R2R_INSTRUCTION_WORDS
+    lines.append(
+        "geodesic distance (m): not in the file"
+        if geodesic is None
+        else f"geodesic distance (m): mean {geodesic['mean']:.2f}, range {geodesic['min']:.2f} - "
+        f"{geodesic['max']:.2f} ({geodesic['count']} episodes)"
+    )
+    lines += (
+        ["instruction length (words): no episodes"]
+        if words is None
+        else [
             f"instruction length (words): mean {words['mean']:.1f}, median {words['median']:g}, "
-            f"10th-90th percentile {words['p10']:g} - {words['p90']:g}, range {words['min']} - {words['max']}"
-        )
-        r2r = R2R_INSTRUCTION_WORDS
-        lines.append(
+            f"10th-90th percentile {words['p10']:g} - {words['p90']:g}, range {words['min']} - {words['max']}",
             f"  R2R val_unseen for comparison: mean {r2r['mean']}, median {r2r['median']}, "
-            f"10th-90th percentile {r2r['p10']} - {r2r['p90']}"
-        )
+            f"10th-90th percentile {r2r['p10']} - {r2r['p90']}",
+        ]
+    )
     if summary.get("languages"):
         lines.append("languages: " + ", ".join(f"{k} {v}" for k, v in summary["languages"].items()))
     if summary.get("without_goal"):
