@@ -19,7 +19,7 @@ from typing import Any
 from plugnav._optional import require
 from plugnav.errors import ConfigError
 from plugnav.folders import MODEL, claim_output
-from plugnav.vlm.seven_b import RANDOM_WEIGHTS_MARKER, SOURCE, seven_b_config
+from plugnav.vlm.seven_b import RANDOM_WEIGHTS_MARKER, SOURCE, VISION, seven_b_config
 from plugnav.vlm.tiny_corpus import CORPUS
 from plugnav.vlm.triton_guard import block_triton_if_mesa_llvm_loaded
 
@@ -80,18 +80,12 @@ TEXT_DIMS: dict[str, Any] = {
     "max_position_embeddings": 4096,
     "rope_parameters": {"rope_type": "default", "rope_theta": 1000000.0, "mrope_section": [4, 6, 6]},
 }
+# The vision tower: the 7B's patching (14-pixel patches, 2x2 merge, 2 frames per temporal patch, 112-pixel
+# windows), narrower and shallower; the merger projects into the text width (out_hidden_size).
 VISION_DIMS: dict[str, Any] = {
-    "depth": 2,
-    "hidden_size": 32,
-    "intermediate_size": 64,
-    "num_heads": 2,
-    "out_hidden_size": 64,  # = the text hidden size: the merger projects into the language model
-    "patch_size": 14,
-    "spatial_merge_size": 2,
-    "temporal_patch_size": 2,
-    "window_size": 112,
-    "fullatt_block_indexes": [1],
-    "tokens_per_second": 2,
+    **{"depth": 2, "hidden_size": 32, "intermediate_size": 64, "num_heads": 2, "out_hidden_size": 64},
+    **{key: VISION[key] for key in ("patch_size", "spatial_merge_size", "temporal_patch_size", "window_size")},
+    **{"fullatt_block_indexes": [1], "tokens_per_second": VISION["tokens_per_second"]},
 }
 # Qwen2.5-VL-7B-Instruct's processor bounds (pixels per image or frame).
 # Larger randomly initialised variants for learning checks (``make_tiny_checkpoint(size=...)``): the same

@@ -21,6 +21,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import ctypes.util
+import importlib
 import io
 import os
 from collections import OrderedDict
@@ -77,6 +78,9 @@ def _check_egl() -> None:
         )
 
 
+MINIWORLD_MODULES = ("entity", "miniworld", "objmesh", "opengl", "params")
+
+
 def _modules() -> dict[str, Any]:
     """Import pyglet (headless) and miniworld once, build the env class."""
     if _miniworld:
@@ -87,25 +91,18 @@ def _modules() -> dict[str, Any]:
 
         pyglet.options["headless"] = True
         import pyglet.gl as gl
-        from miniworld import entity, miniworld, objmesh, opengl, params
+
+        modules = {name: importlib.import_module(f"miniworld.{name}") for name in MINIWORLD_MODULES}
     except ImportError as exc:
         raise MissingDependency(
             f"the embedded simulator could not load MiniWorld/pyglet with EGL ({exc}). "
             f"Install the Debian packages {EGL_PACKAGES} and reinstall plugnav (miniworld, pyglet<2)."
         ) from exc
-    _miniworld.update(
-        gl=gl,
-        pyglet=pyglet,
-        entity=entity,
-        miniworld=miniworld,
-        objmesh=objmesh,
-        opengl=opengl,
-        params=params,
-        original_texture_load=opengl.Texture.__dict__["load"].__func__,
-        original_mesh_init=objmesh.ObjMesh.__init__,
-    )
-    _miniworld["env_class"] = make_env_class(miniworld.MiniWorldEnv, _miniworld)
-    _miniworld["static_box"] = make_static_box_class(entity.Box)
+    opengl, objmesh = modules["opengl"], modules["objmesh"]
+    texture_load, mesh_init = opengl.Texture.__dict__["load"].__func__, objmesh.ObjMesh.__init__
+    _miniworld.update(gl=gl, pyglet=pyglet, **modules, original_texture_load=texture_load, original_mesh_init=mesh_init)
+    _miniworld["env_class"] = make_env_class(modules["miniworld"].MiniWorldEnv, _miniworld)
+    _miniworld["static_box"] = make_static_box_class(modules["entity"].Box)
     return _miniworld
 
 

@@ -89,14 +89,8 @@ def make_env_class(base: type, mods: dict[str, Any]) -> type:
 
         def __init__(self, plan: HousePlan, params: Any, width: int, height: int) -> None:
             self.plan = plan
-            super().__init__(
-                obs_width=width,
-                obs_height=height,
-                window_width=WINDOW_PX,
-                window_height=WINDOW_PX,
-                params=params,
-                domain_rand=False,
-            )
+            window = {"window_width": WINDOW_PX, "window_height": WINDOW_PX}  # the offscreen framebuffer
+            super().__init__(obs_width=width, obs_height=height, **window, params=params, domain_rand=False)
 
         def _gen_world(self) -> None:
             for room in self.plan.rooms:
