@@ -12,10 +12,10 @@ from __future__ import annotations
 
 import abc
 import functools
-from collections.abc import Callable, Generator, Sequence
+from collections.abc import Callable, Generator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Self
 
 import jinja2
 import numpy as np
@@ -30,6 +30,7 @@ from plugnav.agent.options import (
     option_templates,
     render_option,
     resolve_look_around,
+    strip_parts,
     verify_schema,
 )
 from plugnav.agent.prompt import hash_templates
@@ -37,8 +38,10 @@ from plugnav.agent.retry import ask_until_usable
 from plugnav.config import AgentConfig, Config, WaypointsConfig
 from plugnav.core import (
     Action,
+    AgentContext,
     AgentSpec,
     CallBudget,
+    ContentPart,
     Decision,
     Episode,
     GenerationSettings,
@@ -98,7 +101,22 @@ class Answer:
 class NumberChooser(abc.ABC):
     """The machinery of a strategy whose model chooses a number offered on its view (or ``stop``)."""
 
+    requires = frozenset({"rgb", "depth"})
+    visual_input = "images"  # the annotated view (and the plain one) go in as single images, never as video
     prompt_folder: ClassVar[Path]
+    strategy: ClassVar[str]  # its ``--strategy`` name, for messages
+
+    @classmethod
+    def from_config(cls, config: Config, context: AgentContext) -> Self:
+        if context.model is None:
+            raise ConfigError(f"--strategy {cls.strategy} needs a vision-language model (configure the vlm section)")
+        return cls._from_sections(config)
+
+    @classmethod
+    @abc.abstractmethod
+    def _from_sections(cls, config: Config) -> Self:
+        """The agent built from the configuration sections it reads."""
+        ...
 
     @classmethod
     def template_hash(cls, config: Config) -> str:
@@ -142,6 +160,12 @@ class NumberChooser(abc.ABC):
         self._instruction = episode.instruction_text
         self._max_steps = max_steps
         self._steps_done = 0
+        self._new_episode()
+
+    @abc.abstractmethod
+    def _new_episode(self) -> None:
+        """What the strategy forgets at an episode's start (its plan, its map); ``self._spec`` is the new one."""
+        ...
 
     def plan_step(self, observation: Observation) -> StepProgram:
         frame = self._steps_done
@@ -250,10 +274,30 @@ class NumberChooser(abc.ABC):
         system = Message("system", (self._templates["system"].render(context).strip(),))
         return system, self._templates["user"].render(context)
 
+    def _user_message(
+        self, text: str, views: Sequence[AroundView], images: Mapping[str, Sequence[ImagePart]]
+    ) -> Message:
+        """The user turn: the look-around strip, then ``text`` with each marker of ``images`` replaced by its images."""
+        parts: list[ContentPart] = list(strip_parts(views, self._spec)) if views else []
+        for piece in split_at_markers(text, tuple(images)):
+            if piece in images:
+                parts.extend(images[piece])
+            elif piece.strip():
+                parts.append(piece.strip())
+        return Message("user", tuple(parts))
+
     def _stop_check(
-        self, observation: Observation, frame: int, annotated: np.ndarray, numbers: Sequence[int], options: str
+        self,
+        observation: Observation,
+        frame: int,
+        annotated: np.ndarray,
+        numbers: Sequence[int],
+        listed: Sequence[str],
+        where: str,
     ) -> ModelCall:
-        """A verify_stop call: the plain and the annotated frame, and ``options``, the listed alternatives."""
+        """A verify_stop call: the plain and the annotated frame, and the alternatives ``listed`` (``where`` says
+        where they are: on the view, or also places seen earlier)."""
+        options = f"Options instead of stopping ({where}):\n" + "\n".join(f"- {line}" for line in listed)
         text = render_option(
             "verify_stop.j2",
             instruction=self._instruction,
@@ -265,3 +309,21 @@ class NumberChooser(abc.ABC):
         settings = GenerationSettings(self.config.max_new_tokens, self.config.temperature, schema)
         message = Message("user", (text, ImagePart(observation.rgb, frame), options, ImagePart(annotated)))
         return ModelCall((message,), settings, VERIFY_TAG)
+
+
+def split_at_markers(text: str, markers: Sequence[str]) -> list[str]:
+    """``text`` cut at every marker, the markers kept as pieces of their own."""
+    pieces = [text]
+    for marker in markers:
+        cut: list[str] = []
+        for piece in pieces:
+            if piece in markers:
+                cut.append(piece)
+                continue
+            parts = piece.split(marker)
+            for k, part in enumerate(parts):
+                if k:
+                    cut.append(marker)
+                cut.append(part)
+        pieces = cut
+    return pieces

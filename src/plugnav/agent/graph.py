@@ -34,26 +34,21 @@ from plugnav.agent.choosing import NumberChooser
 from plugnav.agent.controller import primitives
 from plugnav.agent.graph_offer import BACKTRACK, IN_VIEW, GraphTracker, Offer, Walker, describe_frontier
 from plugnav.agent.graph_picture import draw_graph
-from plugnav.agent.options import AroundView, strip_parts
+from plugnav.agent.options import AroundView
 from plugnav.agent.overlay import draw_proposals
 from plugnav.agent.prompt import FRAMES_MARKER, PROMPTS_DIR
 from plugnav.agent.waypoints import OPTION_BYTES, OVERLAY, describe
 from plugnav.config import AgentConfig, Config, GraphConfig, WaypointsConfig
 from plugnav.core import (
     Action,
-    AgentContext,
-    AgentSpec,
     CallBudget,
-    ContentPart,
     Decision,
-    Episode,
     ImagePart,
     Message,
     ModelCall,
     Observation,
     StepProgram,
 )
-from plugnav.errors import ConfigError
 
 PROMPT_FOLDER = PROMPTS_DIR / "graph"
 FRONTIER_BYTES = 120  # a frontier as listed: "6: go back to a place seen 3 decisions ago, 4.2 m along known paths, ..."
@@ -73,14 +68,11 @@ def _chosen_extras(choice: Choice | str, kind: str, offer: Offer, plan_steps: in
 class GraphAgent(NumberChooser):
     """``core.Agent``: the VLM chooses among waypoints in view and remembered frontiers (``--strategy graph``)."""
 
-    requires = frozenset({"rgb", "depth"})
-    visual_input = "images"
     prompt_folder = PROMPT_FOLDER
+    strategy = "graph"
 
     @classmethod
-    def from_config(cls, config: Config, context: AgentContext) -> GraphAgent:
-        if context.model is None:
-            raise ConfigError("--strategy graph needs a vision-language model (configure the vlm section)")
+    def _from_sections(cls, config: Config) -> GraphAgent:
         return cls(config.agent, config.waypoints, config.graph)
 
     @classmethod
@@ -98,10 +90,9 @@ class GraphAgent(NumberChooser):
         self._tracker = GraphTracker(graph, waypoints)
         self._walker = Walker()
 
-    def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
-        super().reset(episode, spec, max_steps)
+    def _new_episode(self) -> None:
         self._tracker.reset()
-        self._walker.reset(spec)
+        self._walker.reset(self._spec)
 
     def _follow_plan(self, observation: Observation) -> Decision | None:
         planned = self._walker.next(observation)
@@ -172,44 +163,14 @@ class GraphAgent(NumberChooser):
         views: Sequence[AroundView],
     ) -> tuple[Message, ...]:
         system, text = self._prompt(self._context(frame + 1, offer))
-        parts: list[ContentPart] = []
-        if views:
-            parts.extend(strip_parts(views, self._spec))
-        images: dict[str, list[ImagePart]] = {FRAMES_MARKER: [ImagePart(pictures[OVERLAY])], MAP_MARKER: []}
-        if self.waypoints.plain_frame:
-            images[FRAMES_MARKER].append(ImagePart(observation.rgb, frame))
+        plain = [ImagePart(observation.rgb, frame)] if self.waypoints.plain_frame else []
+        images = {FRAMES_MARKER: [ImagePart(pictures[OVERLAY]), *plain], MAP_MARKER: []}
         if PICTURE in pictures:
             images[MAP_MARKER].append(ImagePart(pictures[PICTURE]))
-        for piece in _split(text, (FRAMES_MARKER, MAP_MARKER)):
-            if piece in images:
-                parts.extend(images[piece])
-            elif piece.strip():
-                parts.append(piece.strip())
-        return (system, Message("user", tuple(parts)))
+        return (system, self._user_message(text, views, images))
 
     def _verify_call(self, observation: Observation, frame: int, annotated: np.ndarray, offer: Offer) -> ModelCall:
-        listed = [describe(p) for p in offer.proposals] + [
-            describe_frontier(f, self._tracker.decisions) for f in offer.frontiers
-        ]
-        options = "Options instead of stopping (drawn on the view, or places seen earlier):\n" + "\n".join(
-            f"- {line}" for line in listed
-        )
-        return self._stop_check(observation, frame, annotated, offer.numbers, options)
-
-
-def _split(text: str, markers: Sequence[str]) -> list[str]:
-    """``text`` cut at every marker, the markers kept as pieces of their own."""
-    pieces = [text]
-    for marker in markers:
-        cut: list[str] = []
-        for piece in pieces:
-            if piece in markers:
-                cut.append(piece)
-                continue
-            parts = piece.split(marker)
-            for k, part in enumerate(parts):
-                if k:
-                    cut.append(marker)
-                cut.append(part)
-        pieces = cut
-    return pieces
+        decision = self._tracker.decisions
+        listed = [describe(p) for p in offer.proposals] + [describe_frontier(f, decision) for f in offer.frontiers]
+        where = "drawn on the view, or places seen earlier"
+        return self._stop_check(observation, frame, annotated, offer.numbers, listed, where)

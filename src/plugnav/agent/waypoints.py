@@ -22,19 +22,15 @@ import numpy as np
 from plugnav.agent.choice import STOP, Choice
 from plugnav.agent.choosing import NumberChooser
 from plugnav.agent.controller import Plan, primitives
-from plugnav.agent.options import AroundView, strip_parts
+from plugnav.agent.options import AroundView
 from plugnav.agent.overlay import draw_proposals
 from plugnav.agent.prompt import FRAMES_MARKER, PROMPTS_DIR
 from plugnav.agent.proposals import WALK, Proposal, View, propose
 from plugnav.config import AgentConfig, Config, WaypointsConfig
 from plugnav.core import (
     Action,
-    AgentContext,
-    AgentSpec,
     CallBudget,
-    ContentPart,
     Decision,
-    Episode,
     ImagePart,
     Message,
     ModelCall,
@@ -96,14 +92,11 @@ def _chosen_extras(choice: Choice, proposals: Sequence[Proposal], plan_steps: in
 class WaypointsAgent(NumberChooser):
     """``core.Agent``: the VLM chooses among numbered waypoints drawn on its view (``--strategy waypoints``)."""
 
-    requires = frozenset({"rgb", "depth"})
-    visual_input = "images"  # the annotated view (and the plain one) go in as single images, never as video
     prompt_folder = PROMPT_FOLDER
+    strategy = "waypoints"
 
     @classmethod
-    def from_config(cls, config: Config, context: AgentContext) -> WaypointsAgent:
-        if context.model is None:
-            raise ConfigError("--strategy waypoints needs a vision-language model (configure the vlm section)")
+    def _from_sections(cls, config: Config) -> WaypointsAgent:
         return cls(config.agent, config.waypoints)
 
     @classmethod
@@ -117,8 +110,7 @@ class WaypointsAgent(NumberChooser):
         super().__init__(config, waypoints)
         self._plan = Plan()
 
-    def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
-        super().reset(episode, spec, max_steps)
+    def _new_episode(self) -> None:
         self._plan.clear()
 
     def _follow_plan(self, observation: Observation) -> Decision | None:
@@ -167,23 +159,11 @@ class WaypointsAgent(NumberChooser):
         views: Sequence[AroundView],
     ) -> tuple[Message, ...]:
         system, text = self._prompt(self._context(frame + 1, proposals))
-        before, _, after = text.partition(FRAMES_MARKER)
-        parts: list[ContentPart] = []
-        if views:
-            parts.extend(strip_parts(views, self._spec))
-        if before.strip():
-            parts.append(before.strip())
-        parts.append(ImagePart(annotated))
-        if self.waypoints.plain_frame:
-            parts.append(ImagePart(observation.rgb, frame))
-        if after.strip():
-            parts.append(after.strip())
-        return (system, Message("user", tuple(parts)))
+        plain = [ImagePart(observation.rgb, frame)] if self.waypoints.plain_frame else []
+        return (system, self._user_message(text, views, {FRAMES_MARKER: [ImagePart(annotated), *plain]}))
 
     def _verify_call(
         self, observation: Observation, frame: int, annotated: np.ndarray, proposals: Sequence[Proposal]
     ) -> ModelCall:
-        options = "Options instead of stopping (drawn on the view):\n" + "\n".join(
-            f"- {describe(p)}" for p in proposals
-        )
-        return self._stop_check(observation, frame, annotated, [p.number for p in proposals], options)
+        numbers, listed = [p.number for p in proposals], [describe(p) for p in proposals]
+        return self._stop_check(observation, frame, annotated, numbers, listed, "drawn on the view")
