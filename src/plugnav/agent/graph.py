@@ -39,16 +39,7 @@ from plugnav.agent.overlay import draw_proposals
 from plugnav.agent.prompt import FRAMES_MARKER, PROMPTS_DIR
 from plugnav.agent.waypoints import OPTION_BYTES, OVERLAY, describe
 from plugnav.config import AgentConfig, Config, GraphConfig, WaypointsConfig
-from plugnav.core import (
-    Action,
-    CallBudget,
-    Decision,
-    ImagePart,
-    Message,
-    ModelCall,
-    Observation,
-    StepProgram,
-)
+from plugnav.core import Action, CallBudget, Decision, ImagePart, Message, ModelCall, Observation, StepProgram
 
 PROMPT_FOLDER = PROMPTS_DIR / "graph"
 FRONTIER_BYTES = 120  # a frontier as listed: "6: go back to a place seen 3 decisions ago, 4.2 m along known paths, ..."

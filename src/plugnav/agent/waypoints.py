@@ -27,17 +27,7 @@ from plugnav.agent.overlay import draw_proposals
 from plugnav.agent.prompt import FRAMES_MARKER, PROMPTS_DIR
 from plugnav.agent.proposals import WALK, Proposal, View, propose
 from plugnav.config import AgentConfig, Config, WaypointsConfig
-from plugnav.core import (
-    Action,
-    CallBudget,
-    Decision,
-    ImagePart,
-    Message,
-    ModelCall,
-    Observation,
-    Point,
-    StepProgram,
-)
+from plugnav.core import Action, CallBudget, Decision, ImagePart, Message, ModelCall, Observation, Point, StepProgram
 from plugnav.errors import ConfigError
 
 PROMPT_FOLDER = PROMPTS_DIR / "waypoints"

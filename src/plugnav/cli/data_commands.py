@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
+from typing import Any
 
 from plugnav.cli.flags import (
     MAX_EPISODES,
@@ -125,14 +127,19 @@ def add_scenes(sub: argparse._SubParsersAction) -> None:
     view.set_defaults(handler=_cmd_scenes_view)
 
 
+def _save_picture(args: argparse.Namespace, draw: Callable[[], Any]) -> int:
+    """``draw()``'s picture into ``--out``, claimed before anything is drawn."""
+    out = output_file(args.out, force=args.force)
+    draw().save(out)
+    print(f"wrote {args.out}")
+    return 0
+
+
 def _cmd_scenes_show(args: argparse.Namespace) -> int:
     from plugnav.eval.selection import scene_or_episode
     from plugnav.sim.house.pictures import scene_map
 
-    out = output_file(args.out, force=args.force)
-    scene_map(scene_or_episode(args.target), size=args.size).save(out)
-    print(f"wrote {args.out}")
-    return 0
+    return _save_picture(args, lambda: scene_map(scene_or_episode(args.target), size=args.size))
 
 
 def _cmd_scenes_view(args: argparse.Namespace) -> int:
@@ -141,10 +148,7 @@ def _cmd_scenes_view(args: argparse.Namespace) -> int:
     from plugnav.sim.house.pictures import first_frame
 
     spec = AgentSpec(width=args.width, height=args.height, hfov_deg=args.hfov)
-    out = output_file(args.out, force=args.force)
-    first_frame(find_episode(args.target), spec).save(out)
-    print(f"wrote {args.out}")
-    return 0
+    return _save_picture(args, lambda: first_frame(find_episode(args.target), spec))
 
 
 def add_data(sub: argparse._SubParsersAction) -> None:
