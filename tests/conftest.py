@@ -15,23 +15,19 @@ from pathlib import Path
 from types import ModuleType
 
 import pytest
-from filelock import FileLock
 
+from tests.built_once import built_once
 from tests.habitat_fake import FAKE_MODULES, FAKES_DIR, forget_fake_modules, pythonpath_with_fakes
 from tests.hypothesis_profiles import load_profile
 
 # Nothing may come from the hub in tests; set before huggingface_hub is imported and reads its constants.
 os.environ["HF_HUB_OFFLINE"] = "1"
+# Each pytest-xdist worker (and every process it starts) gets its share of the cores for torch's and OpenMP's
+# threads: two workers of two threads each on two cores spin-wait for each other (records are the same).
+_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
+os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // _WORKERS)))
 
 load_profile()
-
-BUILT_SUFFIX = ".built"  # a file beside the folder, written last: without it the build died half-way
-
-
-def shared_build_dir(factory: pytest.TempPathFactory) -> Path:
-    """A folder shared by all workers of this test run (the run's own base folder without xdist)."""
-    base = factory.getbasetemp()
-    return base.parent if os.environ.get("PYTEST_XDIST_WORKER") else base
 
 
 def tiny_checkpoint_once(factory: pytest.TempPathFactory, seed: int) -> Path:
@@ -41,13 +37,7 @@ def tiny_checkpoint_once(factory: pytest.TempPathFactory, seed: int) -> Path:
     """
     from plugnav.vlm.tiny import make_tiny_checkpoint
 
-    out = shared_build_dir(factory) / f"tiny-qwen-seed{seed}"
-    built = out.with_name(out.name + BUILT_SUFFIX)
-    with FileLock(f"{out}.lock"):
-        if not built.exists():
-            make_tiny_checkpoint(out, seed=seed)
-            built.touch()
-    return out
+    return built_once(factory, f"tiny-qwen-seed{seed}", lambda out: make_tiny_checkpoint(out, seed=seed))
 
 
 @pytest.fixture(scope="session")

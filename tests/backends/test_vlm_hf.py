@@ -174,9 +174,10 @@ def test_cpu_threads_sets_torchs_thread_count(tiny_checkpoint: Path) -> None:
     from plugnav.vlm.hf import HFVisionLanguageModel
 
     before = torch.get_num_threads()
+    wanted = 2 if before == 1 else 1  # another count than the one the tests run with
     try:
-        HFVisionLanguageModel(VLMConfig(model=str(tiny_checkpoint)), HFConfig(cpu_threads=1))
-        assert torch.get_num_threads() == 1
+        HFVisionLanguageModel(VLMConfig(model=str(tiny_checkpoint)), HFConfig(cpu_threads=wanted))
+        assert torch.get_num_threads() == wanted
     finally:
         torch.set_num_threads(before)
 

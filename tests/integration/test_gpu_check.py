@@ -11,8 +11,10 @@ import sys
 from pathlib import Path
 
 import pytest
+from tests.built_once import built_once
 
-pytestmark = [pytest.mark.hf, pytest.mark.miniworld, pytest.mark.slow]
+# One worker runs the module: its fixture is built once, and the other worker never waits for it.
+pytestmark = [pytest.mark.hf, pytest.mark.miniworld, pytest.mark.slow, pytest.mark.xdist_group("gpu-check")]
 
 ROOT = Path(__file__).resolve().parents[2]
 STAGES = ("bandwidth", "main_load", "main_fixed", "main_schema", "main_decode", "main_eval", "export", "main_sft")
@@ -39,7 +41,13 @@ def _listed(path: Path) -> set[str]:
 
 @pytest.fixture(scope="module")
 def smoke(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, str]:
-    out = tmp_path_factory.mktemp("gpu-check")
+    out = built_once(tmp_path_factory, "gpu-check", _run_smoke)
+    return json.loads((out / "gpu_check.json").read_text()), (out / "gpu_check.log").read_text()
+
+
+def _run_smoke(out: Path) -> None:
+    """``tools/gpu_check.sh --smoke`` into ``out``, once per test run."""
+    out.mkdir(parents=True)
     env = {**os.environ, "PYTHON": sys.executable, "PYTHONPATH": str(ROOT / "src")}
     done = subprocess.run(
         ["bash", str(ROOT / "tools" / "gpu_check.sh"), "--smoke", "--out", str(out)],
@@ -49,7 +57,6 @@ def smoke(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, str]:
         timeout=1900,
     )
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
-    return json.loads((out / "gpu_check.json").read_text()), (out / "gpu_check.log").read_text()
 
 
 def test_every_stage_runs_and_reports_its_numbers(smoke):

@@ -11,6 +11,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+from tests.built_once import built_once
 from tests.old_configs import save_with_old_key_names
 
 from plugnav.cli import main
@@ -20,7 +21,8 @@ from plugnav.eval.evaluation import evaluate
 from plugnav.eval.run_folder import CONFIG_FILE, FRAMES_DIR, SUMMARY_FILE, read_config_document, read_records
 from plugnav.runs.merge_shards import TIMING_KEYS, merge_runs, without_timing
 
-pytestmark = [pytest.mark.miniworld, pytest.mark.slow]
+# One worker runs the module: its fixture is built once, and the other worker never waits for it.
+pytestmark = [pytest.mark.miniworld, pytest.mark.slow, pytest.mark.xdist_group("merge")]
 
 EPISODES = "embedded:val_unseen:6"
 FLAGS = ["--episodes", EPISODES, "--agent", "oracle", "--max-steps", "60"]
@@ -28,12 +30,15 @@ FLAGS = ["--episodes", EPISODES, "--agent", "oracle", "--max-steps", "60"]
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """One unsharded run and its three shards, made through the CLI."""
-    root = tmp_path_factory.mktemp("shards")
+    """One unsharded run and its three shards, made through the CLI once per test run."""
+    return built_once(tmp_path_factory, "merge-shards", _make_runs)
+
+
+def _make_runs(root: Path) -> None:
+    root.mkdir(parents=True)
     assert main(["eval", *FLAGS, "--out", str(root / "full")]) == 0
     for i in (1, 2, 3):
         assert main(["eval", *FLAGS, "--shard", f"{i}/3", "--out", str(root / f"shard{i}")]) == 0
-    return root
 
 
 def _shards(root: Path, *numbers: int) -> list[Path]:

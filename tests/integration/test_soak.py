@@ -1,7 +1,8 @@
 """Soak: random-agent episodes interrupted by SIGKILL, SIGTERM and SIGINT at random moments, then resumed,
 end in the same folder an uninterrupted run writes.
 
-60 episodes by default (six strikes take about 20 of them), 200 under ``make test-thorough``.
+30 episodes and three strikes (one of each signal) by default, where three strikes take about 10 of them;
+200 episodes and six strikes under ``make test-thorough``.
 """
 
 from __future__ import annotations
@@ -22,9 +23,9 @@ from plugnav.runs.merge_shards import without_timing
 pytestmark = [pytest.mark.slow, pytest.mark.miniworld]
 
 PLUGNAV = [sys.executable, "-m", "plugnav.cli"]
-EPISODES = 60  # enough that the six strikes land before the run finishes on its own
-THOROUGH_EPISODES = 200
-INTERRUPTIONS = 6  # signals sent before the run is left to finish
+# (episodes, signals sent before the run is left to finish): enough episodes that every strike lands first.
+DEFAULT = (30, 3)
+THOROUGH = (200, 6)
 SIGNALS = (signal.SIGKILL, signal.SIGTERM, signal.SIGINT)
 EXPECTED_STATUS = {signal.SIGKILL: -signal.SIGKILL, signal.SIGTERM: 143, signal.SIGINT: 130}
 RUN_TIMEOUT_S = 600.0
@@ -48,8 +49,12 @@ def _view(folder: Path) -> list[tuple]:
     ]
 
 
-@pytest.mark.parametrize("episodes", [EPISODES, pytest.param(THOROUGH_EPISODES, marks=pytest.mark.thorough)])
-def test_a_run_interrupted_by_every_kind_of_signal_ends_as_an_uninterrupted_one(tmp_path: Path, episodes: int) -> None:
+@pytest.mark.parametrize(
+    ("episodes", "interruptions"), [DEFAULT, pytest.param(*THOROUGH, marks=pytest.mark.thorough)], ids=["30", "200"]
+)
+def test_a_run_interrupted_by_every_kind_of_signal_ends_as_an_uninterrupted_one(
+    tmp_path: Path, episodes: int, interruptions: int
+) -> None:
     rng = random.Random(20261215)
     straight = tmp_path / "straight"
     # The uninterrupted run goes on beside the interrupted one: each takes about one of CI's two cores.
@@ -58,7 +63,7 @@ def test_a_run_interrupted_by_every_kind_of_signal_ends_as_an_uninterrupted_one(
     )
     soaked = tmp_path / "soaked"
     statuses = []
-    for number in range(INTERRUPTIONS):
+    for number in range(interruptions):
         process = subprocess.Popen(
             _command(soaked, episodes), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
         )

@@ -19,6 +19,8 @@ PLUGNAV = [sys.executable, "-m", "plugnav.cli"]
 ENV = {**os.environ, "HF_HUB_OFFLINE": "1"}
 CELLS = ("history_window-0__frames-1", "history_window-0__frames-2", "history_window-2__frames-1")
 LAST = "history_window-2__frames-2"
+# A reply that fits the reply schema in half the default budget: the tiny random model writes to its budget.
+REPLY_BUDGET = ("--set", "agent.max_new_tokens=64", "--set", "agent.reflection_max_chars=120")
 
 
 def _sweep(checkpoint: Path, out: Path) -> list[str]:
@@ -37,6 +39,7 @@ def _sweep(checkpoint: Path, out: Path) -> list[str]:
         "3",
         "--set",
         "hf.cpu_threads=1",
+        *REPLY_BUDGET,
         "--video",
         "off",
         "--grid",

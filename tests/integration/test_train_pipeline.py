@@ -15,9 +15,11 @@ import sys
 from pathlib import Path
 
 import pytest
+from tests.built_once import built_once
 from tests.cli_runner import CliResult, run_cli
 
-pytestmark = [pytest.mark.hf, pytest.mark.miniworld, pytest.mark.slow]
+# One worker runs the module: its fixture is built once, and the other worker never waits for it.
+pytestmark = [pytest.mark.hf, pytest.mark.miniworld, pytest.mark.slow, pytest.mark.xdist_group("train-pipeline")]
 
 PLUGNAV = [sys.executable, "-m", "plugnav.cli"]
 SETS = ["--set", "agent.prompt=compact", "--set", "hf.min_pixels=3136", "--set", "hf.max_pixels=3136"]
@@ -32,7 +34,12 @@ def _run(*args: str, check: bool = True) -> CliResult:
 @pytest.fixture(scope="module")
 def trained(tmp_path_factory: pytest.TempPathFactory, tiny_checkpoint: Path) -> Path:
     importlib.import_module("trl")
-    root = tmp_path_factory.mktemp("finetune")
+    return built_once(tmp_path_factory, "finetune", lambda root: _train(root, tiny_checkpoint))
+
+
+def _train(root: Path, tiny_checkpoint: Path) -> None:
+    """An export, a LoRA and a full fine-tuning of it, and the LoRA merged (each test only reads them)."""
+    root.mkdir(parents=True)
     (root / "base").symlink_to(tiny_checkpoint)  # `vlm make-tiny`'s default (seed 0), which the tests only read
     _run("data", "export", "--episodes", "embedded:train:3", "--max-steps", "10", "--out", str(root / "data"), *SETS)
     common = [
@@ -49,7 +56,6 @@ def trained(tmp_path_factory: pytest.TempPathFactory, tiny_checkpoint: Path) -> 
     full = ("--lora-rank", "0", "--max-steps", "2", "--decision-weight", "3")  # the weighted loss, end to end
     _run("train", "sft", *common, "--out", str(root / "full"), *full)
     _run("train", "merge", "--adapter", str(root / "lora"), "--out", str(root / "merged"))
-    return root
 
 
 def test_export_writes_a_dataset_with_a_card(trained: Path) -> None:
