@@ -109,9 +109,8 @@ def test_oracle_reaches_the_goal(tmp_path: Path) -> None:
     assert summary["success"] >= 0.95, summary["end_reasons"]
 
 
-def _run_cli(out: Path, *extra: str) -> subprocess.Popen:
-    args = [
-        *PLUGNAV,
+def _eval_args(out: Path) -> list[str]:
+    return [
         "eval",
         "--episodes",
         f"embedded:val_unseen:{KILL_EPISODES}",
@@ -123,8 +122,11 @@ def _run_cli(out: Path, *extra: str) -> subprocess.Popen:
         "off",
         "--out",
         str(out),
-        *extra,
     ]
+
+
+def _run_cli(out: Path) -> subprocess.Popen:
+    args = [*PLUGNAV, *_eval_args(out)]
     return subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -148,15 +150,11 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path: Path) -> None
     process.wait()
     assert 2 <= len(read_records(killed)) < KILL_EPISODES
 
-    resumed = _run_cli(killed, "--resume")
-    out, err = resumed.communicate(timeout=300)
-    assert resumed.returncode == 0, err
-    assert "| killed |" in out
+    resumed = run_cli(*_eval_args(killed), "--resume")  # in this process: only the kill needs a real one
+    assert "| killed |" in resumed.stdout
 
     straight = tmp_path / "straight"
-    finished = _run_cli(straight)
-    finished.communicate(timeout=300)
-    assert finished.returncode == 0
+    run_cli(*_eval_args(straight))
 
     ids = [json.loads(line)["episode_id"] for line in (killed / "episodes.jsonl").read_text().splitlines()]
     assert sorted(ids) == sorted(set(ids)) and len(ids) == KILL_EPISODES

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from tests.cli_runner import run_cli
 
 from plugnav.eval.run_folder import LOCK_FILE, read_records
 from plugnav.eval.run_summary import read_summary
@@ -82,8 +83,7 @@ def test_a_run_interrupted_by_every_kind_of_signal_ends_as_an_uninterrupted_one(
         statuses.append((chosen, process.returncode))
         assert process.returncode in (EXPECTED_STATUS[chosen], 0), err[-2000:]
     assert {s for s, code in statuses if code != 0} >= set(SIGNALS), statuses  # each kind struck at least once
-    finish = subprocess.run(_command(soaked, episodes), capture_output=True, text=True, timeout=RUN_TIMEOUT_S)
-    assert finish.returncode == 0, finish.stderr[-2000:]
+    run_cli(*_command(soaked, episodes)[len(PLUGNAV) :])  # the run finished in this process: no signal left
 
     _, err = reference.communicate(timeout=RUN_TIMEOUT_S)
     assert reference.returncode == 0, err[-2000:]

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
+from tests.cli_runner import run_cli
 
 from plugnav.eval.run_folder import read_records
 
@@ -63,8 +64,7 @@ def test_a_sweep_resumes_after_a_kill_and_writes_the_table_and_plots(tiny_checkp
     first.wait()
     done_before = (out / CELLS[0] / "episodes.jsonl").read_bytes()
 
-    second = subprocess.run(_sweep(tiny_checkpoint, out), env=ENV, capture_output=True, text=True, timeout=600)
-    assert second.returncode == 0, second.stderr[-3000:]
+    second = run_cli(*_sweep(tiny_checkpoint, out)[len(PLUGNAV) :])  # in this process: only the kill needs one
     assert f"cell {CELLS[0]}: ran 0, resumed past 3 episode(s)" in second.stderr
     assert (out / CELLS[0] / "episodes.jsonl").read_bytes() == done_before  # the finished cell was not rerun
     for cell in (*CELLS, LAST):

@@ -18,6 +18,8 @@ import pytest
 from tests.built_once import built_once
 from tests.cli_runner import CliResult, run_cli
 
+from plugnav.train import learn_check
+
 # One worker runs the module: its fixture is built once, and the other worker never waits for it.
 pytestmark = [pytest.mark.hf, pytest.mark.miniworld, pytest.mark.slow, pytest.mark.xdist_group("train-pipeline")]
 
@@ -176,8 +178,7 @@ def test_a_killed_training_resumes_from_its_last_checkpoint(trained: Path, tmp_p
     process.send_signal(signal.SIGKILL)
     process.wait()
     assert state.exists() and not (out / "plugnav_checkpoint.json").exists()
-    result = subprocess.run(args, capture_output=True, text=True, timeout=600, env=ENV)
-    assert result.returncode == 0, result.stderr[-2000:]
+    result = _run(*args[len(PLUGNAV) :])  # the resume in this process: only the kill needs a real one
     assert "resuming from" in result.stderr
     assert json.loads((out / "plugnav_checkpoint.json").read_text())["global_step"] == 8
 
@@ -218,7 +219,5 @@ def test_a_ci_sized_learning_check_pairs_the_model_with_its_shuffled_twin_and_th
     assert table.count("McNemar exact test on SR") == 3
     shown = json.loads((trained / "lc" / "ckpt-shuffle" / "episodes.jsonl").read_text().splitlines()[0])
     assert all(d["extras"]["ablation"]["vision"] == "shuffle" for d in shown["decisions"])
-    paired = subprocess.run(
-        [sys.executable, "-m", "plugnav.train.learn_check", *runs], capture_output=True, text=True, env=ENV, check=True
-    ).stdout
+    paired = learn_check.report(runs[0], runs[1:])
     assert "| ckpt-shuffle | 2 |" in paired and "| blind | 2 |" in paired
