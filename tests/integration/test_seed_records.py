@@ -12,17 +12,20 @@ from __future__ import annotations
 
 import hashlib
 import json
+import os
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
 import pytest
-from tests.cli_runner import run_cli
 
 from plugnav.eval.run_folder import read_records
 
 pytestmark = [pytest.mark.hf, pytest.mark.miniworld, pytest.mark.slow]
 
 DATA = Path(__file__).resolve().parents[1] / "data"
+PLUGNAV = [sys.executable, "-m", "plugnav.cli"]
 EPISODES = str(DATA / "seed_golden_episodes.json.gz")
 RUNS = {
     "seed_records_golden.json": (EPISODES, 20, []),
@@ -64,11 +67,13 @@ def test_seed_records_are_unchanged(golden_name: str, tiny_seed2: Path, tmp_path
         "initialisation change?); the comparison below would not mean anything"
     )
     episodes, max_steps, extra = RUNS[golden_name]
-    run_cli(
-        "eval", "--episodes", episodes, "--agent", "vlm", "--vlm", "hf", "--model", str(tiny_seed2),
+    command = [
+        *PLUGNAV, "eval", "--episodes", episodes, "--agent", "vlm", "--vlm", "hf", "--model", str(tiny_seed2),
         "--max-steps", str(max_steps), "--save-frames", "off",
         "--set", "agent.max_new_tokens=64", "--set", "agent.reflection_max_chars=120", *extra, "--out", str(tmp_path),
-    )  # fmt: skip
+    ]  # fmt: skip
+    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
+    subprocess.run(command, check=True, capture_output=True, timeout=900, env=env)
     records = sorted(read_records(tmp_path), key=lambda r: r.index)
     assert [r.error for r in records if r.error] == []
     views = [_view(r) for r in records]
