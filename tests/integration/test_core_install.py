@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import shutil
 import subprocess
+import sys
 import venv
 from pathlib import Path
 
@@ -40,12 +41,10 @@ def run(command: list[str], timeout: float = 120) -> subprocess.CompletedProcess
 def test_core_install_has_no_heavy_extras(tmp_path: Path) -> None:
     source = copy_package_source(tmp_path / "source")
     env_dir = tmp_path / "core-venv"
-    venv.create(env_dir, with_pip=True)
+    venv.create(env_dir, with_pip=False)  # this interpreter's pip installs into it: no ensurepip
     python = env_dir / "bin" / "python"
-    install = run(
-        [str(python), "-m", "pip", "install", "--quiet", "--disable-pip-version-check", str(source)],
-        timeout=INSTALL_TIMEOUT_S,
-    )
+    pip = [sys.executable, "-m", "pip", "--python", str(python), "install", "--quiet", "--disable-pip-version-check"]
+    install = run([*pip, str(source)], timeout=INSTALL_TIMEOUT_S)
     assert install.returncode == 0, install.stdout + install.stderr
 
     command = env_dir / "bin" / "plugnav"
