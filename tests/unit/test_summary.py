@@ -164,3 +164,65 @@ def test_the_protocol_names_the_episode_order_and_the_dtw_used() -> None:
     assert (exact["protocol"]["order"], exact["protocol"]["dtw"]) == ("file", "exact")
     assert (approx["protocol"]["order"], approx["protocol"]["dtw"]) == ("habitat", "fastdtw")
     assert approx["ndtw"] == ndtw(zigzag, reference, dtw="fastdtw") < exact["ndtw"] == ndtw(zigzag, reference)
+
+
+def test_languages_are_counted_only_for_a_run_that_has_them() -> None:
+    english, hindi = _record("a", language="en-US"), _record("b", language="hi-IN")
+    summary = summarize([english, hindi, replace(english, episode_id="c")])
+    assert summary["languages"] == {"en-US": 2, "hi-IN": 1}
+    assert "languages" not in summarize(_two_runs())
+
+
+def test_episodes_without_a_goal_are_named_and_left_out_of_the_means() -> None:
+    goal_free = replace(_record("t"), has_goal=False)
+    summary = summarize([_record("a"), goal_free, replace(goal_free, episode_id="u")])
+    assert summary["unscored"] == (
+        "2 episode(s) have no goal (a test split): they have no metrics, "
+        "and the metric means cover the other episodes only"
+    )
+    assert (summary["episodes"], summary["scored_episodes"]) == (3, 1)
+    assert "unscored" not in summarize(_two_runs())
+
+
+def test_the_breakdowns_and_call_figures_are_those_of_their_own_functions() -> None:
+    from plugnav.scoring.breakdowns import breakdowns
+    from plugnav.scoring.calls import call_efficiency
+
+    records = _two_runs()
+    summary = summarize(records)
+    assert summary["breakdowns"] == breakdowns(records) and "scene" in summary["breakdowns"]
+    for key, value in call_efficiency(records).items():
+        assert summary[key] == value, key
+    assert summary["model_calls"] == 1.5 and summary["decisions"] == 2.0
+
+
+@pytest.mark.parametrize(
+    ("config", "expected"),
+    [
+        ({}, {"vision": "none", "language": "none", "seed": 0, "applies": False}),
+        (
+            {"ablate": {"vision": "shuffle", "language": "none", "seed": 3}, "agent": {"kind": "vlm"}},
+            {"vision": "shuffle", "language": "none", "seed": 3, "applies": True},
+        ),
+        (
+            {"ablate": {"language": "empty"}},  # the agent's kind defaults to vlm
+            {"vision": "none", "language": "empty", "seed": 0, "applies": True},
+        ),
+        (
+            {"ablate": {"vision": "blank"}, "agent": {"kind": "oracle"}},
+            {
+                "vision": "blank",
+                "language": "none",
+                "seed": 0,
+                "applies": False,
+                "note": "agent.kind = oracle calls no model: the ablation does not apply and changed nothing",
+            },
+        ),
+        (
+            {"ablate": {"vision": "none"}, "agent": {"kind": "zero"}},
+            {"vision": "none", "language": "none", "seed": 0, "applies": False},
+        ),
+    ],
+)
+def test_the_ablation_is_recorded_with_whether_it_applied(config: dict, expected: dict) -> None:
+    assert summarize([_record("a")], config)["ablation"] == expected
