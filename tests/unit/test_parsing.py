@@ -254,3 +254,27 @@ def test_schema_shape_and_action_first() -> None:
     assert schema["additionalProperties"] is False
     assert schema["type"] == "object"
     assert REPLY_SCHEMA["properties"]["reflection"]["maxLength"] == 300
+
+
+def test_json_objects_lists_every_parsable_object_in_order() -> None:
+    text = 'first {"choice": 2} then ```json\n{"choice": "stop", "why": "here",}\n``` and {bad} {\'a\': 1}'
+    assert parsing.json_objects(text) == [{"choice": 2}, {"choice": "stop", "why": "here"}, {"a": 1}]
+    assert parsing.json_objects("no object at all") == []
+
+
+def test_json_objects_reads_only_the_first_characters_of_a_long_reply() -> None:
+    inside = '{"choice": 1}'
+    assert parsing.json_objects(inside + " " * (parsing.MAX_PARSE_CHARS - len(inside))) == [{"choice": 1}]
+    late = " " * parsing.MAX_PARSE_CHARS + '{"choice": 1}'
+    assert parsing.json_objects(late) == []
+    edge = " " * (parsing.MAX_PARSE_CHARS - len(inside)) + inside  # ends exactly at the limit
+    assert parsing.json_objects(edge) == [{"choice": 1}]
+    assert parsing.json_objects(" " + edge) == []  # one character past the limit: its closing brace is cut
+
+
+def test_json_objects_never_raises(monkeypatch: pytest.MonkeyPatch) -> None:
+    def broken(_text: str) -> list:
+        raise RecursionError("deep")
+
+    monkeypatch.setattr(parsing, "_objects", broken)
+    assert parsing.json_objects('{"choice": 1}') == []
