@@ -374,3 +374,25 @@ def test_drop_records_drops_the_chosen_ones_and_repairs_under_a_held_lock(tmp_pa
     finally:
         lock.release()
     assert path.read_text() == _lines(_record("b"))
+
+
+def test_a_config_with_the_old_key_names_still_loads(tmp_path: Path) -> None:
+    prepare_run_folder(tmp_path, Config(run=RunConfig(max_steps=9)))
+    save_with_old_key_names(tmp_path)
+    assert load_run_config(tmp_path).run.max_steps == 9
+
+
+@pytest.mark.parametrize(
+    ("make", "message"),
+    [
+        (lambda path: None, "does not exist; expected a run folder"),
+        (lambda path: path.write_text("x"), "is a file, not a run folder"),
+    ],
+    ids=["missing", "file"],
+)
+def test_what_is_not_a_run_folder_is_named_before_its_config_is_read(tmp_path: Path, make, message: str) -> None:
+    path = tmp_path / "run"
+    make(path)
+    with pytest.raises(PlugnavError) as caught:
+        read_config_document(path)
+    assert str(caught.value) == f"{path}: {message}"
