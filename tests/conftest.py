@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import signal
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -26,6 +27,11 @@ os.environ["HF_HUB_OFFLINE"] = "1"
 # threads: two workers of two threads each on two cores spin-wait for each other (records are the same).
 _WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
 os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // _WORKERS)))
+
+# A test run started in the background (nohup, or `&` in a shell without job control) inherits SIGINT ignored,
+# and so would every process it starts: the Ctrl-C tests need it delivered, to this process and to those.
+if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 load_profile()
 
