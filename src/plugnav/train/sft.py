@@ -169,7 +169,7 @@ def train_sft(settings: SFTSettings, *, log: Any = print, force: bool = False) -
     val_rows = rows.filter(lambda r: r["episode_id"] in val_ids) if val_ids else None
     transformers = require("transformers", feature=FEATURE, hint=HINT)
     trl = require("trl", feature=FEATURE, hint=HINT)
-    from plugnav.vlm.checkpoints import build_random_model, checkpoint_kind, has_random_weights
+    from plugnav.vlm.checkpoints import build_random_model, checkpoint_kind, has_random_weights, no_progress_bars
 
     if checkpoint_kind(settings.model, key="--model") == "adapter":
         raise ConfigError(f"--model: {settings.model} is a LoRA adapter; train from its base or a merged checkpoint")
@@ -180,14 +180,14 @@ def train_sft(settings: SFTSettings, *, log: Any = print, force: bool = False) -
     if has_random_weights(base) and not cuda:
         raise ConfigError(f"--model: {settings.model} is the 7B-shaped random model; it trains on a CUDA device only")
     try:
-        transformers.utils.logging.disable_progress_bar()  # a "Loading weights" bar per load is only noise
-        processor = transformers.AutoProcessor.from_pretrained(base, local_files_only=local_only)
-        if has_random_weights(base):  # built on the GPU in bf16, as the Trainer would move it there
-            model = build_random_model(base, model_class, dtype=torch.bfloat16, device="cuda")
-        else:
-            model = model_class.from_pretrained(
-                base, dtype=torch.bfloat16 if cuda else torch.float32, local_files_only=local_only
-            )
+        with no_progress_bars(transformers):  # a "Loading weights" bar per load is only noise
+            processor = transformers.AutoProcessor.from_pretrained(base, local_files_only=local_only)
+            if has_random_weights(base):  # built on the GPU in bf16, as the Trainer would move it there
+                model = build_random_model(base, model_class, dtype=torch.bfloat16, device="cuda")
+            else:
+                model = model_class.from_pretrained(
+                    base, dtype=torch.bfloat16 if cuda else torch.float32, local_files_only=local_only
+                )
     except (OSError, ValueError) as exc:
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         raise ConfigError(f"--model: cannot load '{settings.model}' ({type(exc).__name__}: {first})") from None

@@ -7,7 +7,9 @@ checkpoint that vLLM and ``from_pretrained`` read. A folder that is neither is o
 
 from __future__ import annotations
 
+import contextlib
 import json
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Literal
 
@@ -183,3 +185,16 @@ def merge_adapter(adapter_dir: str | Path, out_dir: str | Path, *, force: bool =
     merged.save_pretrained(out)
     transformers.AutoProcessor.from_pretrained(processor_source(adapter)).save_pretrained(out)
     return out
+
+
+@contextlib.contextmanager
+def no_progress_bars(transformers: Any) -> Iterator[None]:
+    """transformers' (and huggingface_hub's) progress bars off inside, back as they were after."""
+    logging = transformers.utils.logging
+    enabled = logging.is_progress_bar_enabled()
+    logging.disable_progress_bar()
+    try:
+        yield
+    finally:
+        if enabled:
+            logging.enable_progress_bar()

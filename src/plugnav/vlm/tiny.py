@@ -10,15 +10,14 @@ written with ``save_pretrained``, so ``AutoProcessor.from_pretrained(dir)`` and
 
 from __future__ import annotations
 
-import contextlib
 import json
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 from plugnav._optional import require
 from plugnav.errors import ConfigError
 from plugnav.folders import MODEL, claim_output
+from plugnav.vlm.checkpoints import no_progress_bars
 from plugnav.vlm.seven_b import RANDOM_WEIGHTS_MARKER, SOURCE, VISION, seven_b_config
 from plugnav.vlm.tiny_corpus import CORPUS
 from plugnav.vlm.triton_guard import block_triton_if_mesa_llvm_loaded
@@ -172,7 +171,7 @@ def make_tiny_checkpoint(
         torch.manual_seed(seed)
         model = transformers.Qwen2_5_VLForConditionalGeneration(config).eval()
     model.generation_config = _generation_config(transformers, ids)
-    with _no_progress_bars(transformers):  # one shard of a few hundred kB: a bar is only noise
+    with no_progress_bars(transformers):  # one shard of a few hundred kB: a bar is only noise
         model.save_pretrained(out)
     _processor(transformers, tokenizer).save_pretrained(out)
     return out
@@ -242,16 +241,3 @@ def _train_tokenizer(transformers: Any) -> Any:
     )
     tokenizer.padding_side = "left"
     return tokenizer
-
-
-@contextlib.contextmanager
-def _no_progress_bars(transformers: Any) -> Iterator[None]:
-    """transformers' (and huggingface_hub's) progress bars off inside, back as they were after."""
-    logging = transformers.utils.logging
-    enabled = logging.is_progress_bar_enabled()
-    logging.disable_progress_bar()
-    try:
-        yield
-    finally:
-        if enabled:
-            logging.enable_progress_bar()
