@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from PIL import Image
+from tests.headless_chromium import CHROMIUM, MISSING, chromium
 
 from plugnav.config import Config, RunConfig
 from plugnav.core import CallTrace, TopDownMap
@@ -18,7 +19,6 @@ from plugnav.eval.run_folder import RecordWriter, frames_dir, prepare_run_folder
 from plugnav.report.html import write_report
 from plugnav.scoring.records import EpisodeRecord, StepDecision, compute_metrics
 
-CHROMIUM = Path("/usr/bin/chromium")
 # Set PLUGNAV_DOCS_SCREENSHOT=1 to keep the screenshot as docs/report.png (otherwise it stays in tmp).
 SCREENSHOT = Path(__file__).resolve().parents[2] / "docs" / "report.png"
 
@@ -106,21 +106,11 @@ def test_a_map_the_simulator_drew_is_the_background_of_the_episode_map(run_dir: 
         assert plain.size != (200, 100)  # no map saved for ep0: the plain path plot
 
 
-@pytest.mark.skipif(not CHROMIUM.exists(), reason="Debian chromium is not installed at /usr/bin/chromium")
+@pytest.mark.skipif(not CHROMIUM.exists(), reason=MISSING)
 def test_report_renders_in_headless_chromium(run_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> None:
     report = write_report(run_dir)
     profile = tmp_path_factory.mktemp("chromium-profile")
-    flags = [
-        str(CHROMIUM),
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--disable-background-networking",
-        "--disable-component-update",
-        "--disable-sync",
-        "--no-first-run",
-        f"--user-data-dir={profile}",
-    ]
+    flags = chromium(profile, "--disable-background-networking", "--disable-component-update", "--disable-sync")
     dom = subprocess.run(
         [*flags, "--dump-dom", report.as_uri()], capture_output=True, text=True, timeout=120, check=True
     ).stdout
@@ -181,7 +171,7 @@ def _long_record(steps: int, reply: str) -> EpisodeRecord:
     return EpisodeRecord.from_dict({**record.to_dict(), "metrics": compute_metrics(record)})
 
 
-@pytest.mark.skipif(not CHROMIUM.exists(), reason="Debian chromium is not installed at /usr/bin/chromium")
+@pytest.mark.skipif(not CHROMIUM.exists(), reason=MISSING)
 def test_a_long_episode_reads_without_horizontal_scrolling(tmp_path_factory: pytest.TempPathFactory) -> None:
     run_dir = tmp_path_factory.mktemp("long-run")
     prepare_run_folder(run_dir, Config(run=RunConfig(max_steps=60)), ["plugnav", "eval", "--out", str(run_dir)])
@@ -207,16 +197,7 @@ def test_a_long_episode_reads_without_horizontal_scrolling(tmp_path_factory: pyt
         encoding="utf-8",
     )
     profile = tmp_path_factory.mktemp("chromium-profile-long")
-    flags = [
-        str(CHROMIUM),
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--no-first-run",
-        f"--user-data-dir={profile}",
-        "--window-size=1400,1000",
-        "--hide-scrollbars",
-    ]
+    flags = chromium(profile, "--window-size=1400,1000", "--hide-scrollbars")
     dom = subprocess.run(
         [*flags, "--dump-dom", probe.as_uri()], capture_output=True, text=True, timeout=120, check=True
     ).stdout

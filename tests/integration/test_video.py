@@ -6,6 +6,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from tests.headless_chromium import CHROMIUM, MISSING, chromium
 
 from plugnav.config import build_config
 from plugnav.eval.evaluation import evaluate
@@ -16,7 +17,6 @@ from plugnav.report.html import write_report
 pytestmark = pytest.mark.miniworld
 imageio = pytest.importorskip("imageio.v2", reason="the video extra is not installed")
 
-CHROMIUM = Path("/usr/bin/chromium")
 PLAYER = """<!DOCTYPE html><html><head><meta charset="utf-8"></head><body><p id="out">waiting</p>
 <video id="v" src="{src}" muted autoplay></video>
 <script>
@@ -64,24 +64,19 @@ def test_the_report_links_the_video(run_dir: Path) -> None:
     assert f'<video class="episode-video" src="{relative}"' in page and f'href="{relative}"' in page
 
 
-@pytest.mark.skipif(not CHROMIUM.exists(), reason="Debian chromium is not installed at /usr/bin/chromium")
+@pytest.mark.skipif(not CHROMIUM.exists(), reason=MISSING)
 def test_the_video_plays_in_headless_chromium(run_dir: Path, tmp_path: Path) -> None:
     (record,) = read_records(run_dir)
     relative = video_path(run_dir, record.episode_id).relative_to(run_dir).as_posix()
     player = run_dir / "player.html"
     player.write_text(PLAYER.format(src=relative), encoding="utf-8")
-    flags = [
-        str(CHROMIUM),
-        "--headless",
-        "--no-sandbox",
-        "--disable-gpu",
-        "--no-first-run",
+    flags = chromium(
+        tmp_path / "profile",
         "--autoplay-policy=no-user-gesture-required",
-        f"--user-data-dir={tmp_path / 'profile'}",
         "--virtual-time-budget=8000",
         "--dump-dom",
         player.as_uri(),
-    ]
+    )
     dom = subprocess.run(flags, capture_output=True, text=True, timeout=120, check=True).stdout
     assert '<p id="out">played ' in dom, dom[:2000]
 
