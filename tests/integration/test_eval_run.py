@@ -18,6 +18,7 @@ from tests.cli_runner import run_cli
 from tests.old_configs import save_with_old_key_names
 
 from plugnav.config import build_config
+from plugnav.eval.components import DEFAULT_COMPONENTS, Components, make_simulator
 from plugnav.eval.evaluation import evaluate
 from plugnav.eval.run_folder import read_records
 from plugnav.eval.run_summary import read_summary
@@ -107,6 +108,41 @@ def test_oracle_reaches_the_goal(tmp_path: Path) -> None:
     summary = evaluate(config, tmp_path, command=["test"], progress=False).summary
     assert summary["episodes"] == 20
     assert summary["success"] >= 0.95, summary["end_reasons"]
+
+
+def test_an_oracle_that_keeps_no_frames_steps_undrawn_and_acts_the_same(tmp_path: Path) -> None:
+    """sim.render = auto skips drawing for an agent that never looks; the records equal a drawn run's."""
+    drawn_pixels: dict[str, list[bool]] = {}
+
+    def spying(config):
+        simulator = make_simulator(config)
+        seen = drawn_pixels.setdefault(config.sim.render, [])
+        reset, step = simulator.reset, simulator.step
+        simulator.reset = lambda episode: _seen(reset(episode), seen)
+        simulator.step = lambda action: _seen(step(action), seen)
+        return simulator
+
+    components = Components(simulator=spying, model=DEFAULT_COMPONENTS.model, agent=DEFAULT_COMPONENTS.agent)
+    settings = {"run.episodes": "embedded:val_unseen:3", "agent.kind": "oracle", "run.max_steps": "40"}
+    undrawn, drawn = tmp_path / "auto", tmp_path / "on"
+    evaluate(build_config(overrides={**settings, "run.save_frames": "off"}), undrawn, command=["t"], progress=False,
+             components=components)  # fmt: skip
+    evaluate(build_config(overrides={**settings, "run.save_frames": "off", "sim.render": "on"}), drawn,
+             command=["t"], progress=False, components=components)  # fmt: skip
+    assert set(drawn_pixels) == {"off", "on"}
+    assert not any(drawn_pixels["off"]) and all(drawn_pixels["on"])
+    views = [[(r.episode_id, r.actions, r.positions, r.metrics) for r in read_records(run)] for run in (undrawn, drawn)]
+    assert views[0] == views[1]
+    # Drawn or not is how a run executes: the folder resumes with the other setting, and nothing is left to run.
+    again = evaluate(build_config(overrides={**settings, "run.save_frames": "off", "sim.render": "on"}), undrawn,
+                     command=["t"], progress=False)  # fmt: skip
+    assert (again.ran, again.skipped) == (0, 3)
+    assert json.loads((undrawn / "config.json").read_text())["config"]["sim"]["render"] == "auto"
+
+
+def _seen(observation, seen: list[bool]):
+    seen.append(bool(observation.rgb.any()))
+    return observation
 
 
 def _eval_args(out: Path) -> list[str]:

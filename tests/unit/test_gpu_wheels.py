@@ -9,6 +9,7 @@ from __future__ import annotations
 import importlib.util
 import json
 import re
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -120,17 +121,18 @@ def test_nothing_carried_is_already_on_the_gpu_machine():
 def test_the_carried_files_recorded_fit_the_limit_with_the_working_tree():
     lock = _lock()
     carried = sum(e["bytes"] for e in lock["wheels"].values()) + sum(lock["debs"].values())
-    tracked = sum(
-        p.stat().st_size for p in ROOT.rglob("*") if p.is_file() and ".git" not in p.parts[-2:] and _shipped(p)
-    )
+    tracked = sum((ROOT / name).stat().st_size for name in _shipped() if (ROOT / name).is_file())
     assert carried + tracked < LIMIT_BYTES
     assert set(lock["debs"]) and all(name.endswith("_amd64.deb") for name in lock["debs"])
 
 
-def _shipped(path: Path) -> bool:
-    """Roughly what the device tool copies: the tree without caches, virtual environments and .whl itself."""
-    parts = set(path.relative_to(ROOT).parts)
-    return not parts & {".whl", ".venv", "__pycache__", ".pytest_cache", ".ruff_cache", ".hypothesis", "runs", ".git"}
+def _shipped() -> list[str]:
+    """What the device tool copies besides the carried paths: tracked files and untracked ones git does not ignore."""
+    listed = subprocess.run(
+        ["git", "ls-files", "--cached", "--others", "--exclude-standard", "-z"],
+        cwd=ROOT, capture_output=True, check=True,
+    )  # fmt: skip
+    return [name for name in listed.stdout.decode().split("\0") if name]
 
 
 @pytest.mark.skipif(not (ROOT / ".whl" / "wheels").is_dir(), reason="no .whl/wheels here (make gpu-wheels)")

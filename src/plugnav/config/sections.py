@@ -49,6 +49,11 @@ class SimConfig(_Validated):
 
     backend: str = knob("house", "the simulator; the embedded MiniWorld houses need no GPU", choices=SIMULATORS)
     depth: bool = knob(False, "also render depth (metres) into each observation")
+    render: Literal["auto", "on", "off"] = knob(
+        "auto",
+        "draw camera frames (house backend; Habitat always draws): auto = when the agent's requires names rgb, depth "
+        "or panorama, or frames or videos are kept; off = black frames and no depth, for agents that do not look",
+    )
     workers: int = knob(
         0,
         "spawned processes holding a local run's lockstep simulators, stepped in parallel (--workers N without Ray); "

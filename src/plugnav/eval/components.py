@@ -111,21 +111,51 @@ def _frame_bank(config: Config, simulator: Simulator) -> Any:
     return _BANKS[key]
 
 
+DRAWN = frozenset({"rgb", "depth", "panorama"})
+"""What a simulator draws: an agent whose ``requires`` names none of these never looks at its frames."""
+
+
 def with_agent_requirements(config: Config) -> Config:
     """``config`` with the simulator settings the agent's ``requires`` implies (depth rendering).
 
     Raises:
-        ConfigError: the simulator backend cannot provide what the agent requires.
+        ConfigError: the simulator backend cannot provide what the agent requires, or ``sim.render = off``
+            for an agent that looks.
     """
     from plugnav.sim.factory import check_provides
 
     requires = frozenset(agent_class(config).requires)
     check_provides(config.sim, requires)
+    looks_at = sorted(requires & DRAWN)
+    if config.sim.render == "off" and looks_at:
+        raise ConfigError(
+            f"sim.render = off draws no frames, but the agent needs {', '.join(looks_at)}: use sim.render = auto"
+        )
     if "panorama" in requires and config.spec.panorama_views == 0:
         raise ConfigError("the agent needs panoramic views: set spec.panorama_views (12 = every 30 degrees)")
     if "depth" in requires and not config.sim.depth:
         return replace(config, sim=replace(config.sim, depth=True))
     return config
+
+
+def with_rendering(config: Config, *, frames_kept: bool) -> Config:
+    """``config`` with ``sim.render = auto`` resolved to ``on`` or ``off`` for the simulators of a run.
+
+    Frames are drawn when the agent's ``requires`` names something drawn (:data:`DRAWN`) or the run keeps
+    frames or videos; a baseline that never looks (zero, random, forward, oracle) then steps without drawing.
+
+    Raises:
+        ConfigError: ``sim.render = off`` where frames or videos are kept (they would be black).
+    """
+    if config.sim.render == "off" and frames_kept:
+        raise ConfigError(
+            "sim.render = off draws no frames, but this run keeps frames or videos: set run.save_frames = off and "
+            "run.video = off, or sim.render = auto"
+        )
+    if config.sim.render != "auto":
+        return config
+    looks = bool(frozenset(agent_class(config).requires) & DRAWN)
+    return replace(config, sim=replace(config.sim, render="on" if looks or frames_kept else "off"))
 
 
 def checkpoint_warnings(config: Config) -> list[str]:

@@ -21,7 +21,13 @@ from typing import Any
 from plugnav.config import Config, apply_overrides, build_config
 from plugnav.core import Closeable, Episode, VisionLanguageModel
 from plugnav.errors import ConfigError, PlugnavError, RunAborted
-from plugnav.eval.components import DEFAULT_COMPONENTS, Components, checkpoint_warnings, with_agent_requirements
+from plugnav.eval.components import (
+    DEFAULT_COMPONENTS,
+    Components,
+    checkpoint_warnings,
+    with_agent_requirements,
+    with_rendering,
+)
 from plugnav.eval.executors import RunRequest, RunResult, executor_for
 from plugnav.eval.progress import Progress, note_nothing_to_do
 from plugnav.eval.run_folder import (
@@ -40,7 +46,7 @@ from plugnav.eval.run_folder import (
 from plugnav.eval.run_summary import record_warnings, write_summary
 from plugnav.eval.runner import Slot, model_driver, run_lockstep
 from plugnav.eval.selection import load_episode_source, order_episodes, select_shard
-from plugnav.eval.writers import FrameWriter, VideoWriter, frames_enabled, videos_enabled
+from plugnav.eval.writers import FrameWriter, VideoWriter, frame_outputs
 from plugnav.scoring.records import END_ERROR, EpisodeRecord
 
 log = logging.getLogger(__name__)
@@ -111,6 +117,8 @@ class OpenedRun:
     finished: list[EpisodeRecord]  # records already in episodes.jsonl (a cut-short last line dropped)
     todo: list[tuple[int, Episode]]  # (position in the list, episode) still to run
     lock: RunLock  # held from the first look at the folder until the run ends: release it then
+    keep_frames: bool  # frames are saved (run.save_frames, or for the videos)
+    videos: bool  # an MP4 is made per episode (run.video)
 
 
 def open_run(
@@ -136,6 +144,8 @@ def open_run(
     episode_list = list(episodes) if episodes is not None else load_run_episodes(config)
     for warning in check_episodes(config, episode_list):
         log.warning("%s", warning)
+    keep_frames, videos = frame_outputs(config.run.save_frames, config.run.video, len(episode_list))
+    drawing = with_rendering(config, frames_kept=keep_frames)  # how it runs, not what: config.json keeps auto
     worker_count(config.sim, config.run.batch)  # refuses a batch the backend cannot host (Habitat: one per process)
     make_run_dir(run_dir)
     lock = RunLock(run_dir)
@@ -157,7 +167,7 @@ def open_run(
     except BaseException:
         lock.release()
         raise
-    return OpenedRun(run_dir, config, episode_list, finished, todo, lock)
+    return OpenedRun(run_dir, drawing, episode_list, finished, todo, lock, keep_frames, videos)
 
 
 def evaluate(
@@ -222,7 +232,6 @@ class LocalExecutor:
 
 def _run(opened: OpenedRun, components: Components, show_progress: bool | None, label: str) -> int:
     config, run_dir, todo, finished = opened.config, opened.run_dir, opened.todo, opened.finished
-    total = len(opened.episodes)
     breaker = ErrorBreaker(config.run.max_consecutive_errors, run_dir)
     slots: list[Slot] = []
     model: VisionLanguageModel | None = None
@@ -241,11 +250,8 @@ def _run(opened: OpenedRun, components: Components, show_progress: bool | None, 
         for _ in range(max(1, min(config.run.batch, len(todo)))):
             simulator = pool.simulator() if pool is not None else components.simulator(config)
             slots.append(Slot(simulator, components.agent(config, simulator, model)))
-        # Videos are made from the saved frames: "auto" follows run.save_frames, "on" saves frames whatever it says.
-        save_frames = frames_enabled(config.run.save_frames, total)
-        wants_video = videos_enabled(config.run.video, total) and (save_frames or config.run.video == "on")
-        video = VideoWriter(run_dir) if wants_video else None
-        frames = FrameWriter(run_dir) if save_frames or video is not None else None
+        video = VideoWriter(run_dir) if opened.videos else None
+        frames = FrameWriter(run_dir) if opened.keep_frames else None
         progress = Progress(
             len(todo),
             done=len(finished),

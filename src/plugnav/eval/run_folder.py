@@ -119,6 +119,7 @@ EXECUTION_KEYS: tuple[str, ...] = (
     "run.batch",
     "run.retry_errors",
     "sim.workers",
+    "sim.render",  # drawn or not, an agent that does not look acts the same
 )
 
 

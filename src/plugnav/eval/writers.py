@@ -129,6 +129,20 @@ def frames_enabled(setting: str, episode_count: int) -> bool:
     return setting == "on"
 
 
+def frame_outputs(save_frames: str, video: str, episode_count: int) -> tuple[bool, bool]:
+    """Resolve ``run.save_frames`` and ``run.video`` together: ``(keep frames, make videos)``.
+
+    Videos are made from the saved frames: ``video`` ``auto`` follows ``save_frames``, ``on`` keeps frames
+    whatever ``save_frames`` says.
+
+    Raises:
+        ConfigError: ``video = on`` without the ``video`` extra.
+    """
+    frames = frames_enabled(save_frames, episode_count)
+    videos = videos_enabled(video, episode_count) and (frames or video == "on")
+    return frames or videos, videos
+
+
 class FrameWriter:
     """Writes ``frames/<episode_id>/<step>.jpg`` under a run folder from a background thread.
 

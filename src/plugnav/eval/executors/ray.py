@@ -33,7 +33,7 @@ import re
 import socket
 import time
 import uuid
-from collections.abc import Iterator, Sequence
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,13 +43,13 @@ from plugnav.config import Config
 from plugnav.core import Episode
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.components import Components
-from plugnav.eval.evaluation import ErrorBreaker, open_run
+from plugnav.eval.evaluation import ErrorBreaker, OpenedRun, open_run
 from plugnav.eval.executors import RunRequest, RunResult
 from plugnav.eval.progress import Progress
 from plugnav.eval.run_folder import RecordWriter, RunLock, clear_frames, save_episode_map
 from plugnav.eval.run_summary import write_summary
 from plugnav.eval.runner import run_episode
-from plugnav.eval.writers import FRAMES_ON_DISK, FrameWriter, VideoWriter, frames_enabled, videos_enabled
+from plugnav.eval.writers import FRAMES_ON_DISK, FrameWriter, VideoWriter
 from plugnav.geometry import quaternion_to_yaw
 from plugnav.scoring.records import END_ERROR, EpisodeRecord, compute_metrics
 
@@ -167,7 +167,7 @@ class RayExecutor:
             if todo:
                 started_here = _init_ray(ray, config.ray.address)
                 try:
-                    driver = _Driver(ray, config, run_dir, request, len(episode_list), opened.finished)
+                    driver = _Driver(ray, config, run_dir, request, opened)
                     ran = driver.run(todo, opened.lock)
                 except BaseException:
                     with contextlib.suppress(Exception):  # keep summary.json in step with what is on disk
@@ -241,18 +241,15 @@ class _Driver:
         config: Config,
         run_dir: Path,
         request: RunRequest,
-        total: int,
-        finished: Sequence[EpisodeRecord],
+        opened: OpenedRun,
     ) -> None:
         self.ray = ray
         self.config = config
         self.run_dir = run_dir
         self.components = request.components
-        self.save_frames = frames_enabled(config.run.save_frames, total)
-        # As in a local run: videos from the frames the actors write, made here once a record arrives.
-        self.videos = videos_enabled(config.run.video, total) and (self.save_frames or config.run.video == "on")
-        self.save_frames = self.save_frames or self.videos
-        self.finished = finished
+        self.save_frames = opened.keep_frames
+        self.videos = opened.videos  # as in a local run: from the frames the actors write, once a record arrives
+        self.finished = opened.finished
         self.show_progress = request.progress
         self.label = request.label
         self.run_id = uuid.uuid4().hex[:8]

@@ -43,7 +43,7 @@ class HouseSimulator:
 
     @classmethod
     def from_config(cls, sim_cfg: SimConfig, spec: AgentSpec) -> HouseSimulator:
-        return cls(spec, depth=sim_cfg.depth)
+        return cls(spec, depth=sim_cfg.depth, render=sim_cfg.render != "off")
 
     def __init__(
         self,
