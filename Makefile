@@ -41,18 +41,21 @@ lint: setup
 # pytest-xdist: two workers; tests in one xdist_group (the real servers, Ray) stay on one worker.
 PYTEST_WORKERS ?= 2
 PYTEST_XDIST := -n $(PYTEST_WORKERS) --dist loadgroup
+# Bytecode is cached even where the environment says not to (PYTHONDONTWRITEBYTECODE=1): the suite starts
+# hundreds of Python processes (CLI runs, workers, actors), and each would compile plugnav again.
+PYTEST := env -u PYTHONDONTWRITEBYTECODE $(BIN)/python -m pytest
 
 test: lint
-	$(BIN)/python -m pytest $(PYTEST_XDIST)
+	$(PYTEST) $(PYTEST_XDIST)
 
 # The inner loop: the unit tests only, no linters (under 30 s on a quiet machine).
 test-unit: setup
-	$(BIN)/python -m pytest $(PYTEST_XDIST) tests/unit -q --durations=5
+	$(PYTEST) $(PYTEST_XDIST) tests/unit -q --durations=5
 
 # The large matrices and fuzz counts (marker `thorough`) and every Hypothesis test, ten times its cases.
 # pytest's exit status 5 (nothing collected) is not a failure here: it only means nothing is marked.
 test-thorough: setup
-	PLUGNAV_HYPOTHESIS_PROFILE=thorough $(BIN)/python -m pytest $(PYTEST_XDIST) -m "thorough or hypothesis"; \
+	PLUGNAV_HYPOTHESIS_PROFILE=thorough $(PYTEST) $(PYTEST_XDIST) -m "thorough or hypothesis"; \
 	  status=$$?; if [ $$status -eq 5 ]; then echo "no thorough tests"; else exit $$status; fi
 
 # docs/configuration.md from the config fields' metadata (a test fails when the committed page is stale).

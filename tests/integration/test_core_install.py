@@ -43,7 +43,9 @@ def test_core_install_has_no_heavy_extras(tmp_path: Path) -> None:
     env_dir = tmp_path / "core-venv"
     venv.create(env_dir, with_pip=False)  # this interpreter's pip installs into it: no ensurepip
     python = env_dir / "bin" / "python"
-    pip = [sys.executable, "-m", "pip", "--python", str(python), "install", "--quiet", "--disable-pip-version-check"]
+    # --no-compile: nothing here needs the .pyc files pip would write for each installed module.
+    options = ("--quiet", "--no-compile", "--disable-pip-version-check")
+    pip = [sys.executable, "-m", "pip", "--python", str(python), "install", *options]
     install = run([*pip, str(source)], timeout=INSTALL_TIMEOUT_S)
     assert install.returncode == 0, install.stdout + install.stderr
 
