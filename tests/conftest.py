@@ -25,8 +25,10 @@ from tests.hypothesis_profiles import load_profile
 os.environ["HF_HUB_OFFLINE"] = "1"
 # Each pytest-xdist worker (and every process it starts) gets its share of the cores for torch's and OpenMP's
 # threads: two workers of two threads each on two cores spin-wait for each other (records are the same).
-_WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "1"))
-os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // _WORKERS)))
+# Set in the workers only: the controller's environment is the workers', and a value it set would stand.
+if "PYTEST_XDIST_WORKER" in os.environ:
+    _WORKERS = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT") or "1")
+    os.environ.setdefault("OMP_NUM_THREADS", str(max(1, (os.cpu_count() or 1) // _WORKERS)))
 
 # A test run started in the background (nohup, or `&` in a shell without job control) inherits SIGINT ignored,
 # and so would every process it starts: the Ctrl-C tests need it delivered, to this process and to those.
