@@ -35,7 +35,6 @@ import time
 import uuid
 from collections.abc import Iterator
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from plugnav._optional import require
@@ -167,7 +166,7 @@ class RayExecutor:
             if todo:
                 started_here = _init_ray(ray, config.ray.address)
                 try:
-                    driver = _Driver(ray, config, run_dir, request, opened)
+                    driver = _Driver(ray, request, opened)
                     ran = driver.run(todo, opened.lock)
                 except BaseException:
                     with contextlib.suppress(Exception):  # keep summary.json in step with what is on disk
@@ -238,18 +237,14 @@ class _Driver:
     def __init__(
         self,
         ray: Any,
-        config: Config,
-        run_dir: Path,
         request: RunRequest,
         opened: OpenedRun,
     ) -> None:
         self.ray = ray
-        self.config = config
-        self.run_dir = run_dir
+        self.config, self.run_dir, self.finished = opened.config, opened.run_dir, opened.finished
         self.components = request.components
         self.save_frames = opened.keep_frames
         self.videos = opened.videos  # as in a local run: from the frames the actors write, once a record arrives
-        self.finished = opened.finished
         self.show_progress = request.progress
         self.label = request.label
         self.run_id = uuid.uuid4().hex[:8]
