@@ -14,12 +14,13 @@ from PIL import Image
 from tests.old_configs import save_with_old_key_names
 
 from plugnav import __version__
-from plugnav.config import Config, RunConfig
+from plugnav.config import Config, RunConfig, apply_overrides
 from plugnav.core import TopDownMap
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.run_folder import (
     CONFIG_FILE,
     EPISODES_FILE,
+    EXECUTION_KEYS,
     LOCK_FILE,
     RecordWriter,
     RunLock,
@@ -90,6 +91,31 @@ def test_every_differing_key_is_named(tmp_path: Path) -> None:
         "resumed (2 key(s) differ: run.limit: 2 in the folder, 1 now; run.max_steps: 9 in the folder, 10 now). "
         "Use another --out folder, or the folder's settings."
     )
+
+
+OTHER_EXECUTION = {
+    "run.episode_ids": "a",
+    "run.max_consecutive_errors": "7",
+    "run.executor": "ray",
+    "ray.address": "auto",
+    "ray.workers": "3",
+    "ray.actor_cpus": "2",
+    "ray.actor_gpus": "1",
+    "ray.episode_retries": "2",
+    "run.batch": "4",
+    "run.retry_errors": "true",
+    "sim.workers": "2",
+    "sim.render": "on",
+}
+
+
+def test_a_run_resumes_however_its_episodes_are_executed(tmp_path: Path) -> None:
+    assert set(OTHER_EXECUTION) == set(EXECUTION_KEYS)
+    first = Config()
+    prepare_run_folder(tmp_path, first)
+    (tmp_path / EPISODES_FILE).write_text(_lines(_record("a")))
+    prepare_run_folder(tmp_path, apply_overrides(first, OTHER_EXECUTION))
+    assert load_run_config(tmp_path) == first  # config.json keeps the first session's values
 
 
 @pytest.mark.parametrize(
