@@ -192,6 +192,7 @@ def test_a_waypoints_export_trains_a_checkpoint_that_chooses_waypoints(trained: 
     _run("train", "sft", "--data", str(data), "--model", str(trained / "base"), "--out", str(lora), "--max-steps", "2")
     note = json.loads((lora / "plugnav_checkpoint.json").read_text())
     assert (note["strategy"], note["prompt_template_hash"]) == ("waypoints", manifest["prompt_template_hash"])
+    assert not importlib.import_module("datasets").are_progress_bars_disabled()  # the export and sft ran here
     evaluate = ["eval", "--episodes", "embedded:val_unseen:1", "--max-steps", "6", "--agent", "vlm", "--vlm", "hf"]
     _run(*evaluate, "--model", str(lora), *waypoints, "--out", str(tmp_path / "run"))
     summary = json.loads((tmp_path / "run" / "summary.json").read_text())

@@ -19,7 +19,7 @@ from plugnav.eval.evaluation import DEFAULT_COMPONENTS, Components, evaluate
 from plugnav.eval.run_folder import read_records
 from plugnav.testing import PlaneSimulator, ScriptedModel
 from plugnav.train.export import MANIFEST, ExportSettings, export_dataset, read_manifest, shard_paths
-from plugnav.train.rows import row_conversation
+from plugnav.train.rows import quiet_datasets, row_conversation
 
 datasets = pytest.importorskip("datasets")
 
@@ -370,3 +370,21 @@ def _plane_episode():
     from plugnav.geometry import yaw_to_quaternion
 
     return Episode("e0", "plane/0", "walk", (0.0, 0.0, 0.0), yaw_to_quaternion(0.0), (2.0, 0.0, 0.0))
+
+
+def test_datasets_progress_bars_are_off_only_inside_and_a_callers_choice_is_kept() -> None:
+    import datasets
+
+    @quiet_datasets()
+    def bars_off_inside() -> bool:
+        return datasets.are_progress_bars_disabled()
+
+    datasets.enable_progress_bars()
+    assert bars_off_inside()
+    assert not datasets.are_progress_bars_disabled()
+    datasets.disable_progress_bars()
+    try:
+        assert bars_off_inside()
+        assert datasets.are_progress_bars_disabled()
+    finally:
+        datasets.enable_progress_bars()

@@ -43,7 +43,7 @@ from plugnav.scoring.records import END_ERROR, END_STOPPED
 from plugnav.tables import EXPERTS, resolve
 from plugnav.train.expert_answers import ExpertAnswers
 from plugnav.train.experts import Expert
-from plugnav.train.rows import conversation_row, features
+from plugnav.train.rows import conversation_row, features, quiet_datasets
 from plugnav.vlm.checkpoint_note import dagger_model_warnings, prompt_template_hash
 
 FORMAT_VERSION = 2
@@ -98,6 +98,7 @@ class Outcome:
     success: bool  # stopped within the episode's success distance, as the evaluation scores it
 
 
+@quiet_datasets()
 def export_dataset(
     settings: ExportSettings,
     config: Config,
@@ -215,7 +216,6 @@ def _rollout(
 def _write_shard(rows: list[dict[str, Any]], shard: Path) -> None:
     import datasets
 
-    datasets.disable_progress_bars()  # one bar per shard of one episode is only noise
     shard.parent.mkdir(parents=True, exist_ok=True)
     partial = shard.with_name(shard.name + ".partial")
     datasets.Dataset.from_list(rows, features=features()).to_parquet(str(partial))

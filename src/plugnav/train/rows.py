@@ -9,7 +9,8 @@ the :class:`~plugnav.core.Message` objects the agent built.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import contextlib
+from collections.abc import Iterator, Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -121,3 +122,23 @@ def row_conversation(row: Mapping[str, Any]) -> tuple[list[Message], str]:
 
 def _rgb(image: Any) -> Any:
     return image.convert("RGB") if isinstance(image, Image.Image) and image.mode != "RGB" else image
+
+
+@contextlib.contextmanager
+def quiet_datasets() -> Iterator[None]:
+    """``datasets``' progress bars off inside (a bar per one-episode shard is only noise), back as they were after.
+
+    Also a decorator. Without ``datasets`` installed it does nothing: the caller says what to install.
+    """
+    try:
+        import datasets
+    except ImportError:
+        yield
+        return
+    enabled = not datasets.are_progress_bars_disabled()
+    datasets.disable_progress_bars()
+    try:
+        yield
+    finally:
+        if enabled:
+            datasets.enable_progress_bars()

@@ -30,7 +30,7 @@ from plugnav.folders import CHECKPOINT, EXPORT, check_input, claim_output
 from plugnav.train.decision import decision_span
 from plugnav.train.export import check_shards, read_manifest
 from plugnav.train.limits import check_fits, check_lora_rank, example_tokens, read_model_dims
-from plugnav.train.rows import row_conversation
+from plugnav.train.rows import quiet_datasets, row_conversation
 from plugnav.train.training_log import progress_callback
 from plugnav.vlm.checkpoint_note import write_note
 
@@ -125,6 +125,7 @@ class ReplyOnlyCollator:
         )
 
 
+@quiet_datasets()
 def load_export(data: str | Path) -> tuple[dict[str, Any], Any]:
     """The export's manifest (checked) and its rows as one ``datasets.Dataset``."""
     check_input(data, (EXPORT,), flag="--data")
@@ -133,7 +134,6 @@ def load_export(data: str | Path) -> tuple[dict[str, Any], Any]:
     shards = check_shards(data, manifest) if manifest.get("complete") else []
     manifest = read_manifest(data)
     datasets = require("datasets", feature=FEATURE, hint=HINT)
-    datasets.disable_progress_bars()
     try:
         return manifest, datasets.Dataset.from_parquet([str(p) for p in shards])
     except Exception as exc:  # pyarrow and datasets raise many types for a damaged Parquet file
@@ -141,6 +141,7 @@ def load_export(data: str | Path) -> tuple[dict[str, Any], Any]:
         raise PlugnavError(f"--data {data}: a shard cannot be read ({type(exc).__name__}: {first})") from None
 
 
+@quiet_datasets()
 def train_sft(settings: SFTSettings, *, log: Any = print, force: bool = False) -> Path:
     """Fine-tune ``settings.model`` on the export ``settings.data`` into ``settings.out``; resumes a killed run.
 
