@@ -84,3 +84,18 @@ def test_sweep_runs_every_cell_resumes_and_reports(tmp_path) -> None:
                 assert plot.width > 200 and plot.height > 150
             assert f"plots/{metric}__{key}.png" in page
     assert all(len(read_records(out / c.name)) == 3 for c in plan.cells)
+
+
+def test_a_setting_a_cells_agent_does_not_read_is_marked_in_the_table(tmp_path) -> None:
+    out = tmp_path / "sweep"
+    axes = [parse_axis("agent.kind=zero,vlm"), parse_axis("agent.strategy=seed")]
+    overrides = {"run.save_frames": "off", "run.video": "off", "sim.backend": PLANE_BACKEND}
+    run_sweep(plan_sweep(out, axes, overrides=overrides), components=COMPONENTS, episodes=[make_episode(0)])
+    page = write_sweep_report(out).read_text(encoding="utf-8")
+    markdown = (out / "sweep.md").read_text(encoding="utf-8")
+    assert markdown.count("| zero | seed (not read) | 1 |") == 1 and markdown.count("| vlm | seed | 1 |") == 1
+    assert "(not read): the cell's agent does not read this setting" in markdown
+    assert "<td>seed (not read)</td>" in page and "the cell&#39;s agent does not read" in page
+    (out / "sweep.md").unlink()
+    write_sweep_report(out)  # each call writes the files again
+    assert (out / "sweep.md").read_text(encoding="utf-8") == markdown

@@ -7,10 +7,9 @@ every run's table), a percentile bootstrap over episodes for the other metrics. 
 
 from __future__ import annotations
 
-import functools
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +41,7 @@ class CellRow:
     means: Mapping[str, float | None]  # metric -> mean over the cell's scored episodes
     intervals: Mapping[str, tuple[float, float] | None]  # metric -> 95% interval
     extra: Mapping[str, Any]  # summary values shown as they are (mean_steps, s_per_step)
+    not_applying: tuple[str, ...] = ()  # swept keys this cell's agent does not read (a baseline's vlm.model)
 
 
 def cell_row(sweep_dir: Path, name: str, settings: Mapping[str, str]) -> CellRow:
@@ -68,7 +68,10 @@ def sweep_rows(sweep_dir: str | Path) -> tuple[list[dict[str, Any]], list[CellRo
     """The sweep's axes (as in ``sweep.json``) and a row per cell, in grid order."""
     sweep_dir = Path(sweep_dir)
     document = read_sweep(sweep_dir)
-    rows = [cell_row(sweep_dir, c["name"], c["settings"]) for c in document["cells"]]
+    rows = [
+        replace(cell_row(sweep_dir, c["name"], c["settings"]), not_applying=tuple(c.get("not_applying", ())))
+        for c in document["cells"]
+    ]
     return document["axes"], rows
 
 
@@ -85,6 +88,14 @@ def _interval(row: CellRow, key: str, scale: float) -> str:
     return f"[{scale * interval[0]:.{digits}f}, {scale * interval[1]:.{digits}f}]"
 
 
+NOT_APPLYING = "not read"  # beside a swept value that the cell's agent does not read
+
+
+def _setting(row: CellRow, key: str) -> str:
+    value = str(row.settings[key])
+    return f"{value} ({NOT_APPLYING})" if key in row.not_applying else value
+
+
 def table_cells(axes: Sequence[Mapping[str, Any]], rows: Sequence[CellRow]) -> tuple[list[str], list[list[str]]]:
     """Headers and cell texts of the combined table: the swept keys, episodes, each metric with its interval."""
     headers = [a["key"] for a in axes] + ["episodes"]
@@ -93,7 +104,7 @@ def table_cells(axes: Sequence[Mapping[str, Any]], rows: Sequence[CellRow]) -> t
     headers += ["steps", "s/step"]
     body = []
     for row in rows:
-        line = [str(row.settings[a["key"]]) for a in axes] + [str(row.episodes)]
+        line = [_setting(row, a["key"]) for a in axes] + [str(row.episodes)]
         for key, _, scale in SWEEP_METRICS:
             line += [_value(row, key, scale), _interval(row, key, scale)]
         steps, seconds = row.extra.get("mean_steps"), row.extra.get("s_per_step")
@@ -132,15 +143,20 @@ def plot_sweep(sweep_dir: Path, axes: Sequence[Mapping[str, Any]], rows: Sequenc
     return paths
 
 
-def format_sweep_markdown(headers: Sequence[str], body: Sequence[Sequence[str]], plots: Sequence[str]) -> str:
+NOT_APPLYING_NOTE = f"({NOT_APPLYING}): the cell's agent does not read this setting (a baseline given a VLM's)."
+
+
+def format_sweep_markdown(
+    headers: Sequence[str], body: Sequence[Sequence[str]], plots: Sequence[str], *, not_applying: bool = False
+) -> str:
     lines = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
     lines += ["| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |" for row in body]
-    lines += ["", "SR intervals: Wilson; other metrics: percentile bootstrap over episodes (95%).", ""]
+    lines += ["", "SR intervals: Wilson; other metrics: percentile bootstrap over episodes (95%)."]
+    lines += [NOT_APPLYING_NOTE, ""] if not_applying else [""]
     lines += [f"![{Path(p).stem}]({p})" for p in plots]
     return "\n".join(lines) + "\n"
 
 
-@functools.cache
 def write_sweep_report(sweep_dir: str | Path) -> Path:
     """(Re)write ``sweep.md``, ``report.html`` and the plots of a sweep folder; returns the report's path.
 
@@ -153,9 +169,12 @@ def write_sweep_report(sweep_dir: str | Path) -> Path:
         raise PlugnavError(f"{sweep_dir}: no cell of the sweep has a finished episode yet")
     headers, body = table_cells(axes, rows)
     plots = [p.relative_to(sweep_dir).as_posix() for p in plot_sweep(sweep_dir, axes, rows)]
-    (sweep_dir / MARKDOWN_FILE).write_text(format_sweep_markdown(headers, body, plots), encoding="utf-8")
+    ignored = any(row.not_applying for row in rows)
+    markdown = format_sweep_markdown(headers, body, plots, not_applying=ignored)
+    (sweep_dir / MARKDOWN_FILE).write_text(markdown, encoding="utf-8")
     links = [f"{row.name}/report.html" if (sweep_dir / row.name / "report.html").exists() else None for row in rows]
     page = {"title": sweep_dir.name, "axes": axes, "headers": headers, "body": body, "links": links, "plots": plots}
+    page["note"] = NOT_APPLYING_NOTE if ignored else ""
     return write_page(sweep_dir / REPORT_FILE, "sweep.html.j2", **page)
 
 
