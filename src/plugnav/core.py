@@ -424,7 +424,9 @@ class AgentContext:
 class Agent(Protocol):
     """Decides one step at a time. A step is a :data:`StepProgram`, so one driver serves every agent."""
 
-    requires: frozenset[str]  # what each observation must carry: "rgb", "depth", "panorama"
+    # What each observation must carry: "rgb", "depth", "panorama". An agent that reads a frame names it: one that
+    # names none steps undrawn (black frames) where the run keeps no frames (sim.render = auto).
+    requires: frozenset[str]
 
     def reset(self, episode: Episode, spec: AgentSpec, max_steps: int) -> None:
         """Start an episode; ``max_steps`` is the runner's step budget (the prompt states it)."""

@@ -196,7 +196,8 @@ def test_compare_reports_the_reliance_of_a_run_on_its_ablated_twin(tmp_path: Pat
     components = Components(lambda c: BrightPlane(c.spec), lambda c: model, DEFAULT_COMPONENTS.agent)
     blind = tmp_path / "blind"
     evaluate(
-        build_config(overrides={**BASE, "run.max_steps": 3, "ablate.vision": "blank"}),
+        # How episodes are executed may differ between twins (an execution key): they still pair.
+        build_config(overrides={**BASE, "run.max_steps": 3, "ablate.vision": "blank", "run.max_consecutive_errors": 5}),
         blind,
         components=components,
         progress=False,

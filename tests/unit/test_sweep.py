@@ -45,6 +45,13 @@ def test_a_bad_value_in_any_cell_fails_before_anything_runs(tmp_path) -> None:
     assert not (tmp_path / "s").exists()
 
 
+def test_a_cell_whose_agent_cannot_run_fails_before_anything_runs(tmp_path) -> None:
+    axes = [parse_axis("agent.kind=zero,vlm")]
+    with pytest.raises(ConfigError, match=r"^sweep cell .*vlm.*: sim\.render = off draws no frames"):
+        plan_sweep(tmp_path / "s", axes, overrides={"sim.render": "off", "run.save_frames": "off"})
+    assert not (tmp_path / "s").exists()
+
+
 def _components(config):
     return ScriptedAgent([Action.STOP]) if config.agent.kind == "zero" else GoalSeekingAgent()
 

@@ -106,6 +106,19 @@ def test_the_same_seed_gives_the_same_rows_and_a_rerun_resumes(tmp_path: Path) -
         _export(tmp_path / "a", dagger=0.3, seed=5)
 
 
+def test_an_export_resumes_across_execution_keys_and_keys_added_since(tmp_path: Path) -> None:
+    _export(tmp_path / "a")
+    shard_paths(tmp_path / "a")[1].unlink()
+    path = tmp_path / "a" / MANIFEST
+    manifest = json.loads(path.read_text())
+    del manifest["config"]["sim"]["render"]  # made by a plugnav without the key
+    path.write_text(json.dumps(manifest))
+    result = _export(tmp_path / "a", overrides={"sim.workers": "2"})
+    assert (result.exported, result.episodes) == (1, 2)
+    with pytest.raises(ConfigError, match=r"1 differ: config\.sim\.depth: False in the folder, True now"):
+        _export(tmp_path / "a", overrides={"sim.depth": "true"})
+
+
 def test_a_broken_export_folder_is_refused_with_one_line_that_says_why(tmp_path: Path) -> None:
     with pytest.raises(PlugnavError, match="no such export folder"):
         read_manifest(tmp_path / "missing")

@@ -112,7 +112,7 @@ class OpenedRun:
     """A run folder ready to (re)start: what is done, what is left."""
 
     run_dir: Path
-    config: Config  # the configuration the run goes on with (with the agent's requirements applied)
+    config: Config  # the configuration the run goes on with: the agent's requirements applied, sim.render resolved
     episodes: list[Episode]  # the whole episode list of the run, in order
     finished: list[EpisodeRecord]  # records already in episodes.jsonl (a cut-short last line dropped)
     todo: list[tuple[int, Episode]]  # (position in the list, episode) still to run

@@ -138,7 +138,7 @@ def _extends(saved_limit: Any, new_limit: int) -> bool:
     return old != 0 and (new_limit == 0 or new_limit > old)
 
 
-def _added_since_at_its_default(key: str, saved: Mapping[str, Any], current: Mapping[str, Any]) -> bool:
+def added_since_at_its_default(key: str, saved: Mapping[str, Any], current: Mapping[str, Any]) -> bool:
     """A key the folder's (older) plugnav did not have, set to its default now: the folder ran with that behaviour."""
     old, new = flatten(saved), flatten(current)
     return key not in old and new.get(key) == flatten(to_dict(Config())).get(key)
@@ -168,7 +168,7 @@ def prepare_run_folder(
         saved_document = read_config_document(run_dir)
         saved = saved_document["config"]
         differing = [k for k in diff_configs(saved, document["config"]) if k not in EXECUTION_KEYS]
-        differing = [k for k in differing if not _added_since_at_its_default(k, saved, document["config"])]
+        differing = [k for k in differing if not added_since_at_its_default(k, saved, document["config"])]
         extended = "run.limit" in differing and _extends(flatten(saved).get("run.limit"), config.run.limit)
         if extended:
             differing.remove("run.limit")

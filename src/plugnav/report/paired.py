@@ -14,7 +14,7 @@ from pathlib import Path
 
 from plugnav.config import flatten
 from plugnav.errors import PlugnavError
-from plugnav.eval.run_folder import read_config_document, read_records
+from plugnav.eval.run_folder import EXECUTION_KEYS, read_config_document, read_records
 from plugnav.report.stats import McNemar, PairedDifference, mcnemar_exact, paired_bootstrap
 from plugnav.scoring.records import EpisodeRecord
 
@@ -147,12 +147,15 @@ def _config(run_dir: str | Path) -> dict[str, object]:
 def ablated_twin(run_a: str | Path, run_b: str | Path) -> str | None:
     """``"vision=shuffle"`` when run B is run A with only ``ablate.*`` changed (A ablating nothing), else ``None``.
 
+    How the episodes were executed (:data:`~plugnav.eval.run_folder.EXECUTION_KEYS`: a batch, workers, Ray,
+    drawing) may differ between the two.
+
     Runs whose ablation did not apply (an agent that calls no model) are no twins: nothing was taken away.
     """
     a, b = _config(run_a), _config(run_b)
     if not a or not b or a.get("agent.kind", "vlm") != "vlm":
         return None
-    differing = {k for k in set(a) | set(b) if a.get(k) != b.get(k)}
+    differing = {k for k in set(a) | set(b) if a.get(k) != b.get(k) and k not in EXECUTION_KEYS}
     ablation = ("ablate.vision", "ablate.language")
     if not differing or any(not k.startswith("ablate.") for k in differing):
         return None

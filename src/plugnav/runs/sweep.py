@@ -20,7 +20,7 @@ from typing import Any
 from plugnav.config import RENAMED, Config, apply_overrides, build_config, valid_keys
 from plugnav.core import Episode
 from plugnav.errors import ConfigError
-from plugnav.eval.components import DEFAULT_COMPONENTS, Components
+from plugnav.eval.components import DEFAULT_COMPONENTS, Components, with_agent_requirements
 from plugnav.eval.evaluation import evaluate
 from plugnav.eval.executors import HoldsSession, RunResult, executor_for
 from plugnav.eval.run_folder import safe_name, write_atomic
@@ -115,7 +115,8 @@ def plan_sweep(
     """Resolve every cell's configuration (so a bad value fails before anything runs) and check ``sweep.json``.
 
     Raises:
-        ConfigError: a bad key or value in any cell, or ``out_dir`` holds a sweep with another grid.
+        ConfigError: a bad key or value in any cell, an agent whose needs the cell's simulator settings cannot meet,
+            or ``out_dir`` holds a sweep with another grid.
     """
     check_axes(axes)
     out = Path(out_dir)
@@ -127,6 +128,10 @@ def plan_sweep(
         if workers is not None:
             key = "ray.workers" if config.run.executor == "ray" else "sim.workers"
             config = apply_overrides(config, {key: workers}, source="--workers")
+        try:
+            with_agent_requirements(config)  # what the cell's agent needs, checked before any cell runs
+        except ConfigError as exc:
+            raise ConfigError(f"sweep cell {cell.name}: {exc}") from None
         configs[cell.name] = config
     plan = SweepPlan(out, tuple(axes), tuple(grid), configs)
     _check_or_write_sweep_file(plan)
