@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -44,11 +44,12 @@ class CellRow:
     not_applying: tuple[str, ...] = ()  # swept keys this cell's agent does not read (a baseline's vlm.model)
 
 
-def cell_row(sweep_dir: Path, name: str, settings: Mapping[str, str]) -> CellRow:
-    """The row of one cell; a cell that has not run yet has no episodes and no values."""
+def cell_row(sweep_dir: Path, cell: Mapping[str, Any]) -> CellRow:
+    """The row of one cell of ``sweep.json``; a cell that has not run yet has no episodes and no values."""
+    name, settings, ignored = cell["name"], cell["settings"], tuple(cell.get("not_applying", ()))
     run_dir = sweep_dir / name
     if not (run_dir / "episodes.jsonl").exists():
-        return CellRow(name, settings, 0, {}, {}, {})
+        return CellRow(name, settings, 0, {}, {}, {}, ignored)
     summary = write_summary(run_dir)
     scored = [r for r in read_records(run_dir) if r.metrics]
     means: dict[str, float | None] = {}
@@ -61,17 +62,14 @@ def cell_row(sweep_dir: Path, name: str, settings: Mapping[str, str]) -> CellRow
         else:
             intervals[key] = bootstrap_mean_interval(values)
     extra = {k: summary.get(k) for k in ("mean_steps", "s_per_step", "parse_error_share")}
-    return CellRow(name, settings, len(scored), means, intervals, extra)
+    return CellRow(name, settings, len(scored), means, intervals, extra, ignored)
 
 
 def sweep_rows(sweep_dir: str | Path) -> tuple[list[dict[str, Any]], list[CellRow]]:
     """The sweep's axes (as in ``sweep.json``) and a row per cell, in grid order."""
     sweep_dir = Path(sweep_dir)
     document = read_sweep(sweep_dir)
-    rows = [
-        replace(cell_row(sweep_dir, c["name"], c["settings"]), not_applying=tuple(c.get("not_applying", ())))
-        for c in document["cells"]
-    ]
+    rows = [cell_row(sweep_dir, c) for c in document["cells"]]
     return document["axes"], rows
 
 
