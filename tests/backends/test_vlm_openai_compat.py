@@ -243,9 +243,7 @@ def test_batch_runs_concurrently_up_to_the_limit() -> None:
         completions = wide.generate(batch, GenerationSettings(max_new_tokens=4, temperature=0.0))
         assert [c.text for c in completions] == [f"request {i}" for i in range(6)]  # batch order kept
         assert stub.recorded.max_in_flight == 6  # all six at once, not one after another
-        deadline = time.monotonic() + 5.0  # the server counts a request out only after its reply has gone
-        while stub.recorded.in_flight and time.monotonic() < deadline:
-            time.sleep(0.01)
+        assert stub.recorded.in_flight == 0  # each request was counted out before its reply went
         stub.recorded.max_in_flight = 0
         _model(stub.base_url, concurrency=2).generate(batch, GenerationSettings(max_new_tokens=4, temperature=0.0))
         assert stub.recorded.max_in_flight == 2

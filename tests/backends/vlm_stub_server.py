@@ -82,10 +82,16 @@ def stub_server(answer: Callable[[dict[str, Any]], Reply | RawReply], *, delay_s
                 recorded.times.append(time.monotonic())
                 recorded.in_flight += 1
                 recorded.max_in_flight = max(recorded.max_in_flight, recorded.in_flight)
+            counted = True
             try:
                 time.sleep(delay_s)
                 reply = answer(body)
                 raw = reply if isinstance(reply, RawReply) else RawReply(json.dumps(reply[1]).encode(), reply[0])
+                # Counted out before the reply goes: a client that has read it may send its next request at
+                # once, and that one must not overlap this one in the count.
+                with recorded.lock:
+                    recorded.in_flight -= 1
+                counted = False
                 self.send_response(raw.status)
                 self.send_header("Content-Type", "application/json")
                 self.send_header("Content-Length", str(raw.content_length or len(raw.body)))
@@ -100,8 +106,9 @@ def stub_server(answer: Callable[[dict[str, Any]], Reply | RawReply], *, delay_s
             except (BrokenPipeError, ConnectionResetError):
                 pass  # the client gave up (a timeout test)
             finally:
-                with recorded.lock:
-                    recorded.in_flight -= 1
+                if counted:
+                    with recorded.lock:
+                        recorded.in_flight -= 1
 
         def log_message(self, format: str, *args: Any) -> None:
             pass  # keep test output clean
