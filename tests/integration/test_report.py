@@ -84,7 +84,7 @@ def test_model_text_is_escaped(run_dir: Path) -> None:
     assert "door &lt;b&gt;0&lt;/b&gt; &amp; stop" in page
     assert "<script" not in page  # the page has no script at all
     assert (run_dir / "summary.json").exists()
-    assert (run_dir / "report_files" / "maps" / "ep0.png").exists()
+    assert (run_dir / "report_files" / "maps" / "ep0.svg").exists()  # no map saved: the plain path plot
     assert 'src="frames/ep0/0.jpg"' in page
     assert page.count('<span class="tag">retry</span>') == 2  # both episodes' re-asked first step
     assert page.count("<summary>prompt</summary>") == 2 * (2 + 5)  # every call's prompt, one click away
@@ -94,7 +94,7 @@ def test_model_text_is_escaped(run_dir: Path) -> None:
 def test_a_map_the_simulator_drew_is_the_background_of_the_episode_map(run_dir: Path) -> None:
     background = np.full((100, 200, 3), 230, dtype=np.uint8)
     save_episode_map(run_dir, "ep1", TopDownMap(background, scale=20.0, origin_x=-5.0, origin_z=-5.0))
-    write_report(run_dir)
+    page = write_report(run_dir).read_text(encoding="utf-8")
     with Image.open(run_dir / "report_files" / "maps" / "ep1.png") as drawn:
         pixels = np.asarray(drawn.convert("RGB"))
     assert pixels.shape == background.shape
@@ -102,8 +102,8 @@ def test_a_map_the_simulator_drew_is_the_background_of_the_episode_map(run_dir: 
     column = round((0.0 + 5.0) * 20.0)  # the walk along -Z from z = 0 to z = -1 at x = 0
     assert path_pixels[round((-0.5 + 5.0) * 20.0), column]
     assert not path_pixels[90, 10] and (pixels[90, 10] == 230).all()  # away from the path: the simulator's map
-    with Image.open(run_dir / "report_files" / "maps" / "ep0.png") as plain:
-        assert plain.size != (200, 100)  # no map saved for ep0: the plain path plot
+    assert 'src="report_files/maps/ep1.png"' in page and 'src="report_files/maps/ep0.svg"' in page
+    assert not (run_dir / "report_files" / "maps" / "ep0.png").exists()  # no map saved for ep0: the plain plot
 
 
 @pytest.mark.skipif(not CHROMIUM.exists(), reason=MISSING)

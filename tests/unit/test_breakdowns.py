@@ -82,4 +82,5 @@ def test_the_report_shows_the_breakdowns_and_the_failures(tmp_path) -> None:
     page = write_report(tmp_path / "run").read_text(encoding="utf-8")
     assert 'id="breakdowns"' in page and '<td>plane/0</td><td class="num">2</td>' in page
     assert '<tr><td>never moved</td><td class="num">2</td></tr>' in page
-    assert 'src="report_files/charts/ep0.png"' in page and 'src="report_files/histogram.png"' in page
+    assert 'src="report_files/charts/ep0.svg"' in page and 'src="report_files/histogram.svg"' in page
+    assert (tmp_path / "run" / "report_files" / "charts" / "ep0.svg").read_text().startswith("<svg")

@@ -5,13 +5,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from PIL import Image
 
 from plugnav.config import build_config
 from plugnav.core import TopDownMap
 from plugnav.eval.evaluation import evaluate
 from plugnav.eval.run_folder import read_records, save_episode_map
 from plugnav.report.graph_map import FRONTIER_RGB, VISITED_RGB, remembered_graph
-from plugnav.report.html import episode_map
+from plugnav.report.html import write_episode_map
 from plugnav.testing import PLANE_BACKEND
 
 BLIND_GRAPH = {
@@ -43,7 +44,8 @@ def test_the_agents_graph_is_rebuilt_from_the_records_and_drawn_on_the_map(tmp_p
     scale = 20.0
     top_down = TopDownMap(np.full((400, 400, 3), 255, dtype=np.uint8), scale, min(xs) - 2.0, min(zs) - 2.0)
     save_episode_map(run, record.episode_id, top_down)
-    pixels = np.asarray(episode_map(run, record)).reshape(-1, 3)
+    with Image.open(write_episode_map(run, record, tmp_path)) as drawn:
+        pixels = np.asarray(drawn.convert("RGB")).reshape(-1, 3)
     for color in (VISITED_RGB, FRONTIER_RGB):
         assert (pixels == np.array(color)).all(axis=1).any(), f"no {color} on the map"
 

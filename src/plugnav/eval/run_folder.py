@@ -400,7 +400,7 @@ def save_episode_map(run_dir: str | Path, episode_id: str, top_down: TopDownMap)
     folder = Path(run_dir) / MAPS_DIR
     folder.mkdir(parents=True, exist_ok=True)
     name = safe_name(episode_id)
-    Image.fromarray(np.ascontiguousarray(top_down.image)).save(folder / f"{name}.png", optimize=True)
+    Image.fromarray(np.ascontiguousarray(top_down.image)).save(folder / f"{name}.png")
     transform = {
         "scale": top_down.scale,
         "origin_x": top_down.origin_x,

@@ -24,7 +24,7 @@ from plugnav.eval.run_summary import write_summary
 from plugnav.eval.writers import video_path
 from plugnav.folders import RUN, check_input
 from plugnav.report.graph_map import draw_remembered_graph, remembered_graph
-from plugnav.report.plots import DistanceCharts, histogram_chart, path_plot
+from plugnav.report.svg import distance_chart, histogram_chart, path_plot
 from plugnav.report.table import ablation_flags, columns_for, run_row
 from plugnav.scoring.breakdowns import FAILURE_CLASSES, breakdown_rows
 from plugnav.scoring.calls import is_decision
@@ -33,7 +33,7 @@ from plugnav.scoring.records import EpisodeRecord
 REPORT_FILE = "report.html"
 ASSETS_DIR = "report_files"  # maps drawn for the report, inside the run folder
 MAP_PX = 560  # longer side of an episode map (the legend strip needs this width)
-CHART_MAX_EPISODES = 200  # per-episode distance charts up to this many episodes (as frames): ~50 ms each
+HIST_BIN_M = 1.0  # width of the final-distance histogram's bins in metres
 
 
 # C0 and C1 control characters other than tab and newline: byte-level tokens of a random or confused model put
@@ -79,11 +79,11 @@ def write_report(run_dir: str | Path) -> Path:
     row = run_row(run_dir)
     columns = columns_for([row])
     scored = [r for r in records if r.metrics]
-    histogram = histogram_chart(
-        [float(r.metrics["distance_to_goal"]) for r in scored], run_dir / ASSETS_DIR / "histogram.png"
+    histogram = run_dir / ASSETS_DIR / "histogram.svg"
+    histogram.write_text(
+        histogram_chart([float(r.metrics["distance_to_goal"]) for r in scored], HIST_BIN_M), encoding="utf-8"
     )
     breakdowns = summary.get("breakdowns", {})
-    charts = DistanceCharts() if len(records) <= CHART_MAX_EPISODES else None
     return write_page(
         run_dir / REPORT_FILE,
         "report.html.j2",
@@ -111,15 +111,13 @@ def write_report(run_dir: str | Path) -> Path:
         failures=[(name, breakdowns.get("failures", {}).get(name, 0)) for name in FAILURE_CLASSES],
         failure_totals=breakdowns.get("failures", {}),
         config_rows=sorted(flatten(document["config"]).items()),
-        episodes=[_episode_view(run_dir, r, maps, charts) for r in records],
-        charts_left_out=charts is None,
+        episodes=[_episode_view(run_dir, r, maps) for r in records],
     )
 
 
-def _episode_view(run_dir: Path, record: EpisodeRecord, maps: Path, charts: DistanceCharts | None) -> dict[str, Any]:
+def _episode_view(run_dir: Path, record: EpisodeRecord, maps: Path) -> dict[str, Any]:
     name = safe_name(record.episode_id)
-    map_path = maps / f"{name}.png"
-    episode_map(run_dir, record).save(map_path, optimize=True)
+    map_path = write_episode_map(run_dir, record, maps)
     frames = frames_dir(run_dir, record.episode_id)
     strip = []
     for step, decision in enumerate(record.decisions, start=1):
@@ -146,9 +144,11 @@ def _episode_view(run_dir: Path, record: EpisodeRecord, maps: Path, charts: Dist
             }
         )
     chart = None
-    if record.has_goal and charts is not None:
-        chart_path = run_dir / ASSETS_DIR / "charts" / f"{name}.png"
-        chart = charts.draw(record.distances, record.success_distance, chart_path).relative_to(run_dir).as_posix()
+    if record.has_goal:
+        chart_path = run_dir / ASSETS_DIR / "charts" / f"{name}.svg"
+        chart_path.parent.mkdir(parents=True, exist_ok=True)
+        chart_path.write_text(distance_chart(record.distances, record.success_distance), encoding="utf-8")
+        chart = chart_path.relative_to(run_dir).as_posix()
     video = video_path(run_dir, record.episode_id)
     return {
         "id": record.episode_id,
@@ -171,13 +171,18 @@ def _episode_view(run_dir: Path, record: EpisodeRecord, maps: Path, charts: Dist
     }
 
 
-def episode_map(run_dir: Path, record: EpisodeRecord) -> Image.Image:
-    """The episode seen from above: the simulator's map from the run folder with the agent's path drawn over it,
-    or a plain plot of the path, the reference path and the goal where the simulator drew none."""
+def write_episode_map(run_dir: Path, record: EpisodeRecord, folder: Path) -> Path:
+    """The episode seen from above, written into ``folder``: the simulator's map from the run folder with the
+    agent's path drawn over it (PNG), or a plain plot of the path, the reference path and the goal where the
+    simulator drew none (SVG)."""
+    name = safe_name(record.episode_id)
     top_down = load_episode_map(run_dir, record.episode_id)
     if top_down is None:
         reference = record.gt_locations or record.reference_path
-        return path_plot(record.positions, reference, record.goal_position, record.success_distance, size=MAP_PX)
+        plot = path_plot(record.positions, reference, record.goal_position, record.success_distance, size=MAP_PX)
+        path = folder / f"{name}.svg"
+        path.write_text(plot, encoding="utf-8")
+        return path
     image = Image.fromarray(top_down.image)
     points = [top_down.to_pixel(p) for p in record.positions]
     if len(points) > 1:
@@ -186,7 +191,9 @@ def episode_map(run_dir: Path, record: EpisodeRecord) -> Image.Image:
     graph = remembered_graph(record)  # the graph strategy's memory, over the path
     if graph is not None:
         draw_remembered_graph(image, top_down, graph)
-    return image
+    path = folder / f"{name}.png"
+    image.save(path)  # PIL's optimize pass would take four times as long for 3% fewer bytes
+    return path
 
 
 def ablation_text(ablation: Mapping[str, Any]) -> str:
