@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import logging
 
@@ -93,9 +94,12 @@ def test_vllm_structured_outputs_rejected_by_transformers_serve_degrades_once(
 @pytest.mark.slow
 @pytest.mark.miniworld
 def test_bench_measures_a_running_server_given_by_url(tiny_server) -> None:
-    from plugnav.bench import format_bench, run_bench
+    from plugnav.bench import QUICK, format_bench, run_bench
 
-    result = run_bench(quick=True, only="server", server_url=tiny_server.base_url)
+    # One timed step per batch size, short replies: the numbers are checked for shape here, not for speed.
+    settings = dataclasses.replace(QUICK, lockstep_steps=(1, 1, 1), max_new_tokens=8)
+    result = run_bench(quick=True, only="server", server_url=tiny_server.base_url, settings=settings)
+    assert result["e2e_max_new_tokens"] == 8
     for k in (1, 4, 8):
         assert result[f"server_steps_per_s_k{k}"] > 0
         assert result[f"server_model_ms_per_step_k{k}"] > 0

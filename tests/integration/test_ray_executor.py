@@ -12,6 +12,7 @@ import importlib
 import json
 import logging
 import os
+import shutil
 import signal
 import threading
 import time
@@ -105,14 +106,11 @@ def test_oracle_on_ray_equals_the_sequential_run(local_ray: None, oracle_local: 
 
 
 @pytest.mark.hf
-def test_tiny_vlm_on_ray_equals_the_sequential_run(
-    local_ray: None, tmp_path_factory: pytest.TempPathFactory, tmp_path: Path
-) -> None:
+def test_tiny_vlm_on_ray_equals_the_sequential_run(local_ray: None, tiny_checkpoint: Path, tmp_path: Path) -> None:
     importlib.import_module("transformers")
     from plugnav.vlm.checkpoint_note import write_note
-    from plugnav.vlm.tiny import make_tiny_checkpoint
 
-    checkpoint = make_tiny_checkpoint(tmp_path_factory.mktemp("tiny"), seed=0)
+    checkpoint = Path(shutil.copytree(tiny_checkpoint, tmp_path / "tiny"))  # the session's, which tests only read
     write_note(checkpoint, {"strategy": "waypoints", "prompt_template_hash": "0" * 16})  # trained otherwise
     settings = {
         "run.episodes": EPISODES,

@@ -5,7 +5,8 @@ The golden files were written by plugnav before the agents became step programs 
 seed 2; the unstructured one runs without a reply schema, so every step goes through re-asks and the fallback.
 Those episodes are kept in ``tests/data/seed_golden_episodes.json.gz`` (with its ``_gt`` file), so a change to
 the embedded episode generator does not move the pin. Timing fields are left out; everything else a record
-holds about the agent must match.
+holds about the agent must match. The CLI runs in this process with torch's thread count set for the test, so a
+setting another test left cannot move a float.
 """
 
 from __future__ import annotations
@@ -13,19 +14,18 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import subprocess
-import sys
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import pytest
+from tests.cli_runner import run_cli
 
 from plugnav.eval.run_folder import read_records
 
 pytestmark = [pytest.mark.hf, pytest.mark.miniworld, pytest.mark.slow]
 
 DATA = Path(__file__).resolve().parents[1] / "data"
-PLUGNAV = [sys.executable, "-m", "plugnav.cli"]
 EPISODES = str(DATA / "seed_golden_episodes.json.gz")
 RUNS = {
     "seed_records_golden.json": (EPISODES, 20, []),
@@ -58,8 +58,21 @@ def _view(record: Any) -> dict[str, Any]:
     }
 
 
+@pytest.fixture
+def torch_threads() -> Iterator[None]:
+    """torch's intra-op threads as a fresh process of this worker would have them, and back after."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(int(os.environ.get("OMP_NUM_THREADS") or os.cpu_count() or 1))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 @pytest.mark.parametrize("golden_name", list(RUNS))
-def test_seed_records_are_unchanged(golden_name: str, tiny_seed2: Path, tmp_path: Path) -> None:
+def test_seed_records_are_unchanged(golden_name: str, tiny_seed2: Path, tmp_path: Path, torch_threads: None) -> None:
     golden = json.loads((DATA / golden_name).read_text(encoding="utf-8"))
     weights = hashlib.sha256((tiny_seed2 / "model.safetensors").read_bytes()).hexdigest()
     assert weights == golden["weights_sha256"], (
@@ -67,13 +80,11 @@ def test_seed_records_are_unchanged(golden_name: str, tiny_seed2: Path, tmp_path
         "initialisation change?); the comparison below would not mean anything"
     )
     episodes, max_steps, extra = RUNS[golden_name]
-    command = [
-        *PLUGNAV, "eval", "--episodes", episodes, "--agent", "vlm", "--vlm", "hf", "--model", str(tiny_seed2),
+    run_cli(
+        "eval", "--episodes", episodes, "--agent", "vlm", "--vlm", "hf", "--model", str(tiny_seed2),
         "--max-steps", str(max_steps), "--save-frames", "off",
         "--set", "agent.max_new_tokens=64", "--set", "agent.reflection_max_chars=120", *extra, "--out", str(tmp_path),
-    ]  # fmt: skip
-    env = {**os.environ, "HF_HUB_OFFLINE": "1"}
-    subprocess.run(command, check=True, capture_output=True, timeout=900, env=env)
+    )  # fmt: skip
     records = sorted(read_records(tmp_path), key=lambda r: r.index)
     assert [r.error for r in records if r.error] == []
     views = [_view(r) for r in records]

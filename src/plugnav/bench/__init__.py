@@ -122,6 +122,7 @@ def run_bench(
     server_url: str | None = None,
     server_model: str | None = None,
     log: Callable[[str], None] | None = None,
+    settings: BenchSettings | None = None,
 ) -> dict[str, Any]:
     """Measure the sections ``only`` names (default: all) and return one flat dict (also written to ``json_path``).
 
@@ -134,10 +135,11 @@ def run_bench(
             of starting ``transformers serve``.
         server_model: the model name to request from ``server_url``; default: the first one it lists.
         log: called with a line as each measurement starts.
+        settings: how much to measure, in place of :data:`QUICK` or :data:`FULL`.
     """
     sections = parse_sections(only)
     _check_server_options(sections, server_url, server_model)
-    settings = QUICK if quick else FULL
+    settings = settings or (QUICK if quick else FULL)
     say = log or (lambda _line: None)
     spec = AgentSpec()  # 256 x 256, HFOV 90
     agent_cfg = AgentConfig(frames=2, history_window=5)
