@@ -1,7 +1,7 @@
 """``plugnav eval --shard I/N`` then ``plugnav merge``: the merged run equals the unsharded run.
 
 Six embedded episodes, the oracle (deterministic), a 60-step budget so that some episodes stop and
-some run out of steps. Frames are saved (``auto`` for a run this small) and must be merged too.
+some run out of steps. Frames and videos are saved (``auto`` for a run this small) and must be merged too.
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ from plugnav.config import build_config
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.evaluation import evaluate
 from plugnav.eval.run_folder import CONFIG_FILE, FRAMES_DIR, SUMMARY_FILE, read_config_document, read_records
+from plugnav.eval.writers import VIDEOS_DIR
 from plugnav.runs.merge_shards import TIMING_KEYS, merge_runs, without_timing
 
 # One worker runs the module: its fixture is built once, and the other worker never waits for it.
@@ -81,6 +82,8 @@ def test_merge_equals_the_unsharded_run(runs: Path, capsys: pytest.CaptureFixtur
         p.relative_to(runs / "full" / FRAMES_DIR) for p in (runs / "full" / FRAMES_DIR).rglob("*.jpg")
     )
     assert len(frames) == sum(len(r.positions) for r in full)
+    videos = sorted(p.name for p in (out / VIDEOS_DIR).glob("*.mp4"))  # each shard's videos, merged too
+    assert videos == sorted(p.name for p in (runs / "full" / VIDEOS_DIR).glob("*.mp4")) and len(videos) == 6
 
 
 def test_merge_refuses_missing_episodes_and_names_them(runs: Path, tmp_path: Path) -> None:

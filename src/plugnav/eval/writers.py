@@ -202,6 +202,7 @@ FPS = 4  # decisions per second of video
 PANEL_PX = 256  # height of the view and the map panels
 CAPTION_PX = 48  # caption strip below them
 MACRO_BLOCK = 16  # H.264 frame sides are padded to multiples of this
+X264_PRESET = "veryfast"  # x264's speed for size: half the encoding time of its default (medium), ~15% larger
 CAPTION_CHARS = 110  # per caption line
 BACKGROUND = (24, 24, 28)
 TEXT = (235, 235, 235)
@@ -323,7 +324,12 @@ def write_episode_video(run_dir: str | Path, record: EpisodeRecord) -> Path | No
     target.parent.mkdir(parents=True, exist_ok=True)
     partial = target.with_name(target.stem + ".partial.mp4")
     writer = imageio.get_writer(
-        partial, fps=FPS, codec="libx264", macro_block_size=MACRO_BLOCK, ffmpeg_log_level="error"
+        partial,
+        fps=FPS,
+        codec="libx264",
+        macro_block_size=MACRO_BLOCK,
+        ffmpeg_log_level="error",
+        output_params=["-preset", X264_PRESET],
     )
     try:
         for step, frame_file in enumerate(frame_files):
