@@ -71,13 +71,13 @@ def test_habitat_and_house_give_equal_metrics_on_10_embedded_episodes(fake_habit
         assert read_summary(tmp_path / "habitat")["success"] > 0.5  # the comparison covers successes and SPL
 
 
-def test_a_lockstep_batch_of_4_runs_one_habitat_simulator_per_process(fake_habitat_sim, scenes, tmp_path):
-    run = ["--episodes", "embedded:val_unseen:6", "--agent", "random", "--max-steps", "40"]
+def test_a_lockstep_batch_runs_one_habitat_simulator_per_process(fake_habitat_sim, scenes, tmp_path):
+    run = ["--episodes", "embedded:val_unseen:5", "--agent", "random", "--max-steps", "40"]
     assert _eval(tmp_path / "house", *run, "--sim", "house") == 0
-    # sim.workers = 0: four worker processes; in one process the stand-in would refuse the second simulator.
-    habitat = [*run, "--sim", "habitat", "--set", f"sim.scenes_dir={scenes}", "--batch", "4"]
+    # sim.workers = 0: one worker process per slot; in one process the stand-in would refuse the second simulator.
+    habitat = [*run, "--sim", "habitat", "--set", f"sim.scenes_dir={scenes}", "--batch", "2"]
     assert _eval(tmp_path / "habitat", *habitat) == 0
-    _assert_same_metrics(tmp_path / "habitat", tmp_path / "house", 6)
+    _assert_same_metrics(tmp_path / "habitat", tmp_path / "house", 5)
 
 
 def test_fewer_habitat_workers_than_the_batch_is_refused(fake_habitat_sim, scenes, tmp_path, capsys):

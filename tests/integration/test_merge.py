@@ -27,6 +27,7 @@ pytestmark = [pytest.mark.miniworld, pytest.mark.slow, pytest.mark.xdist_group("
 
 EPISODES = "embedded:val_unseen:6"
 FLAGS = ["--episodes", EPISODES, "--agent", "oracle", "--max-steps", "60"]
+FLAGS += ["--set", "spec.width=64", "--set", "spec.height=64"]  # small frames: merging, not pictures, is tested
 
 
 @pytest.fixture(scope="module")

@@ -127,7 +127,9 @@ def test_tiny_vlm_on_ray_equals_the_sequential_run(local_ray: None, tiny_checkpo
     local = tmp_path / "local"
     evaluate(_config(settings, on_ray=False), local, command=["test"], progress=False)
     remote = tmp_path / "ray"
-    evaluate(_config(settings, on_ray=True), remote, command=["test"], progress=False)
+    # One actor (each loads torch and the model); spreading episodes over two is the oracle tests' part.
+    on_ray = build_config(overrides={**settings, **RAY_SETTINGS, "ray.workers": "1"})
+    evaluate(on_ray, remote, command=["test"], progress=False)
     _assert_same_records(local, remote)
     assert all(d.raw_text for r in read_records(remote) for d in r.decisions)  # the model really answered
     warnings = json.loads((remote / SUMMARY_FILE).read_text())["warnings"]  # on Ray as well as locally
