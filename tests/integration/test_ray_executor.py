@@ -2,7 +2,8 @@
 
 Six embedded episodes with the oracle and with the tiny random Qwen2.5-VL checkpoint (in-process
 transformers inside each actor), compared episode by episode with sequential local runs; then an
-actor that dies in the middle of an episode, and an episode that kills every actor that tries it.
+actor that dies in the middle of an episode, and an episode that kills every actor that tries it; the videos
+of episodes run on an actor.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from plugnav.eval.components import DEFAULT_COMPONENTS, Components
 from plugnav.eval.evaluation import evaluate
 from plugnav.eval.executors import RunResult
 from plugnav.eval.run_folder import SUMMARY_FILE, read_records
+from plugnav.eval.writers import video_path
 from plugnav.runs.merge_shards import without_timing
 
 ray = importlib.import_module("ray")
@@ -209,6 +211,8 @@ def test_ctrl_c_kills_every_actor_and_the_run_resumes(local_ray: None, oracle_lo
     _assert_same_records(oracle_local, out)
 
 
+SMALL_FRAMES = {"spec.width": "64", "spec.height": "64"}  # what is compared holds at any size; drawn ~3x faster
+
 TWO_CALLS = {
     "run.episodes": "embedded:val_unseen:4",
     "agent.kind": "vlm",
@@ -216,6 +220,7 @@ TWO_CALLS = {
     "vlm.backend": "tests.integration.two_call_strategy:PromptEcho",
     "run.max_steps": "12",
     "run.save_frames": "off",
+    **SMALL_FRAMES,
 }
 
 
@@ -239,6 +244,7 @@ GRAPH_BLIND = {  # the graph strategy (its map, frontiers and walks back) with t
     "vlm.backend": "random",
     "run.max_steps": "40",
     "run.save_frames": "off",
+    **SMALL_FRAMES,
 }
 
 
@@ -298,3 +304,22 @@ def test_an_ablated_run_shows_the_same_views_everywhere(local_ray: None, tmp_pat
     assert [c.reply for d in shown for c in d.calls] != [
         c.reply for r in read_records(plain) for d in r.decisions for c in d.calls
     ]
+
+
+def test_a_run_on_ray_writes_its_videos_too(local_ray: None, tmp_path: Path) -> None:
+    imageio = pytest.importorskip("imageio.v2", reason="the video extra is not installed")
+    overrides = {
+        "run.episodes": "embedded:val_unseen:2",
+        "agent.kind": "oracle",
+        "run.max_steps": 6,
+        "run.video": "on",
+        "run.executor": "ray",
+        "ray.workers": 1,
+    }
+    evaluate(build_config(overrides=overrides), tmp_path, progress=False)
+    for record in read_records(tmp_path):
+        reader = imageio.get_reader(video_path(tmp_path, record.episode_id))
+        try:
+            assert reader.count_frames() == len(record.positions)
+        finally:
+            reader.close()

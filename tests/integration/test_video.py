@@ -79,25 +79,3 @@ def test_the_video_plays_in_headless_chromium(run_dir: Path, tmp_path: Path) -> 
     )
     dom = subprocess.run(flags, capture_output=True, text=True, timeout=120, check=True).stdout
     assert '<p id="out">played ' in dom, dom[:2000]
-
-
-@pytest.mark.slow
-@pytest.mark.xdist_group("ray")  # beside the other Ray tests, never two Rays at once
-def test_a_run_on_ray_writes_its_videos_too(tmp_path: Path) -> None:
-    pytest.importorskip("ray", reason="the ray extra is not installed")
-
-    overrides = {
-        "run.episodes": "embedded:val_unseen:2",
-        "agent.kind": "oracle",
-        "run.max_steps": 6,
-        "run.video": "on",
-        "run.executor": "ray",
-        "ray.workers": 1,
-    }
-    evaluate(build_config(overrides=overrides), tmp_path, progress=False)
-    for record in read_records(tmp_path):
-        reader = imageio.get_reader(video_path(tmp_path, record.episode_id))
-        try:
-            assert reader.count_frames() == len(record.positions)
-        finally:
-            reader.close()
