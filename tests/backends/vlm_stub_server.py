@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
 from typing import Any
 
+SHUTDOWN_POLL_S = 0.02  # how often the serving loop looks for shutdown (the default 0.5 s is waited out at every stop)
 Reply = tuple[int, dict[str, Any]]  # HTTP status, JSON body
 
 
@@ -115,7 +116,7 @@ def stub_server(answer: Callable[[dict[str, Any]], Reply | RawReply], *, delay_s
 
     server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
     server.daemon_threads = True
-    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": SHUTDOWN_POLL_S}, daemon=True)
     thread.start()
     try:
         yield StubServer(base_url=f"http://127.0.0.1:{server.server_address[1]}/v1", recorded=recorded)

@@ -14,6 +14,7 @@ import pytest
 from plugnav.bench.server import RunningPeak, free_port, running_requests, served_model
 from plugnav.errors import ConfigError
 
+SHUTDOWN_POLL_S = 0.02  # how often the serving loop looks for shutdown (the default 0.5 s is waited out at every stop)
 VLLM_PAGE = """# HELP vllm:num_requests_running Number of requests in model execution batches.
 # TYPE vllm:num_requests_running gauge
 vllm:num_requests_running{engine="0",model_name="tiny"} 3.0
@@ -39,7 +40,7 @@ def get_server(pages: Callable[[str], tuple[int, str]]) -> Iterator[str]:
             pass
 
     server = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
-    thread = threading.Thread(target=server.serve_forever, daemon=True)
+    thread = threading.Thread(target=server.serve_forever, kwargs={"poll_interval": SHUTDOWN_POLL_S}, daemon=True)
     thread.start()
     try:
         yield f"http://127.0.0.1:{server.server_address[1]}/v1"
