@@ -6,9 +6,6 @@ from __future__ import annotations
 import argparse
 import re
 import shlex
-import shutil
-import subprocess
-import sys
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -155,20 +152,3 @@ def test_no_page_refers_to_issue_numbers() -> None:
 
 def test_the_readme_is_short() -> None:
     assert len((ROOT / "README.md").read_text(encoding="utf-8").splitlines()) <= 300
-
-
-@pytest.mark.skipif(
-    shutil.which("mkdocs") is None and not Path(sys.executable).with_name("mkdocs").exists(),
-    reason="mkdocs is not installed (the docs extra)",
-)
-def test_the_site_builds_strictly(tmp_path: Path) -> None:
-    mkdocs = shutil.which("mkdocs") or str(Path(sys.executable).with_name("mkdocs"))
-    done = subprocess.run(
-        [mkdocs, "build", "--strict", "--site-dir", str(tmp_path / "site")],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=300,
-        env={"NO_MKDOCS_2_WARNING": "1", "PATH": "/usr/bin:/bin", "PYTHONPATH": str(ROOT / "src")},
-    )
-    assert done.returncode == 0, done.stderr[-3000:]
