@@ -1,4 +1,7 @@
-"""Following ``shortest_path`` with the four actions reaches every generated goal (motion only, no rendering)."""
+"""Following ``shortest_path`` with the four actions reaches every generated goal (motion only, no rendering).
+
+The first 10 episodes of each split by default, the first 25 under ``make test-thorough``.
+"""
 
 from __future__ import annotations
 
@@ -28,11 +31,12 @@ def next_action(obs: Observation, path: list[Point], turn_rad: float) -> Action:
 
 
 @pytest.mark.slow
-def test_following_the_shortest_path_reaches_every_goal() -> None:
+@pytest.mark.parametrize("per_split", [10, pytest.param(25, marks=pytest.mark.thorough)], ids=["10", "25"])
+def test_following_the_shortest_path_reaches_every_goal(per_split: int) -> None:
     sim = HouseSimulator(render=False)
     turn = math.radians(sim.spec.turn_deg)
     failures = []
-    for episode in make_episodes("val_unseen", 25) + make_episodes("train", 25):
+    for episode in make_episodes("val_unseen", per_split) + make_episodes("train", per_split):
         obs = sim.reset(episode)
         for _ in range(MAX_STEPS):
             remaining = sim.geodesic_distance(obs.position, episode.goal_position)
