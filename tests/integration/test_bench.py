@@ -5,13 +5,14 @@ Timing targets are checked by the benchmark's own table, never here.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
 
 import pytest
 
-from plugnav.bench import format_bench, run_bench
+from plugnav.bench import QUICK, format_bench, run_bench
 from plugnav.errors import ConfigError
 
 SUBSET_KEYS = (
@@ -39,7 +40,11 @@ SUBSET_KEYS = (
 @pytest.mark.miniworld
 def test_quick_subset_writes_finite_positive_numbers(tmp_path: Path, tiny_checkpoint: Path) -> None:
     out = tmp_path / "bench.json"
-    result = run_bench(quick=True, json_path=out, only="sim,overhead,tokens", checkpoint=tiny_checkpoint)
+    # Fewer steps than QUICK: the numbers are checked for shape here, not for speed.
+    settings = dataclasses.replace(QUICK, sim_steps=60, overhead_steps=30)
+    result = run_bench(
+        quick=True, json_path=out, only="sim,overhead,tokens", checkpoint=tiny_checkpoint, settings=settings
+    )
 
     written = json.loads(out.read_text())
     assert written == json.loads(json.dumps(result))
