@@ -211,8 +211,6 @@ def test_ctrl_c_kills_every_actor_and_the_run_resumes(local_ray: None, oracle_lo
     _assert_same_records(oracle_local, out)
 
 
-SMALL_FRAMES = {"spec.width": "64", "spec.height": "64"}  # what is compared holds at any size; drawn ~3x faster
-
 TWO_CALLS = {
     "run.episodes": "embedded:val_unseen:4",
     "agent.kind": "vlm",
@@ -220,7 +218,6 @@ TWO_CALLS = {
     "vlm.backend": "tests.integration.two_call_strategy:PromptEcho",
     "run.max_steps": "12",
     "run.save_frames": "off",
-    **SMALL_FRAMES,
 }
 
 
@@ -244,7 +241,9 @@ GRAPH_BLIND = {  # the graph strategy (its map, frontiers and walks back) with t
     "vlm.backend": "random",
     "run.max_steps": "40",
     "run.save_frames": "off",
-    **SMALL_FRAMES,
+    # The blind chooser never reads the pixels; drawn at 64 x 64 the four runs take a third of the time.
+    "spec.width": "64",
+    "spec.height": "64",
 }
 
 
