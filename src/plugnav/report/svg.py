@@ -17,6 +17,7 @@ from plugnav.core import Point
 
 CHART_PX = (420, 240)  # width, height of the small per-run and per-episode charts
 TICKS = 5  # about this many ticks per axis
+MAX_BINS = 50  # a histogram with more bins than this widens them (a whole number of bin_m each)
 FONT_PX = 11
 LINE = "#1f6fd1"
 THRESHOLD = "#d22"
@@ -63,17 +64,17 @@ class Scale:
 def nice_ticks(low: float, high: float, count: int = TICKS) -> list[float]:
     """Round tick values (steps of 1, 2, 2.5 or 5 times a power of ten) from ``low`` to ``high``, both included
     where they fall on a step."""
-    if not (math.isfinite(low) and math.isfinite(high)) or high <= low:
+    raw = (high - low) / max(count, 1) if math.isfinite(low) and math.isfinite(high) else 0.0
+    if not (math.isfinite(raw) and raw > 1e-300):
         return [low] if math.isfinite(low) else []
-    raw = (high - low) / max(count, 1)
     power = 10.0 ** math.floor(math.log10(raw))
-    step = next(m * power for m in (1.0, 2.0, 2.5, 5.0, 10.0) if m * power >= raw * (1 - 1e-9))
+    step = next((m * power for m in (1.0, 2.0, 2.5, 5.0) if m * power >= raw * (1 - 1e-9)), 10.0 * power)
     first = math.ceil(low / step - 1e-9)
     ticks = []
-    n = first
-    while n * step <= high * (1 + 1e-12) + 1e-12:
+    for n in range(first, first + 3 * max(count, 1) + 2):  # at most about 2 x count steps fit
+        if n * step > high + 1e-9 * step:
+            break
         ticks.append(round(n * step, 10))
-        n += 1
     return ticks
 
 
@@ -141,7 +142,7 @@ def _axes(
     x_label, y_label = labels
     parts.append(_text(box.left + box.width / 2, box.bottom + 2 * FONT_PX + 8, x_label))
     middle = box.top + box.height / 2
-    parts.append(_text(14, middle, y_label, extra=f' transform="rotate(-90 14 {_number(middle)})"'))
+    parts.append(_text(12, middle, y_label, extra=f' transform="rotate(-90 12 {_number(middle)})"'))
     return parts
 
 
@@ -192,7 +193,8 @@ def distance_chart(distances: Sequence[float | None], success_distance: float) -
     y_high = max([d for _, d in points] + [success_distance]) * 1.1 or 1.0
     x = Scale(0, x_high, box.left, box.right)
     y = Scale(0, y_high, box.bottom, box.top)
-    body = _axes(box, x, y, nice_ticks(0, x_high), nice_ticks(0, y_high), ("move", "distance to goal (m)"))
+    moves = [t for t in nice_ticks(0, x_high) if t == int(t)]  # a move is a whole number
+    body = _axes(box, x, y, moves, nice_ticks(0, y_high), ("move", "distance to goal (m)"))
     threshold = y(success_distance)
     body.append(_line(box.left, threshold, box.right, threshold, THRESHOLD, DASHED))
     if points:
@@ -202,21 +204,23 @@ def distance_chart(distances: Sequence[float | None], success_distance: float) -
     return _document(width, height, body, "distance to goal over moves")
 
 
-def histogram_counts(values: Sequence[float], bin_m: float) -> list[int]:
-    """Counts of the finite ``values`` in ``bin_m`` wide bins from 0; the last bin holds its right edge."""
-    finite = [v for v in values if math.isfinite(v)]
-    bins = max(1, math.ceil((max(finite) if finite else 0.0) / bin_m + 1e-9))
-    counts = [0] * bins
+def histogram_counts(values: Sequence[float], bin_m: float) -> tuple[list[int], float]:
+    """Counts of the finite ``values`` in bins ``[k w, (k + 1) w)`` from 0 up to the bin of the largest, and the
+    bin width ``w``: ``bin_m``, or a whole multiple of it where that would make more than ``MAX_BINS`` bins."""
+    finite = [max(v, 0.0) for v in values if math.isfinite(v)]
+    largest = max(finite, default=0.0)
+    width = bin_m * max(1, math.ceil((largest / bin_m + 1) / MAX_BINS))
+    counts = [0] * (int(largest // width) + 1)
     for value in finite:
-        counts[min(max(int(value // bin_m), 0), bins - 1)] += 1
-    return counts
+        counts[min(int(value // width), len(counts) - 1)] += 1
+    return counts, width
 
 
 def histogram_chart(values: Sequence[float], bin_m: float) -> str:
     """Histogram of final distances to the goal (m) in ``bin_m`` wide bins from 0."""
     width, height = CHART_PX
     box = Box(52, 10, width - 62, height - 50)
-    counts = histogram_counts(values, bin_m)
+    counts, bin_m = histogram_counts(values, bin_m)
     x_high = len(counts) * bin_m
     y_high = max(max(counts), 1)
     x = Scale(0, x_high, box.left, box.right)
@@ -238,7 +242,7 @@ def path_plot(
 ) -> str:
     """Top-down plot of the agent's path (orange) against the reference (blue) in metres: +x right, -z up, one
     metre as long across as up and down; the legend below."""
-    box = Box(52, 10, size - 62, size - 68)
+    box = Box(60, 10, size - 70, size - 68)  # room for tick labels such as -12.25
     angles = [t * math.pi / 32 for t in range(65)]
     circle = [(goal[0] + success_distance * math.cos(a), goal[2] + success_distance * math.sin(a)) for a in angles]
     start = path[0] if path else goal
