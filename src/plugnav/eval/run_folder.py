@@ -138,10 +138,20 @@ def _extends(saved_limit: Any, new_limit: int) -> bool:
     return old != 0 and (new_limit == 0 or new_limit > old)
 
 
-def added_since_at_its_default(key: str, saved: Mapping[str, Any], current: Mapping[str, Any]) -> bool:
+def _added_since_at_its_default(key: str, saved: Mapping[str, Any], current: Mapping[str, Any]) -> bool:
     """A key the folder's (older) plugnav did not have, set to its default now: the folder ran with that behaviour."""
     old, new = flatten(saved), flatten(current)
     return key not in old and new.get(key) == flatten(to_dict(Config())).get(key)
+
+
+def config_changes(saved: Mapping[str, Any], current: Mapping[str, Any]) -> list[str]:
+    """The dotted keys, sorted, whose difference between two nested config dicts changes what is evaluated: not
+    :data:`EXECUTION_KEYS`, nor a key the saved config's (older) plugnav did not have, at its default now."""
+    return [
+        k
+        for k in diff_configs(saved, current)
+        if k not in EXECUTION_KEYS and not _added_since_at_its_default(k, saved, current)
+    ]
 
 
 def prepare_run_folder(
@@ -167,8 +177,7 @@ def prepare_run_folder(
     if path.exists() and holds_records:
         saved_document = read_config_document(run_dir)
         saved = saved_document["config"]
-        differing = [k for k in diff_configs(saved, document["config"]) if k not in EXECUTION_KEYS]
-        differing = [k for k in differing if not added_since_at_its_default(k, saved, document["config"])]
+        differing = config_changes(saved, document["config"])
         extended = "run.limit" in differing and _extends(flatten(saved).get("run.limit"), config.run.limit)
         if extended:
             differing.remove("run.limit")

@@ -31,12 +31,12 @@ from pathlib import Path
 from typing import Any
 
 from plugnav.agent.options import VERIFY_TAG
-from plugnav.config import Config, flatten, to_dict
+from plugnav.config import Config, diff_configs, flatten, to_dict
 from plugnav.core import Episode, Simulator, VisionLanguageModel
 from plugnav.errors import ConfigError, PlugnavError
 from plugnav.eval.components import DEFAULT_COMPONENTS, make_model, with_agent_requirements
 from plugnav.eval.driver import drive_one
-from plugnav.eval.run_folder import EXECUTION_KEYS, added_since_at_its_default
+from plugnav.eval.run_folder import config_changes
 from plugnav.eval.runner import EpisodeRun, Slot
 from plugnav.eval.selection import load_episode_source
 from plugnav.folders import EXPORT, claim_output, folder_kind, read_json_file
@@ -227,23 +227,15 @@ def _settings_document(settings: ExportSettings, config: Config) -> dict[str, An
     return {"settings": asdict(settings), "config": to_dict(config)}
 
 
-def _how_not_what(key: str, saved: dict[str, Any], current: dict[str, Any]) -> bool:
-    """A manifest key that does not change what is exported: an execution key, or one added since at its default."""
-    if not key.startswith("config."):
-        return False
-    name = key.removeprefix("config.")
-    return name in EXECUTION_KEYS or added_since_at_its_default(name, saved, current)
-
-
 def _start_manifest(
     out: Path, settings: ExportSettings, config: Config, episodes: list[Episode], *, force: bool = False
 ) -> dict[str, Any]:
     """The manifest to fill: a resumed export's (checked), or a new one in a claimed folder.
 
     An export whose folder holds no shard yet (a start that failed) takes the new settings; a larger ``limit``
-    (or 0, all) extends an export, as a larger ``run.limit`` extends a run. As for a run folder, execution keys
-    (:data:`~plugnav.eval.run_folder.EXECUTION_KEYS`) may differ, and so may a key the manifest's plugnav did not
-    have, at its default now.
+    (or 0, all) extends an export, as a larger ``run.limit`` extends a run. The configurations are compared as a
+    run folder's are (:func:`~plugnav.eval.run_folder.config_changes`: execution keys may differ, and so may a key
+    the manifest's plugnav did not have, at its default now).
     """
     wanted = json.loads(json.dumps(_settings_document(settings, config)))
     path = out / MANIFEST
@@ -256,8 +248,8 @@ def _start_manifest(
             )
         have = flatten({"settings": manifest.get("settings") or {}, "config": manifest.get("config") or {}})
         new = flatten(wanted)
-        differing = sorted(k for k in set(have) | set(new) if have.get(k) != new.get(k))
-        differing = [k for k in differing if not _how_not_what(k, manifest.get("config") or {}, wanted["config"])]
+        differing = [f"config.{k}" for k in config_changes(manifest.get("config") or {}, wanted["config"])]
+        differing += diff_configs({"settings": manifest.get("settings") or {}}, {"settings": wanted["settings"]})
         old_limit = int(have.get("settings.limit") or 0)
         if differing == ["settings.limit"] and old_limit != 0 and (settings.limit == 0 or settings.limit > old_limit):
             differing = []  # a larger --limit: the folder's episodes are the first ones of the longer list
